@@ -1,0 +1,59 @@
+"""Timing and result-writing helpers shared by the benchmark scripts."""
+
+from __future__ import annotations
+
+import csv
+import platform
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import torch
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def time_call(fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2,
+              warmup: int = 1) -> float:
+    """Median-free simple timing: mean seconds per call over at least ``min_reps`` calls."""
+    for _ in range(warmup):
+        fn()
+    reps, start = 0, time.perf_counter()
+    while reps < min_reps or time.perf_counter() - start < min_time:
+        fn()
+        reps += 1
+    if torch.cuda.is_available():
+        torch.cuda.synchronize()
+    return (time.perf_counter() - start) / reps
+
+
+def machine() -> str:
+    """One line naming the hardware the numbers come from."""
+    if torch.cuda.is_available():
+        return f"{torch.cuda.get_device_name()} (CUDA), torch {torch.__version__}"
+    return (f"CPU {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
+            f"torch {torch.__version__}")
+
+
+def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[str] = ()) -> Path:
+    """Write ``results/<stem>.csv`` and a markdown table ``results/<stem>.md``."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    cols = list(rows[0])
+    with open(RESULTS / f"{stem}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"# {title}", "", f"Machine: {machine()}", ""]
+    lines += [f"- {n}" for n in notes]
+    lines += ["", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
+    md = RESULTS / f"{stem}.md"
+    md.write_text("\n".join(lines) + "\n")
+    return md
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+    return str(v)

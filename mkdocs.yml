@@ -1,0 +1,16 @@
+site_name: hindex
+site_description: H-InDex reference implementation — encoders, adapters, dexterous RL
+theme:
+  name: material
+  features: [content.code.copy, navigation.sections]
+nav:
+  - Home: index.md
+  - Encoder zoo: encoders.md
+  - Benchmarks: benchmarks.md
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight

@@ -1,0 +1,133 @@
+"""``hindex-repr``: list, inspect, convert and run zoo encoders from the shell."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _weights_arg(value: str) -> str | None:
+    return None if value in ("random", "none", "None") else value
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from .registry import registry_view
+
+    rows = [(n, e.cfg.architecture, e.cfg.feature_dim, e.cfg.license) for n, e in registry_view().items()]
+    width = max(len(r[0]) for r in rows)
+    for name, arch, dim, lic in rows:
+        print(f"{name:<{width}}  {dim:>5}  {arch:<30}  {lic}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .registry import get_entry
+
+    entry = get_entry(args.name)
+    trunk = entry.build(entry.cfg)
+    info = asdict(entry.cfg)
+    info["parameters"] = sum(p.numel() for p in trunk.parameters())
+    print(json.dumps(info, indent=2))
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from .registry import get_entry
+    from .weights import save_converted, strict_load, weights_from_file
+
+    entry = get_entry(args.name)
+    src = Path(args.src)
+    loaded = weights_from_file(entry, src)
+    trunk = entry.build(entry.cfg)
+    strict_load(trunk, loaded.state_dict, what=str(src))
+    dst = save_converted(entry.cfg, trunk.state_dict(), Path(args.dst), loaded.sha256, src.name)
+    print(f"wrote {dst} ({dst.stat().st_size / 1e6:.1f} MB, source sha256 {loaded.sha256})")
+    return 0
+
+
+def cmd_embed(args: argparse.Namespace) -> int:
+    import torch
+    from PIL import Image
+    from tqdm.auto import tqdm
+
+    from .load import load_encoder
+
+    paths = [Path(p) for p in args.images]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:
+        raise SystemExit(f"error: image files not found: {missing[:5]}")
+    enc = load_encoder(args.name, weights=_weights_arg(args.weights), device=args.device)
+    if not enc.pretrained:
+        print(f"warning: {args.name} has RANDOM WEIGHTS; features are not meaningful", file=sys.stderr)
+    feats = []
+    with torch.inference_mode(), tqdm(total=len(paths), unit="img", desc="embed") as bar:
+        for i in range(0, len(paths), args.batch_size):
+            chunk = paths[i : i + args.batch_size]
+            x = torch.cat([enc.preprocess(np.asarray(Image.open(p).convert("RGB"))) for p in chunk])
+            feats.append(enc(x).cpu().numpy())
+            bar.update(len(chunk))
+    out = np.concatenate(feats)
+    np.save(args.out, out)
+    print(f"wrote {args.out}: {out.shape[0]} x {out.shape[1]} float32 features ({enc!r})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hindex-repr", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sub.add_parser("list", help="list zoo encoders").set_defaults(func=cmd_list)
+
+    s = sub.add_parser("info", help="configuration, parameter count and license of an encoder")
+    s.add_argument("name")
+    s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("convert", help="upstream checkpoint -> hindex safetensors")
+    s.add_argument("name")
+    s.add_argument("src")
+    s.add_argument("dst")
+    s.set_defaults(func=cmd_convert)
+
+    s = sub.add_parser("embed", help="encode image files into a .npy feature matrix")
+    s.add_argument("name")
+    s.add_argument("images", nargs="+")
+    s.add_argument("--out", required=True, help="output .npy path")
+    s.add_argument("--weights", default="official", help="official | random | PATH")
+    s.add_argument("--batch-size", type=int, default=32)
+    s.add_argument("--device", default=None)
+    s.set_defaults(func=cmd_embed)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``hindex-repr`` command."""
+    from .errors import (
+        CheckpointLayoutError,
+        ChecksumError,
+        UnknownEncoderError,
+        UnsafeCheckpointError,
+        WeightsNotFoundError,
+    )
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (
+        UnknownEncoderError,
+        WeightsNotFoundError,
+        ChecksumError,
+        CheckpointLayoutError,
+        UnsafeCheckpointError,
+    ) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

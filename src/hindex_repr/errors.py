@@ -1,0 +1,32 @@
+"""Exception types raised by hindex_repr.
+
+Each one subclasses the built-in exception a caller would naturally catch
+(``ValueError``, ``FileNotFoundError``), so generic handlers keep working, while
+tests and tools can tell the failure modes apart.
+"""
+
+from __future__ import annotations
+
+
+class UnknownEncoderError(ValueError):
+    """An encoder name that is not in the registry."""
+
+
+class WeightsNotFoundError(FileNotFoundError):
+    """No usable checkpoint: not cached, not downloadable (offline), or not supplied."""
+
+
+class ChecksumError(ValueError):
+    """A checkpoint's digest differs from the one its upstream published."""
+
+
+class CheckpointLayoutError(ValueError):
+    """A checkpoint's keys do not match the layout its encoder family expects."""
+
+
+class UnsafeCheckpointError(ValueError):
+    """A checkpoint whose unpickling would need code beyond plain tensors and containers."""
+
+
+class AdapterMismatchError(ValueError):
+    """An adapter file made for a different base encoder or architecture."""

@@ -1,0 +1,266 @@
+"""Finding, verifying and converting checkpoints: local cache, then Hugging Face hub, then URL.
+
+An upstream file is verified against its published digest, converted once into our
+safetensors layout (the trunk's own key names) and cached under ``$HINDEX_HOME``; nothing
+is fetched at import time, and offline runs get an error naming the file and where to put it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from .cfg import EncoderCfg, Source
+from .errors import CheckpointLayoutError, ChecksumError, WeightsNotFoundError
+from .registry import EncoderEntry
+from .serialization import (
+    digest_matches,
+    file_digest,
+    is_safetensors,
+    load_torch_checkpoint,
+    read_safetensors,
+    save_safetensors_atomic,
+)
+
+FORMAT_KEY = "hindex.format"
+ENCODER_FORMAT = "encoder"
+_TRUTHY = {"1", "true", "yes", "on"}
+
+
+def hindex_home() -> Path:
+    """Root of hindex's cache: ``$HINDEX_HOME``, default ``~/.cache/hindex``."""
+    return Path(os.environ.get("HINDEX_HOME", Path.home() / ".cache" / "hindex")).expanduser()
+
+
+def is_offline() -> bool:
+    """True when ``HF_HUB_OFFLINE`` or ``HINDEX_OFFLINE`` is set: no network access is tried."""
+    return any(os.environ.get(v, "").strip().lower() in _TRUTHY for v in ("HF_HUB_OFFLINE", "HINDEX_OFFLINE"))
+
+
+def download_path(cfg: EncoderCfg, source: Source) -> Path:
+    """Where an upstream file for ``cfg`` is (or should be) kept: ``downloads/<name>/<file>``."""
+    return hindex_home() / "downloads" / cfg.name / source.file_name
+
+
+def converted_path(cfg: EncoderCfg) -> Path:
+    """The converted safetensors copy of an encoder's official weights."""
+    return hindex_home() / "encoders" / f"{cfg.name}.safetensors"
+
+
+@dataclass(frozen=True)
+class Weights:
+    """A trunk state dict ready for a strict load, with its provenance."""
+
+    state_dict: dict[str, torch.Tensor]
+    sha256: str
+    """sha256 of the upstream file the tensors came from (stable across our conversions)."""
+    origin: str
+
+
+# --- verification -------------------------------------------------------------------------
+
+
+def verify_file(path: Path, source: Source | None) -> str:
+    """Check ``path`` against ``source``'s published digest; return the file's sha256.
+
+    Raises ``ChecksumError`` naming expected and actual digests.
+    """
+    sha256 = file_digest(path, "sha256")
+    if source is None or source.checksum is None:
+        return sha256
+    algo, expected = source.checksum
+    actual = sha256 if algo == "sha256" else file_digest(path, algo)
+    if not digest_matches(actual, expected):
+        raise ChecksumError(
+            f"{path} failed its {algo} check: expected {expected}, got {actual}. The file is "
+            f"corrupt, truncated or a different release; delete it and download it again from "
+            f"{source.describe()}."
+        )
+    return sha256
+
+
+# --- loading files -------------------------------------------------------------------------
+
+
+def strict_load(trunk: nn.Module, state_dict: dict[str, torch.Tensor], *, what: str) -> None:
+    """``load_state_dict(strict=True)`` with an error listing every missing/unexpected key."""
+    result = trunk.load_state_dict(state_dict, strict=False)
+    if result.missing_keys or result.unexpected_keys:
+        raise CheckpointLayoutError(
+            f"{what} does not match the architecture: {len(result.missing_keys)} missing keys "
+            f"{result.missing_keys[:10]}, {len(result.unexpected_keys)} unexpected keys "
+            f"{result.unexpected_keys[:10]}"
+        )
+
+
+def weights_from_file(entry: EncoderEntry, path: str | os.PathLike[str]) -> Weights:
+    """Read a local checkpoint in the upstream layout or in our safetensors layout (detected)."""
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise WeightsNotFoundError(f"weights file {path} does not exist")
+    cfg = entry.cfg
+    if is_safetensors(path):
+        tensors, meta = read_safetensors(path)
+        fmt = meta.get(FORMAT_KEY)
+        if fmt == ENCODER_FORMAT:
+            if meta.get("hindex.encoder") != cfg.name:
+                raise CheckpointLayoutError(
+                    f"{path} holds weights for encoder {meta.get('hindex.encoder')!r}, not "
+                    f"{cfg.name!r}; load it with load_encoder({meta.get('hindex.encoder')!r}, ...)"
+                )
+            sha = meta.get("hindex.source_sha256") or file_digest(path)
+            return Weights(tensors, sha, f"converted file {path}")
+        if fmt is not None:
+            raise CheckpointLayoutError(
+                f"{path} is a hindex {fmt!r} file, not encoder weights"
+                + ("; pass it as adapter=... instead" if fmt == "adapter" else "")
+            )
+        sha = file_digest(path)
+        return Weights(entry.filter_checkpoint(tensors), sha, f"safetensors state dict {path}")
+    sha = file_digest(path)
+    official = next((s for s in cfg.sources if s.sha256 and digest_matches(sha, s.sha256)), None)
+    origin = f"official file {path} (sha256 verified)" if official else f"local file {path}"
+    return Weights(entry.filter_checkpoint(load_torch_checkpoint(path)), sha, origin)
+
+
+def convert_and_cache(entry: EncoderEntry, raw: Path, sha256: str) -> Weights:
+    """Filter an upstream file, check it loads strictly, and cache it as safetensors."""
+    sd = entry.filter_checkpoint(load_torch_checkpoint(raw))
+    trunk = entry.build(entry.cfg)
+    strict_load(trunk, sd, what=f"{raw}")
+    save_converted(entry.cfg, trunk.state_dict(), converted_path(entry.cfg), sha256, raw.name)
+    return Weights(sd, sha256, f"official file {raw}")
+
+
+def save_converted(
+    cfg: EncoderCfg, state_dict: dict[str, torch.Tensor], dst: Path, sha256: str, source_name: str
+) -> Path:
+    """Write a trunk state dict in our layout, recording which upstream file it came from."""
+    from . import __version__
+
+    return save_safetensors_atomic(
+        dst,
+        state_dict,
+        {
+            FORMAT_KEY: ENCODER_FORMAT,
+            "hindex.encoder": cfg.name,
+            "hindex.architecture": cfg.architecture,
+            "hindex.source_file": source_name,
+            "hindex.source_sha256": sha256,
+            "hindex.version": __version__,
+        },
+    )
+
+
+# --- resolving the official checkpoint --------------------------------------------------------
+
+
+def resolve_official(entry: EncoderEntry) -> Weights:
+    """Official weights for ``entry``: converted cache, downloads cache, hub, then URL.
+
+    Raises ``WeightsNotFoundError`` listing every place tried and where to put the file.
+    """
+    cfg = entry.cfg
+    cached = converted_path(cfg)
+    if cached.is_file():
+        tensors, meta = read_safetensors(cached)
+        if meta.get("hindex.encoder") == cfg.name and meta.get("hindex.source_sha256"):
+            return Weights(tensors, meta["hindex.source_sha256"], f"cache {cached}")
+
+    tried: list[str] = []
+    for source in cfg.sources:
+        raw = download_path(cfg, source)
+        if raw.is_file():
+            return convert_and_cache(entry, raw, verify_file(raw, source))
+        if source.kind == "hub":
+            path = _try_hub(source, tried)
+            if path is not None:
+                return convert_and_cache(entry, path, verify_file(path, source))
+        elif source.kind == "url":
+            if is_offline():
+                tried.append(f"{source.describe()}: skipped (offline)")
+                continue
+            try:
+                sha = download_url(source.location, raw, source)
+            except (urllib.error.URLError, OSError, TimeoutError) as exc:
+                tried.append(f"{source.describe()}: {exc}")
+                continue
+            return convert_and_cache(entry, raw, sha)
+        else:
+            tried.append(f"{source.describe()}: needs a manual download")
+    raise WeightsNotFoundError(_not_found_message(cfg, tried))
+
+
+def _try_hub(source: Source, tried: list[str]) -> Path | None:
+    from huggingface_hub import hf_hub_download
+
+    try:
+        return Path(
+            hf_hub_download(
+                repo_id=source.location,
+                filename=source.filename or "pytorch_model.bin",
+                revision=source.revision,
+                local_files_only=is_offline(),
+            )
+        )
+    except Exception as exc:  # network, auth, offline mode: fall through to the next source
+        tried.append(f"{source.describe()}: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+        return None
+
+
+def _not_found_message(cfg: EncoderCfg, tried: list[str]) -> str:
+    where = "\n".join(f"  - {s.describe()}  ->  save as {download_path(cfg, s)}" for s in cfg.sources)
+    attempts = "\n".join(f"  * {t}" for t in tried) or "  * (no sources)"
+    return (
+        f"no weights found for encoder {cfg.name!r}.\nTried:\n{attempts}\n"
+        f"Get the official file from one of:\n{where}\n"
+        f"or pass load_encoder({cfg.name!r}, weights='/path/to/file'), or weights=None for a "
+        f"random-weight encoder. (Cache root: $HINDEX_HOME = {hindex_home()})"
+    )
+
+
+def download_url(url: str, dst: Path, source: Source | None = None, timeout: float = 60) -> str:
+    """Stream ``url`` to ``dst`` with a progress bar, verifying before the final rename.
+
+    Returns the file's sha256. A failed checksum deletes the partial file and raises.
+    """
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent)
+    tmp = Path(tmp_name)
+    algo = source.checksum[0] if source is not None and source.checksum else "sha256"
+    hashers: dict[str, Any] = {"sha256": hashlib.sha256()}
+    hashers.setdefault(algo, hashlib.new(algo))
+    try:
+        req = urllib.request.Request(url, headers={"User-Agent": "hindex"})
+        with os.fdopen(fd, "wb") as f, urllib.request.urlopen(req, timeout=timeout) as resp:
+            total = int(resp.headers.get("Content-Length") or 0) or None
+            with tqdm(total=total, unit="B", unit_scale=True, desc=dst.name, leave=False) as bar:
+                for chunk in iter(lambda: resp.read(1 << 20), b""):
+                    f.write(chunk)
+                    for h in hashers.values():
+                        h.update(chunk)
+                    bar.update(len(chunk))
+            f.flush()
+            os.fsync(f.fileno())
+        if source is not None and source.checksum is not None:
+            expected = source.checksum[1]
+            actual = hashers[algo].hexdigest()
+            if not digest_matches(actual, expected):
+                raise ChecksumError(
+                    f"download of {url} failed its {algo} check: expected {expected}, got "
+                    f"{actual}; the partial file was deleted, nothing was cached"
+                )
+        os.replace(tmp, dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return hashers["sha256"].hexdigest()

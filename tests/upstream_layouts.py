@@ -1,0 +1,149 @@
+"""Writers of random-weight checkpoints in each upstream encoder's exact file layout.
+
+Each writer returns the trunk state dict it embedded, so tests can build an
+independent reference network from torchvision / timm with the very same tensors.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import timm
+import torch
+import torchvision
+from torch import nn
+
+
+def resnet50_trunk_state(seed: int) -> dict[str, torch.Tensor]:
+    """A torchvision ResNet-50 trunk with random weights and non-trivial BN statistics."""
+    torch.manual_seed(seed)
+    net = torchvision.models.resnet50(weights=None)
+    net.fc = nn.Identity()
+    for m in net.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.1, 0.1)
+            m.running_var.uniform_(0.5, 1.5)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.1, 0.1)
+    return {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def vit_state(seed: int, *, embed_dim: int, num_heads: int) -> dict[str, torch.Tensor]:
+    torch.manual_seed(seed)
+    net = timm.models.vision_transformer.VisionTransformer(
+        patch_size=16,
+        embed_dim=embed_dim,
+        depth=12,
+        num_heads=num_heads,
+        num_classes=0,
+        global_pool="token",
+    )
+    # timm zero-inits pos_embed's neighbours; give every tensor random content.
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn_like(p) * 0.02)
+    return {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def write_rrl(path: Path, seed: int = 0) -> dict[str, torch.Tensor]:
+    """torchvision ``resnet50-0676ba61.pth``: plain dict, ImageNet fc, no num_batches_tracked
+    (the file predates that buffer)."""
+    sd = resnet50_trunk_state(seed)
+    raw = {k: v for k, v in sd.items() if not k.endswith("num_batches_tracked")}
+    raw["fc.weight"] = torch.randn(1000, 2048)
+    raw["fc.bias"] = torch.randn(1000)
+    torch.save(raw, path)
+    return sd
+
+
+def write_r3m(path: Path, seed: int = 1, *, hub_layout: bool = False) -> dict[str, torch.Tensor]:
+    """R3M Drive ``model.pt`` (``{'r3m': {'module.convnet.*', language heads}}``) or the HF bin."""
+    sd = resnet50_trunk_state(seed)
+    prefix = "convnet." if hub_layout else "module.convnet."
+    inner = {prefix + k: v for k, v in sd.items()}
+    lang = "" if hub_layout else "module."
+    inner[lang + "lang_enc.model.embeddings.word_embeddings.weight"] = torch.randn(10, 8)
+    inner[lang + "lang_rew.0.weight"] = torch.randn(1024, 2816)
+    inner[lang + "lang_rew.0.bias"] = torch.randn(1024)
+    torch.save(inner if hub_layout else {"r3m": inner}, path)
+    return sd
+
+
+def write_frankmocap(path: Path, seed: int = 2) -> dict[str, torch.Tensor]:
+    """FrankMocap ``pose_shape_best.pth``: flat dict of the H3DW encoder."""
+    sd = resnet50_trunk_state(seed)
+    raw = {"main_encoder." + k: v for k, v in sd.items()}
+    raw["main_encoder.fc1.weight"] = torch.randn(1024, 2048)
+    raw["main_encoder.fc1.bias"] = torch.randn(1024)
+    raw["feat_encoder.1.weight"] = torch.randn(1024, 1024)
+    raw["feat_encoder.1.bias"] = torch.randn(1024)
+    raw["regressor.0.weight"] = torch.randn(61, 1024 + 61)
+    raw["regressor.0.bias"] = torch.randn(61)
+    torch.save(raw, path)
+    return sd
+
+
+def write_hindex(path: Path, seed: int = 3, base: dict | None = None) -> dict[str, torch.Tensor]:
+    """H-InDex stage-2 ``{task}.pth``: DataParallel dict of the whole keypoint model."""
+    sd = dict(base) if base is not None else resnet50_trunk_state(seed)
+    raw = {"module.pose_net." + k: v for k, v in sd.items()}
+    extra = {
+        "module.pose_net.deconv_layers.0.weight": (2048, 256, 4, 4),
+        "module.pose_net.deconv_layers.1.weight": (256,),
+        "module.pose_net.final_layer.weight": (21, 256, 1, 1),
+        "module.pose_net.final_layer_unsup.weight": (30, 256, 1, 1),
+        "module.pose_net.final_layer_unsup.bias": (30,),
+        "module.pose_net.sup_query.weight": (256, 21),
+        "module.pose_net.mh_attn.attn.in_proj_weight": (768, 256),
+        "module.pose_net.sup_weight.weight": (30, 256),
+        "module.image_encoder.layer1.0.weight": (32, 3, 7, 7),
+        "module.pose_encoder.layer1.0.weight": (32, 30, 7, 7),
+        "module.image_renderer.layer4.6.weight": (3, 32, 3, 3),
+    }
+    for k, shape in extra.items():
+        raw[k] = torch.randn(shape)
+    torch.save(raw, path)
+    return sd
+
+
+def mae_extras(embed_dim: int) -> dict[str, torch.Tensor]:
+    return {
+        "mask_token": torch.randn(1, 1, 512),
+        "decoder_embed.weight": torch.randn(512, embed_dim),
+        "decoder_embed.bias": torch.randn(512),
+        "decoder_pos_embed": torch.randn(1, 197, 512),
+        "decoder_blocks.0.norm1.weight": torch.randn(512),
+        "decoder_norm.weight": torch.randn(512),
+        "decoder_pred.weight": torch.randn(768, 512),
+    }
+
+
+def write_vc1(
+    path: Path, seed: int = 4, *, wrapped: bool = True, with_args: bool = False
+) -> dict[str, torch.Tensor]:
+    """VC-1 ``vc1_vitb.pth`` (``{'model': ...}``) or the re-saved HF copy (bare state dict)."""
+    sd = vit_state(seed, embed_dim=768, num_heads=12)
+    raw = {**sd, **mae_extras(768)}
+    obj: object = {"model": raw} if wrapped else raw
+    if with_args:
+        obj = {"model": raw, "args": argparse.Namespace(model="vit_base_patch16", epochs=800)}
+    torch.save(obj, path)
+    return sd
+
+
+def write_mvp(path: Path, seed: int = 5) -> dict[str, torch.Tensor]:
+    """MVP ``mae_pretrain_hoi_vit_small.pth``: ``{'model': encoder state dict}``."""
+    sd = vit_state(seed, embed_dim=384, num_heads=12)
+    torch.save({"model": sd}, path)
+    return sd
+
+
+WRITERS = {
+    "rrl": (write_rrl, "resnet50-0676ba61.pth"),
+    "r3m": (write_r3m, "model.pt"),
+    "frankmocap_hand": (write_frankmocap, "pose_shape_best.pth"),
+    "hindex": (write_hindex, "door.pth"),
+    "vc1": (write_vc1, "vc1_vitb.pth"),
+    "mvp": (write_mvp, "mae_pretrain_hoi_vit_small.pth"),
+}
