@@ -13,8 +13,9 @@ import torch
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def time_call(fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2,
-              warmup: int = 1) -> float:
+def time_call(
+    fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2, warmup: int = 1
+) -> float:
     """Median-free simple timing: mean seconds per call over at least ``min_reps`` calls."""
     for _ in range(warmup):
         fn()
@@ -31,8 +32,10 @@ def machine() -> str:
     """One line naming the hardware the numbers come from."""
     if torch.cuda.is_available():
         return f"{torch.cuda.get_device_name()} (CUDA), torch {torch.__version__}"
-    return (f"CPU {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
-            f"torch {torch.__version__}")
+    return (
+        f"CPU {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
+        f"torch {torch.__version__}"
+    )
 
 
 def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[str] = ()) -> Path:

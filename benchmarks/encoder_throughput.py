@@ -17,9 +17,9 @@ import sys
 import torch
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
-from common import time_call, write_results  # noqa: E402
+from common import time_call, write_results
 
-from hindex_repr import list_encoders, load_encoder  # noqa: E402
+from hindex_repr import list_encoders, load_encoder
 
 MODES = ("fp32", "channels_last", "bf16_autocast", "bf16_cast")
 
@@ -35,6 +35,7 @@ def run_mode(enc, x: torch.Tensor, mode: str, min_time: float) -> float:
 
         def ctx():
             return torch.autocast(dev, dtype=torch.bfloat16)
+
     if mode == "bf16_cast":
         model = enc.to(torch.bfloat16)
         inp = inp.to(torch.bfloat16)
@@ -47,6 +48,27 @@ def run_mode(enc, x: torch.Tensor, mode: str, min_time: float) -> float:
         return time_call(step, min_time=min_time)
     finally:
         enc.to(torch.float32).to(memory_format=torch.contiguous_format)
+
+
+def preprocess_overhead(enc, name: str, min_time: float) -> dict:
+    """encode() on raw uint8 256x256 frames vs forward() on ready tensors, fp32, batch 16."""
+    frames = torch.randint(0, 256, (16, 256, 256, 3), dtype=torch.uint8)
+    ready = enc.preprocess(frames)
+    t_enc = time_call(lambda: enc.encode(frames, batch_size=16), min_time=min_time)
+
+    def fwd() -> None:
+        with torch.inference_mode():
+            enc(ready)
+
+    t_fwd = time_call(fwd, min_time=min_time)
+    return {
+        "encoder": name,
+        "batch": 16,
+        "mode": "encode(uint8 256x256) vs forward",
+        "images_per_s": 16 / t_enc,
+        "ms_per_batch": 1e3 * t_enc,
+        "speedup_vs_fp32": t_fwd / t_enc,
+    }
 
 
 def main() -> None:
@@ -67,31 +89,30 @@ def main() -> None:
             for mode in args.modes:
                 sec = run_mode(enc, x, mode, args.min_time)
                 base = base or sec
-                rows.append({"encoder": name, "batch": b, "mode": mode,
-                             "images_per_s": b / sec, "ms_per_batch": 1e3 * sec,
-                             "speedup_vs_fp32": base / sec})
+                rows.append(
+                    {
+                        "encoder": name,
+                        "batch": b,
+                        "mode": mode,
+                        "images_per_s": b / sec,
+                        "ms_per_batch": 1e3 * sec,
+                        "speedup_vs_fp32": base / sec,
+                    }
+                )
                 print(rows[-1], flush=True)
-        # encode() on raw uint8 frames vs forward() on ready tensors, fp32, batch 16
-        frames = torch.randint(0, 256, (16, 256, 256, 3), dtype=torch.uint8)
-        ready = enc.preprocess(frames)
-        t_enc = time_call(lambda: enc.encode(frames, batch_size=16), min_time=args.min_time)
-
-        def fwd() -> None:
-            with torch.inference_mode():
-                enc(ready)
-
-        t_fwd = time_call(fwd, min_time=args.min_time)
-        rows.append({"encoder": name, "batch": 16, "mode": "encode(uint8 256x256) vs forward",
-                     "images_per_s": 16 / t_enc, "ms_per_batch": 1e3 * t_enc,
-                     "speedup_vs_fp32": t_fwd / t_enc})
+        rows.append(preprocess_overhead(enc, name, args.min_time))
         print(rows[-1], flush=True)
 
     md = write_results(
-        "encoder_throughput", rows, "Encoder throughput (random weights)",
-        notes=["speedup_vs_fp32: ratio to the fp32 row of the same encoder and batch, same run.",
-               "encode(...) row: speedup_vs_fp32 is forward_time / encode_time, i.e. 1 - preprocessing "
-               "overhead (>= 0.9 means preprocessing costs <= 10%).",
-               "bf16 rows change numerics; they are options, never defaults."],
+        "encoder_throughput",
+        rows,
+        "Encoder throughput (random weights)",
+        notes=[
+            "speedup_vs_fp32: ratio to the fp32 row of the same encoder and batch, same run.",
+            "encode(...) row: speedup_vs_fp32 is forward_time / encode_time, i.e. 1 - preprocessing "
+            "overhead (>= 0.9 means preprocessing costs <= 10%).",
+            "bf16 rows change numerics; they are options, never defaults.",
+        ],
     )
     print(f"wrote {md}")
 

@@ -91,6 +91,8 @@ class EncoderCfg:
     license: str = "unknown"
     paper: str = ""
     preprocess: PreprocessCfg = field(default_factory=PreprocessCfg)
+    adapter_base: str | None = None
+    """Encoder whose weights this one's adapters apply to (``hindex`` -> ``frankmocap_hand``)."""
     spatial: bool = False
     """Whether the encoder exposes a ``forward_spatial`` feature map (ResNet trunks)."""
     notes: str = ""

@@ -78,6 +78,22 @@ def cmd_embed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_adapter_from_checkpoint(args: argparse.Namespace) -> int:
+    from .adapters.diff import adapter_from_checkpoint
+
+    path, diff = adapter_from_checkpoint(args.base, args.stage2, args.out, task=args.task)
+    print(diff.summary())
+    print(f"wrote {path} ({path.stat().st_size:,} bytes)")
+    return 0 if diff.only_bn_affine_params_changed or not args.strict else 3
+
+
+def cmd_adapter_push(args: argparse.Namespace) -> int:
+    from .adapters.hub import push_adapter
+
+    print(push_adapter(args.folder, args.repo_id, private=args.private))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hindex-repr", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -94,6 +110,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dst")
     s.set_defaults(func=cmd_convert)
 
+    s = sub.add_parser(
+        "adapter-from-checkpoint",
+        help="stage-2 checkpoint -> BN adapter over its stage-1 base; reports what differed",
+    )
+    s.add_argument("base", help="stage-1 file (frankmocap_hand layout or hindex safetensors)")
+    s.add_argument("stage2", help="H-InDex stage-2 {task}.pth")
+    s.add_argument("out", help="adapter .safetensors path, or a folder (hub layout)")
+    s.add_argument("--task", default=None)
+    s.add_argument("--strict", action="store_true", help="exit 3 if any non-BatchNorm tensor differs")
+    s.set_defaults(func=cmd_adapter_from_checkpoint)
+
+    s = sub.add_parser("adapter-push", help="upload an adapter folder to the Hugging Face hub")
+    s.add_argument("folder")
+    s.add_argument("repo_id")
+    s.add_argument("--private", action="store_true")
+    s.set_defaults(func=cmd_adapter_push)
+
     s = sub.add_parser("embed", help="encode image files into a .npy feature matrix")
     s.add_argument("name")
     s.add_argument("images", nargs="+")
@@ -107,24 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hindex-repr`` command."""
-    from .errors import (
-        CheckpointLayoutError,
-        ChecksumError,
-        UnknownEncoderError,
-        UnsafeCheckpointError,
-        WeightsNotFoundError,
-    )
+    from .errors import HindexError
 
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (
-        UnknownEncoderError,
-        WeightsNotFoundError,
-        ChecksumError,
-        CheckpointLayoutError,
-        UnsafeCheckpointError,
-    ) as exc:
+    except (HindexError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

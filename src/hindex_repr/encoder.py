@@ -42,6 +42,8 @@ class Encoder(nn.Module):
         self.weights_sha256 = weights_sha256
         self.weights_origin = weights_origin
         self.adapter: str | None = None
+        """Where the BN adapter applied on top of the base weights came from, if any."""
+        self.adapter_sha256: str | None = None
 
     @property
     def name(self) -> str:

@@ -8,25 +8,29 @@ tests and tools can tell the failure modes apart.
 from __future__ import annotations
 
 
-class UnknownEncoderError(ValueError):
+class HindexError(Exception):
+    """Base of every error hindex raises on purpose (catch this to handle them all)."""
+
+
+class UnknownEncoderError(HindexError, ValueError):
     """An encoder name that is not in the registry."""
 
 
-class WeightsNotFoundError(FileNotFoundError):
+class WeightsNotFoundError(HindexError, FileNotFoundError):
     """No usable checkpoint: not cached, not downloadable (offline), or not supplied."""
 
 
-class ChecksumError(ValueError):
+class ChecksumError(HindexError, ValueError):
     """A checkpoint's digest differs from the one its upstream published."""
 
 
-class CheckpointLayoutError(ValueError):
+class CheckpointLayoutError(HindexError, ValueError):
     """A checkpoint's keys do not match the layout its encoder family expects."""
 
 
-class UnsafeCheckpointError(ValueError):
+class UnsafeCheckpointError(HindexError, ValueError):
     """A checkpoint whose unpickling would need code beyond plain tensors and containers."""
 
 
-class AdapterMismatchError(ValueError):
+class AdapterMismatchError(HindexError, ValueError):
     """An adapter file made for a different base encoder or architecture."""

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Literal
 
 import torch
 
 from .encoder import Encoder, ResNetEncoder
 from .errors import WeightsNotFoundError
-from .registry import get_entry
-from .weights import Weights, resolve_official, strict_load, weights_from_file
+from .registry import EncoderEntry, get_entry
+from .weights import Weights, hindex_home, resolve_official, strict_load, weights_from_file
 
 WeightsArg = Literal["official"] | str | os.PathLike[str] | None
 
@@ -20,6 +21,8 @@ def load_encoder(
     weights: WeightsArg = "official",
     *,
     device: torch.device | str | None = None,
+    adapter: str | os.PathLike[str] | None = None,
+    task: str | None = None,
 ) -> Encoder:
     """Build a zoo encoder and load its weights.
 
@@ -30,31 +33,26 @@ def load_encoder(
             converted safetensors copy under ``$HINDEX_HOME``. A path loads a local file in
             the upstream layout or in hindex's safetensors layout (detected). ``None`` gives
             random weights, flagged by ``encoder.pretrained is False`` and in ``repr``.
+            With ``adapter``, these are the *base* weights (``frankmocap_hand``'s for
+            ``hindex``).
         device: where to put the encoder (default CPU).
+        adapter: a BN-affine adapter applied on top of the base weights: a file, a folder
+            holding ``adapter.safetensors``, or a Hugging Face repo id ``org/name``.
+        task: shorthand for the task's stage-2 weights: the adapter
+            ``$HINDEX_HOME/adapters/<name>/<task>.safetensors`` if present, else the released
+            checkpoint ``$HINDEX_HOME/downloads/<name>/<task>.pth``.
 
     Returns:
         The encoder in ``eval()`` mode with gradients disabled.
     """
     entry = get_entry(name)
     cfg = entry.cfg
-    trunk = entry.build(cfg)
-    loaded: Weights | None
-    if weights is None:
-        loaded = None
-    elif isinstance(weights, str) and weights == "official":
-        if "{task}" in "".join(s.file_name for s in cfg.sources):
-            raise WeightsNotFoundError(
-                f"{cfg.name!r} has per-task weights and no single official checkpoint: pass "
-                f"weights='/path/to/{{task}}.pth' (the H-InDex stage-2 release, "
-                f"{cfg.sources[0].location}); for the stage-1 representation use "
-                "load_encoder('frankmocap_hand')"
-            )
-        loaded = resolve_official(entry)
-    elif isinstance(weights, str | os.PathLike):
-        loaded = weights_from_file(entry, weights)
-    else:
-        raise TypeError(f"weights must be 'official', a file path or None, not {type(weights).__name__}")
+    if task is not None and adapter is None:
+        adapter, weights = _task_weights(entry, task, weights)
 
+    base_entry = get_entry(cfg.adapter_base) if adapter is not None and cfg.adapter_base else entry
+    loaded = _resolve(base_entry, weights, composing=adapter is not None)
+    trunk = entry.build(cfg)
     if loaded is not None:
         strict_load(trunk, loaded.state_dict, what=f"{cfg.name} weights ({loaded.origin})")
     cls = ResNetEncoder if cfg.spatial else Encoder
@@ -65,5 +63,51 @@ def load_encoder(
         weights_sha256=loaded.sha256 if loaded else None,
         weights_origin=loaded.origin if loaded else "random initialisation",
     )
+    if adapter is not None:
+        from .adapters.files import load_adapter
+        from .adapters.hub import download_adapter, looks_like_repo_id
+
+        ref = str(adapter)
+        path = download_adapter(ref) if looks_like_repo_id(ref) else Path(ref).expanduser()
+        load_adapter(enc, path)
+        enc.adapter = ref
     enc.requires_grad_(False)
     return enc.to(device or "cpu").eval()
+
+
+def _resolve(entry: EncoderEntry, weights: WeightsArg, *, composing: bool) -> Weights | None:
+    cfg = entry.cfg
+    if weights is None:
+        return None
+    if isinstance(weights, str) and weights == "official":
+        if "{task}" in "".join(s.file_name for s in cfg.sources):
+            raise WeightsNotFoundError(
+                f"{cfg.name!r} has per-task weights and no single official checkpoint: pass "
+                f"task='door' (etc.) or weights='/path/to/{{task}}.pth' (the H-InDex stage-2 "
+                f"release, {cfg.sources[0].location}), or adapter=... (a stage-2 adapter); for "
+                "the stage-1 representation use load_encoder('frankmocap_hand')"
+            )
+        return resolve_official(entry)
+    if isinstance(weights, str | os.PathLike):
+        return weights_from_file(entry, weights)
+    raise TypeError(f"weights must be 'official', a file path or None, not {type(weights).__name__}")
+
+
+def _task_weights(entry: EncoderEntry, task: str, weights: WeightsArg) -> tuple[Path | None, WeightsArg]:
+    """(adapter, weights) that give ``task``'s stage-2 representation."""
+    name = entry.cfg.name
+    adapter = hindex_home() / "adapters" / name / f"{task}.safetensors"
+    if adapter.is_file():
+        return adapter, weights
+    released = [hindex_home() / "downloads" / name / f for f in (f"{task}.pth", f"{task}-v0.pth")]
+    for path in released:
+        if path.is_file() and weights == "official":
+            return None, path
+    raise WeightsNotFoundError(
+        f"no stage-2 weights for {name!r} task {task!r}. Looked for the adapter {adapter} and "
+        f"the released checkpoint {released[0]}. Train one with `hindex-repr adapt --task {task} "
+        f"--out RUN` and copy RUN/adapter.safetensors there, convert the H-InDex release with "
+        f"`hindex-repr adapter-from-checkpoint BASE {task}.pth {adapter}`, or save the released "
+        f"{task}.pth (from {entry.cfg.sources[0].location if entry.cfg.sources else 'upstream'}) "
+        f"as {released[0]}."
+    )

@@ -182,6 +182,7 @@ HINDEX = EncoderCfg(
     license="MIT (H-InDex code); weights derive from FrankMocap (CC-BY-NC-4.0)",
     paper="Ze et al., H-InDex: Visual RL with Hand-Informed Representations, NeurIPS 2023",
     preprocess=HAND_PREPROCESS,
+    adapter_base="frankmocap_hand",
     spatial=True,
     notes=(
         "Per-task stage-2 weights: the FrankMocap trunk with adapted BatchNorm affine "

@@ -1,0 +1,35 @@
+"""BatchNorm adapters (stage 2's parameter budget) and EMA BatchNorm (stage 3)."""
+
+from .bn_affine import (
+    AdapterStats,
+    bn_layers,
+    bn_stats_frozen,
+    freeze_all_but_bn_affine,
+    unfreeze_bn_stats,
+)
+from .diff import CheckpointDiff, adapter_from_checkpoint, diff_state_dicts
+from .ema_bn import EmaBatchNorm2d, convert_to_ema_bn, ema_bn_layers, ema_bn_paused, revert_ema_bn
+from .files import adapter_tensors, load_adapter, read_adapter, save_adapter
+from .hub import download_adapter, push_adapter
+
+__all__ = [
+    "AdapterStats",
+    "CheckpointDiff",
+    "EmaBatchNorm2d",
+    "adapter_from_checkpoint",
+    "adapter_tensors",
+    "bn_layers",
+    "bn_stats_frozen",
+    "convert_to_ema_bn",
+    "diff_state_dicts",
+    "download_adapter",
+    "ema_bn_layers",
+    "ema_bn_paused",
+    "freeze_all_but_bn_affine",
+    "load_adapter",
+    "push_adapter",
+    "read_adapter",
+    "revert_ema_bn",
+    "save_adapter",
+    "unfreeze_bn_stats",
+]
