@@ -6,6 +6,7 @@ theme:
 nav:
   - Home: index.md
   - Encoder zoo: encoders.md
+  - Adapters and EMA-BN: adapters.md
   - Benchmarks: benchmarks.md
 markdown_extensions:
   - admonition
