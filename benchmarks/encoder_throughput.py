@@ -51,23 +51,28 @@ def run_mode(enc, x: torch.Tensor, mode: str, min_time: float) -> float:
 
 
 def preprocess_overhead(enc, name: str, min_time: float) -> dict:
-    """encode() on raw uint8 256x256 frames vs forward() on ready tensors, fp32, batch 16."""
+    """Share of encode() time spent in preprocessing: uint8 256x256 frames, fp32, batch 16.
+
+    Preprocess and forward are timed separately and alternately, so both see the same load.
+    """
     frames = torch.randint(0, 256, (16, 256, 256, 3), dtype=torch.uint8)
     ready = enc.preprocess(frames)
-    t_enc = time_call(lambda: enc.encode(frames, batch_size=16), min_time=min_time)
 
     def fwd() -> None:
         with torch.inference_mode():
             enc(ready)
 
-    t_fwd = time_call(fwd, min_time=min_time)
+    t_pre = t_fwd = 0.0
+    for _ in range(3):
+        t_pre += time_call(lambda: enc.preprocess(frames), min_time=min_time / 3)
+        t_fwd += time_call(fwd, min_time=min_time / 3)
     return {
         "encoder": name,
         "batch": 16,
-        "mode": "encode(uint8 256x256) vs forward",
-        "images_per_s": 16 / t_enc,
-        "ms_per_batch": 1e3 * t_enc,
-        "speedup_vs_fp32": t_fwd / t_enc,
+        "mode": "preprocess share of encode()",
+        "images_per_s": 16 / ((t_pre + t_fwd) / 3),
+        "ms_per_batch": 1e3 * (t_pre + t_fwd) / 3,
+        "speedup_vs_fp32": t_pre / (t_pre + t_fwd),
     }
 
 

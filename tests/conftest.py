@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from hindex_rl.envs import gl
 
-import pytest
-import torch
+gl.configure()  # before any test module imports mujoco (it fixes its GL backend at import)
 
-from .upstream_layouts import WRITERS
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from .upstream_layouts import WRITERS  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -32,3 +36,36 @@ def upstream_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[
         path.parent.mkdir()
         out[name] = (path, writer(path))
     return out
+
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+@pytest.fixture
+def shared_data(monkeypatch: pytest.MonkeyPatch) -> Path:
+    """``../shared/data`` (demos, experts); the test is skipped when it is not beside the repo."""
+    if not (SHARED_DATA / "adroit-demos").is_dir():
+        pytest.skip(f"shared data not found at {SHARED_DATA} (expected ../shared beside the repo)")
+    monkeypatch.setenv("HINDEX_DATA_DIR", str(SHARED_DATA))
+    return SHARED_DATA
+
+
+def _can_render() -> str | None:
+    try:
+        from hindex_rl.envs import make
+
+        env = make("door", width=32, height=32)
+        env.reset(seed=0)
+        env.close()
+    except Exception as exc:  # missing GL library, no display: skip rendering tests
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+@pytest.fixture(scope="session")
+def rendering() -> None:
+    """Skip tests that need an OpenGL context when none can be created here."""
+    why = _can_render()
+    if why:
+        pytest.skip(f"headless rendering unavailable: {why}")

@@ -237,6 +237,7 @@ def download_url(url: str, dst: Path, source: Source | None = None, timeout: flo
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent)
     tmp = Path(tmp_name)
+    os.fchmod(fd, 0o644)
     algo = source.checksum[0] if source is not None and source.checksum else "sha256"
     hashers: dict[str, Any] = {"sha256": hashlib.sha256()}
     hashers.setdefault(algo, hashlib.new(algo))

@@ -1,0 +1,147 @@
+"""The hand_dapg expert policies (pickle-free npz) and rollouts generated with them.
+
+H-InDex made its stage-2 training videos from noisy expert rollouts; ``generate`` does the
+same and keeps only episodes that meet the paper's success rule.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ..envs.adroit import make
+from ..envs.tasks import episode_success, get_task
+from .dataset import INIT_KEYS, Demo, DemoSet, data_dirs
+
+
+@dataclass(frozen=True)
+class ExpertPolicy:
+    """mjrl ``MLP``: tanh MLP with input/output shift-scale and a state-independent log-std."""
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    in_shift: np.ndarray
+    in_scale: np.ndarray
+    out_shift: np.ndarray
+    out_scale: np.ndarray
+    log_std: np.ndarray
+
+    @classmethod
+    def from_npz(cls, path: str | os.PathLike[str]) -> ExpertPolicy:
+        with np.load(path, allow_pickle=False) as z:
+            n = int(z["n_layers"])
+            return cls(
+                weights=tuple(z[f"W{i}"] for i in range(n)),
+                biases=tuple(z[f"b{i}"] for i in range(n)),
+                in_shift=z["in_shift"],
+                in_scale=z["in_scale"],
+                out_shift=z["out_shift"],
+                out_scale=z["out_scale"],
+                log_std=z["log_std_val"],
+            )
+
+    @classmethod
+    def for_task(cls, task: str, data_dir: str | os.PathLike[str] | None = None) -> ExpertPolicy:
+        """The bundled expert for ``task`` from the data folders."""
+        for d in data_dirs(data_dir):
+            for sub in ("adroit-experts", ""):
+                p = (d / sub if sub else d) / f"{task}_expert.npz"
+                if p.is_file():
+                    return cls.from_npz(p)
+        raise FileNotFoundError(
+            f"no expert policy {task}_expert.npz in {[str(d) for d in data_dirs(data_dir)]}; "
+            "set HINDEX_DATA_DIR to the folder holding adroit-experts/"
+        )
+
+    def mean(self, obs: np.ndarray) -> np.ndarray:
+        """Noise-free action for one observation (float32, as mjrl computes it)."""
+        h = (np.asarray(obs, np.float32) - self.in_shift) / (self.in_scale + 1e-8)
+        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
+            h = np.tanh(h @ w.T + b)
+        return (h @ self.weights[-1].T + self.biases[-1]) * self.out_scale + self.out_shift
+
+    def act(self, obs: np.ndarray, rng: np.random.RandomState | None = None) -> np.ndarray:
+        """Mean action plus Gaussian noise of the policy's std (``rng=None``: no noise)."""
+        a = self.mean(obs)
+        if rng is not None:
+            a = a + np.exp(self.log_std) * rng.randn(*a.shape)
+        return a
+
+
+def generate(
+    task: str,
+    episodes: int,
+    *,
+    noise: bool = True,
+    seed: int = 123,
+    keep_failures: bool = False,
+    max_attempts: int | None = None,
+    policy: ExpertPolicy | None = None,
+    progress: bool = True,
+) -> DemoSet:
+    """Expert rollouts kept when they meet the paper's success rule.
+
+    The first reset uses ``seed``, later resets continue the env's RNG; action noise comes from
+    ``np.random.RandomState(seed)``. Stops after ``episodes`` kept episodes (or
+    ``max_attempts``, default 4x) and says how many attempts it took in ``extra``.
+    """
+    spec = get_task(task)
+    policy = policy or ExpertPolicy.for_task(task)
+    env = make(task, obs="state")
+    rng = np.random.RandomState(seed)
+    kept: list[Demo] = []
+    attempts, limit = 0, max_attempts or 4 * episodes
+    bar = tqdm(total=episodes, desc=f"{task} expert rollouts", unit="ep", disable=not progress)
+    while len(kept) < episodes and attempts < limit:
+        obs, _ = env.reset(seed=seed if attempts == 0 else None)
+        state = {k: np.array(v, copy=True) for k, v in env.get_env_state().items() if k in INIT_KEYS[task]}
+        obs_l, act_l, rew_l = [], [], []
+        info: dict = {"goal_steps": 0}
+        for _ in range(spec.horizon):
+            a = np.clip(policy.act(obs, rng if noise else None), -1.0, 1.0)
+            obs_l.append(obs)
+            act_l.append(a)
+            obs, r, term, trunc, info = env.step(a)
+            rew_l.append(r)
+            if term or trunc:
+                break
+        attempts += 1
+        if keep_failures or episode_success(info["goal_steps"], spec):
+            kept.append(Demo(state, np.asarray(obs_l), np.asarray(act_l), np.asarray(rew_l)))
+            bar.update(1)
+    bar.close()
+    env.close()
+    return DemoSet(
+        task=task,
+        source="expert-generated",
+        demos=kept,
+        extra={"attempts": np.array(attempts), "seed": np.array(seed), "noise": np.array(noise)},
+    )
+
+
+def save_demos(demos: DemoSet, path: str | os.PathLike[str]) -> Path:
+    """Write demos in the pickle-free npz layout ``load`` reads (compressed, atomic)."""
+    import io
+
+    from hindex_repr.serialization import atomic_write_bytes
+
+    arrays: dict[str, np.ndarray] = {
+        "num_demos": np.array(len(demos)),
+        "lengths": np.array([len(d) for d in demos]),
+        "init_keys": np.array(list(demos[0].init_state) if len(demos) else []),
+        "env_id": np.array(get_task(demos.task).gym_id),
+        "kind": np.array(demos.source),
+    }
+    for k, v in demos.extra.items():
+        arrays.setdefault(k, np.asarray(v))
+    for i, d in enumerate(demos):
+        arrays[f"obs_{i}"], arrays[f"act_{i}"], arrays[f"rew_{i}"] = d.observations, d.actions, d.rewards
+        for k, v in d.init_state.items():
+            arrays[f"{k}_{i}"] = v
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())

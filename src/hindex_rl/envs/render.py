@@ -1,0 +1,76 @@
+"""Fast, persistent camera rendering of a MuJoCo model, with a recorded quality setting.
+
+The Adroit XMLs ask for a 4096^2 shadow map and 8x multisampling, which limits software
+rendering (OSMesa) to a handful of frames/s at any size. ``quality="fast"`` turns off
+shadow casting and offscreen multisampling; frames look nearly the same and render an
+order of magnitude faster on CPU. ``"auto"`` is fast on software GL, full elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from . import gl
+
+Quality = Literal["auto", "fast", "full"]
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """What a run's frames were rendered with (stored in every run's config)."""
+
+    width: int
+    height: int
+    camera: str
+    quality: Literal["fast", "full"]
+    gl_backend: str
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def resolve_quality(quality: Quality) -> Literal["fast", "full"]:
+    if quality not in ("auto", "fast", "full"):
+        raise ValueError(f"render quality must be 'auto', 'fast' or 'full', not {quality!r}")
+    if quality == "auto":
+        return "fast" if gl.is_software_gl() else "full"
+    return quality
+
+
+def apply_quality(model: mujoco.MjModel, quality: Literal["fast", "full"]) -> None:
+    """Switch shadows and multisampling off for ``"fast"`` (the model is edited in place)."""
+    if quality == "fast":
+        model.light_castshadow[:] = 0
+        model.vis.quality.offsamples = 0
+
+
+class CameraRenderer:
+    """One persistent ``mujoco.Renderer`` bound to a named camera (created on first use)."""
+
+    def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int) -> None:
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise ValueError(f"unknown camera {camera!r}; this model has cameras {names}")
+        if width < 1 or height < 1:
+            raise ValueError(f"render size must be positive, got {width}x{height}")
+        self.model, self.camera, self.width, self.height = model, camera, width, height
+        self._renderer: mujoco.Renderer | None = None
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        """The current frame as uint8 (height, width, 3)."""
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+            except Exception as exc:  # GL context creation: mujoco raises several types
+                raise gl.missing_backend_error(exc) from exc
+        self._renderer.update_scene(data, camera=self.camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,45 @@
+"""N parallel Adroit workers, each with its own GL context.
+
+gymnasium's AsyncVectorEnv hangs with the ``fork`` start method once a GL context exists
+in the parent, so workers start with ``forkserver`` (Linux) or ``spawn``.
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing as mp
+import sys
+from typing import Any
+
+import gymnasium as gym
+
+from .adroit import ObsMode, make
+
+
+def default_context() -> str:
+    return "forkserver" if sys.platform.startswith("linux") else "spawn"
+
+
+def make_vector(
+    task: str,
+    num_envs: int,
+    obs: ObsMode = "pixels",
+    *,
+    context: str | None = None,
+    asynchronous: bool = True,
+    **kwargs: Any,
+) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``make(task, obs, **kwargs)``; async workers unless told not to."""
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    context = context or default_context()
+    if context == "fork":
+        raise ValueError(
+            "the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'"
+        )
+    if context not in mp.get_all_start_methods():
+        raise ValueError(f"start method {context!r} is not available here: {mp.get_all_start_methods()}")
+    fns = [functools.partial(make, task, obs, **kwargs) for _ in range(num_envs)]
+    if not asynchronous or num_envs == 1:
+        return gym.vector.SyncVectorEnv(fns)
+    return gym.vector.AsyncVectorEnv(fns, context=context, shared_memory=True)

@@ -1,0 +1,195 @@
+"""Adroit tasks: construction, cameras, observations, rewards, success, determinism, workers."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from hindex_rl.envs import TASKS, get_task, make, make_vector
+from hindex_rl.envs.cameras import CameraSpec
+
+DIMS = {"door": (39, 28), "hammer": (46, 26), "pen": (45, 24), "relocate": (39, 30)}
+HAND_JOINT_PREFIXES = ("WRJ", "FFJ", "MFJ", "RFJ", "LFJ", "THJ")
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_state_mode_and_proprio(task) -> None:
+    env = make(task, obs="state")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (DIMS[task][0],) and env.action_space.shape == (DIMS[task][1],)
+    # independent: the 24 hand joints found by name
+    m = env.model
+    hand = [m.jnt_qposadr[j] for j in range(m.njnt) if m.joint(j).name.startswith(HAND_JOINT_PREFIXES)]
+    assert len(hand) == 24
+    np.testing.assert_array_equal(env.proprio, env.data.qpos[hand].astype(np.float32))
+    assert env.proprio.dtype == np.float32
+    env.close()
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_pixel_mode_observation(task, rendering) -> None:
+    env = make(task, width=96, height=80)
+    obs, _ = env.reset(seed=1)
+    assert obs["pixels"].shape == (80, 96, 3) and obs["pixels"].dtype == np.uint8
+    assert obs["proprio"].shape == (24,) and obs["state"].shape == (DIMS[task][0],)
+    assert env.observation_space.contains(obs)
+    assert obs["pixels"].std() > 10  # not blank
+    qpos = env.data.qpos.copy()
+    qpos[env.spec_task.proprio] += 0.4  # bend every hand joint
+    env.sim.set_state(qpos, env.data.qvel)
+    moved = env.render()
+    assert np.abs(moved.astype(int) - obs["pixels"]).mean() > 0.5
+    assert env.config()["render"]["camera"] == env.spec_task.default_camera
+    env.close()
+
+
+def _cam(env, name):
+    m = env.model
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    assert i >= 0, name
+    return m.cam_pos[i], m.cam_quat[i], m.cam_fovy[i], m.cam_bodyid[i]
+
+
+@pytest.mark.parametrize(
+    ("task", "name", "pos"),
+    [
+        ("door", "top", (0, 0, 1.5)),
+        ("hammer", "top", (0, 0, 1.1)),
+        ("pen", "vil_camera_near", (0, -0.8, 0.8)),
+        ("relocate", "cam2", (0, 0.8, 0.2)),
+        ("relocate", "cam3", (0.8, 0, 0.2)),
+        ("relocate", "vil_camera", (0, -1.2, 1.2)),
+    ],
+)
+def test_paper_cameras(task, name, pos) -> None:
+    env = make(task, obs="state")
+    p, q, fovy, body = _cam(env, name)
+    np.testing.assert_allclose(p, pos, atol=1e-12)
+    assert fovy == 45 and body == 0  # fixed on the world body
+    if name == "vil_camera_near":
+        np.testing.assert_allclose(
+            q, np.array([0.92388, 0.382683, 0, 0]) / np.linalg.norm([0.92388, 0.382683]), atol=1e-6
+        )
+    env.close()
+
+
+def test_euler_conversion_matches_the_xml_compiler() -> None:
+    """pen's XML has view_2 at euler (-1.57, 0, 3.14); our conversion must give its quat."""
+    env = make("pen", obs="state", extra_cameras=(CameraSpec("mine", (0, 0.5, 0.2), euler=(-1.57, 0, 3.14)),))
+    _, q_xml, _, _ = _cam(env, "view_2")
+    _, q_ours, _, _ = _cam(env, "mine")
+    np.testing.assert_allclose(q_ours, q_xml, atol=1e-12)
+    _, q_top, _, _ = _cam(make("door", obs="state"), "top")
+    np.testing.assert_allclose(q_top, [np.cos(1.57), 0, 0, np.sin(1.57)], atol=1e-9)
+
+
+def _set_joint(env, name, value) -> None:
+    qpos = env.data.qpos.copy()
+    qpos[env.model.jnt_qposadr[env.model.joint(name).id]] = value
+    env.sim.set_state(qpos, np.zeros_like(env.data.qvel))
+
+
+def test_door_paper_reward_and_goal() -> None:
+    env = make("door", obs="state")
+    env.reset(seed=0)
+    spec = get_task("door")
+    _set_joint(env, "door_hinge", 1.5)
+    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 0.07**2 + 20)
+    assert spec.goal(env.sim)
+    _set_joint(env, "door_hinge", 1.38)  # past the 1.35 bonus, short of the 1.4 goal
+    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 0.19**2 + 20)
+    assert not spec.goal(env.sim)
+    _set_joint(env, "door_hinge", 0.5)
+    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 1.07**2 + 2)
+
+
+def test_hammer_paper_reward_follows_nail_depth() -> None:
+    env = make("hammer", obs="state")
+    env.reset(seed=0)
+    d = float(np.linalg.norm(env.data.site("S_target").xpos - env.data.site("nail_goal").xpos))
+    assert d > 0.02
+    assert get_task("hammer").paper_reward(env.sim) == pytest.approx(-10 * d)
+    assert not get_task("hammer").goal(env.sim)
+
+
+def test_pen_reward_when_aligned_and_fall_ends_episode() -> None:
+    env = make("pen", obs="state")
+    env.reset(seed=0)
+    spec = get_task("pen")
+    sim0 = spec.goal.__globals__["pen_orientation_similarity"](env.sim)
+    # turn the target to the pen's current orientation: axes align, similarity -> 1
+    env.model.body_quat[env.model.body("target").id] = env.data.body("Object").xquat
+    mujoco.mj_forward(env.model, env.data)
+    sim = spec.goal.__globals__["pen_orientation_similarity"](env.sim)
+    assert sim > 0.999 and spec.goal(env.sim) and sim0 < 0.95
+    dist = float(np.linalg.norm(env.data.body("Object").xpos - env.data.site("eps_ball").xpos))
+    assert spec.paper_reward(env.sim) == (50.0 if dist < 0.075 else 0.0)
+    # drop the pen below z = 0.075 along whichever slide joint points (most) along world z
+    slides = [env.model.joint(n).id for n in ("OBJTx", "OBJTy", "OBJTz")]
+    j = max(slides, key=lambda i: abs(env.data.xaxis[i][2]))
+    _set_joint(env, env.model.joint(j).name, -0.2 / env.data.xaxis[j][2])
+    assert env.data.body("Object").xpos[2] < 0.075
+    _, _, terminated, truncated, _ = env.step(np.zeros(24))
+    assert terminated and not truncated
+
+
+def test_relocate_goal_at_target() -> None:
+    env = make("relocate", obs="state")
+    env.reset(seed=0)
+    target = env.data.site("target").xpos.copy()
+    obj0 = env.data.body("Object").xpos.copy()
+    qpos = env.data.qpos.copy()
+    for axis, n in enumerate(("OBJTx", "OBJTy", "OBJTz")):
+        qpos[env.model.jnt_qposadr[env.model.joint(n).id]] += target[axis] - obj0[axis]
+    env.sim.set_state(qpos, np.zeros_like(env.data.qvel))
+    spec = get_task("relocate")
+    assert spec.goal(env.sim)
+    palm = env.data.site("S_grasp").xpos
+    obj = env.data.body("Object").xpos
+    lifted = obj[2] > 0.04
+    expected = -0.1 * np.linalg.norm(palm - obj) + 30.0
+    if lifted:
+        expected += 1.0 - 0.5 * np.linalg.norm(palm - target) - 0.5 * np.linalg.norm(obj - target)
+    assert spec.paper_reward(env.sim) == pytest.approx(expected, abs=1e-6)
+
+
+def test_horizon_truncates_and_seeded_reset_is_deterministic(rendering) -> None:
+    a, b = make("door", width=64, height=64), make("door", width=64, height=64)
+    oa, _ = a.reset(seed=7)
+    ob, _ = b.reset(seed=7)
+    np.testing.assert_array_equal(oa["state"], ob["state"])
+    np.testing.assert_array_equal(oa["pixels"], ob["pixels"])
+    c = make("door", obs="state", max_episode_steps=3)
+    c.reset(seed=0)
+    flags = [c.step(np.zeros(28))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+
+
+def test_vector_env_matches_serial_envs(rendering) -> None:
+    vec = make_vector("hammer", 2, width=48, height=48)
+    try:
+        obs, _ = vec.reset(seed=[3, 4])
+        serial = [make("hammer", width=48, height=48) for _ in range(2)]
+        for i, (env, seed) in enumerate(zip(serial, (3, 4), strict=True)):
+            o, _ = env.reset(seed=seed)
+            np.testing.assert_array_equal(obs["pixels"][i], o["pixels"])
+        acts = np.stack([np.linspace(-0.5, 0.5, 26), np.linspace(0.5, -0.5, 26)]).astype(np.float32)
+        obs, *_ = vec.step(acts)
+        for i, env in enumerate(serial):
+            o, *_ = env.step(acts[i])
+            np.testing.assert_array_equal(obs["pixels"][i], o["pixels"])
+            np.testing.assert_array_equal(obs["state"][i], o["state"])
+    finally:
+        vec.close()
+
+
+def test_bad_names_give_clear_errors() -> None:
+    with pytest.raises(ValueError, match="Did you mean 'hammer'"):
+        make("hamer")
+    with pytest.raises(ValueError, match="cameras"):
+        make("door", camera="nope")
+    with pytest.raises(ValueError, match="obs must be"):
+        make("door", obs="rgb")
+    with pytest.raises(ValueError, match="fork"):
+        make_vector("door", 2, context="fork")
