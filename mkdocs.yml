@@ -7,6 +7,8 @@ nav:
   - Home: index.md
   - Encoder zoo: encoders.md
   - Adapters and EMA-BN: adapters.md
+  - Adroit environments: envs.md
+  - DAPG: rl.md
   - Benchmarks: benchmarks.md
 markdown_extensions:
   - admonition

@@ -13,9 +13,7 @@ import torch
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def time_call(
-    fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2, warmup: int = 1
-) -> float:
+def time_call(fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2, warmup: int = 1) -> float:
     """Median-free simple timing: mean seconds per call over at least ``min_reps`` calls."""
     for _ in range(warmup):
         fn()

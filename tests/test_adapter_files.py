@@ -161,9 +161,7 @@ def test_adapter_from_checkpoint_reports_only_bn_affine(tmp_path, upstream_files
 
     adapted["layer4.0.conv2.weight"] += 1e-3  # now the claim fails, and is reported
     write_hindex(stage2, base=adapted)
-    rc = main(
-        ["adapter-from-checkpoint", str(base_path), str(stage2), str(tmp_path / "x.safetensors"), "--strict"]
-    )
+    rc = main(["adapter-from-checkpoint", str(base_path), str(stage2), str(tmp_path / "x.safetensors"), "--strict"])
     assert rc == 3
     _, diff = adapter_from_checkpoint(base_path, stage2, tmp_path / "y.safetensors")
     assert diff.changed["conv_or_other"] == ["layer4.0.conv2.weight"]

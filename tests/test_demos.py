@@ -129,9 +129,7 @@ def test_generate_keeps_successes_and_replays(shared_data, tmp_path) -> None:
 def test_expert_policy_matches_a_torch_forward(shared_data) -> None:
     pol = demos.ExpertPolicy.for_task("relocate")
     obs = np.random.default_rng(1).normal(size=39)
-    x = (torch.tensor(obs, dtype=torch.float32) - torch.tensor(pol.in_shift)) / (
-        torch.tensor(pol.in_scale) + 1e-8
-    )
+    x = (torch.tensor(obs, dtype=torch.float32) - torch.tensor(pol.in_shift)) / (torch.tensor(pol.in_scale) + 1e-8)
     for w, b in zip(pol.weights[:-1], pol.biases[:-1], strict=True):
         x = torch.tanh(torch.nn.functional.linear(x, torch.tensor(w), torch.tensor(b)))
     y = torch.nn.functional.linear(x, torch.tensor(pol.weights[-1]), torch.tensor(pol.biases[-1]))

@@ -31,19 +31,16 @@ def two_bn_net(seed: int = 0) -> nn.Module:
 
 
 def np_bn(x, rm, rv, w, b, eps=1e-5):
-    return (x - rm[None, :, None, None]) / np.sqrt(rv[None, :, None, None] + eps) * w[
+    return (x - rm[None, :, None, None]) / np.sqrt(rv[None, :, None, None] + eps) * w[None, :, None, None] + b[
         None, :, None, None
-    ] + b[None, :, None, None]
+    ]
 
 
 def test_ema_updates_match_numpy_over_several_batches() -> None:
     m = 0.1
     net = two_bn_net()
     params = [
-        {
-            k: getattr(bn, k).detach().double().numpy().copy()
-            for k in ("running_mean", "running_var", "weight", "bias")
-        }
+        {k: getattr(bn, k).detach().double().numpy().copy() for k in ("running_mean", "running_var", "weight", "bias")}
         for bn in (net[0], net[1][1])
     ]
     convert_to_ema_bn(net, m)
@@ -80,9 +77,7 @@ def test_momentum_zero_is_bit_identical_to_frozen_bn(upstream_files) -> None:
 def test_scopes_all_and_stem() -> None:
     enc = convert_to_ema_bn(load_encoder("frankmocap_hand", weights=None), 0.01)
     assert len(ema_bn_layers(enc)) == 53
-    assert not [
-        m for m in enc.trunk.modules() if isinstance(m, nn.BatchNorm2d) and not isinstance(m, EmaBatchNorm2d)
-    ]
+    assert not [m for m in enc.trunk.modules() if isinstance(m, nn.BatchNorm2d) and not isinstance(m, EmaBatchNorm2d)]
     stem = convert_to_ema_bn(load_encoder("frankmocap_hand", weights=None), 0.01, scope="stem")
     assert len(ema_bn_layers(stem)) == 1
     assert isinstance(stem.trunk.bn1, EmaBatchNorm2d)

@@ -193,3 +193,28 @@ def test_bad_names_give_clear_errors() -> None:
         make("door", obs="rgb")
     with pytest.raises(ValueError, match="fork"):
         make_vector("door", 2, context="fork")
+
+
+@pytest.mark.parametrize(
+    ("task", "reach"),
+    [
+        ("door", ("S_grasp", "site", "S_handle", "site")),
+        ("hammer", ("S_grasp", "site", "Object", "body")),
+        ("relocate", ("S_grasp", "site", "Object", "body")),
+        ("pen", None),
+    ],
+)
+def test_v0_reward_is_v1_dense_with_the_reach_sign_restored(task, reach) -> None:
+    """gymnasium-robotics 1.4.2 adds +0.1 * reach where mj_envs v0 subtracted it."""
+    env = make(task, obs="state", reward="v0")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        _, dense, _, _, _ = env.sim.step(rng.uniform(-1, 1, env.action_space.shape))
+        v0 = env.spec_task.v0_reward(env.sim)
+        if reach is None:
+            assert v0 == pytest.approx(dense)
+        else:
+            a = getattr(env.data, reach[1])(reach[0]).xpos
+            b = getattr(env.data, reach[3])(reach[2]).xpos
+            assert v0 - dense == pytest.approx(-0.2 * np.linalg.norm(a - b), abs=1e-9)

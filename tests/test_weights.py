@@ -108,9 +108,7 @@ def test_url_download_verifies_then_caches(monkeypatch, upstream_files) -> None:
     monkeypatch.delenv("HF_HUB_OFFLINE")
     path, sd = upstream_files["frankmocap_hand"]
     with _Server(path.parent) as base:
-        cfg = with_sources(
-            monkeypatch, "frankmocap_hand", Source("url", f"{base}/{path.name}", sha256=sha256(path))
-        )
+        cfg = with_sources(monkeypatch, "frankmocap_hand", Source("url", f"{base}/{path.name}", sha256=sha256(path)))
         enc = load_encoder("frankmocap_hand")
     raw = download_path(cfg, cfg.sources[0])
     assert raw.read_bytes() == path.read_bytes()
@@ -123,9 +121,7 @@ def test_url_download_with_bad_checksum_leaves_nothing(monkeypatch, upstream_fil
     monkeypatch.delenv("HF_HUB_OFFLINE")
     path, _ = upstream_files["frankmocap_hand"]
     with _Server(path.parent) as base:
-        cfg = with_sources(
-            monkeypatch, "frankmocap_hand", Source("url", f"{base}/{path.name}", sha256="f" * 64)
-        )
+        cfg = with_sources(monkeypatch, "frankmocap_hand", Source("url", f"{base}/{path.name}", sha256="f" * 64))
         with pytest.raises(ChecksumError, match="f" * 64):
             load_encoder("frankmocap_hand")
     folder = download_path(cfg, cfg.sources[0]).parent
@@ -152,9 +148,7 @@ def test_hub_source_uses_hf_hub_download(monkeypatch, upstream_files) -> None:
     import huggingface_hub
 
     monkeypatch.setattr(huggingface_hub, "hf_hub_download", fake_download)
-    with_sources(
-        monkeypatch, "r3m", Source("hub", "someone/r3m", filename="pytorch_model.bin", sha256=sha256(path))
-    )
+    with_sources(monkeypatch, "r3m", Source("hub", "someone/r3m", filename="pytorch_model.bin", sha256=sha256(path)))
     enc = load_encoder("r3m")
     assert calls == [
         {

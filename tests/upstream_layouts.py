@@ -119,9 +119,7 @@ def mae_extras(embed_dim: int) -> dict[str, torch.Tensor]:
     }
 
 
-def write_vc1(
-    path: Path, seed: int = 4, *, wrapped: bool = True, with_args: bool = False
-) -> dict[str, torch.Tensor]:
+def write_vc1(path: Path, seed: int = 4, *, wrapped: bool = True, with_args: bool = False) -> dict[str, torch.Tensor]:
     """VC-1 ``vc1_vitb.pth`` (``{'model': ...}``) or the re-saved HF copy (bare state dict)."""
     sd = vit_state(seed, embed_dim=768, num_heads=12)
     raw = {**sd, **mae_extras(768)}

@@ -34,9 +34,7 @@ def to_float_nchw(
     Raises ``ValueError`` naming what was received and what is accepted.
     """
     if isinstance(images, np.ndarray):
-        if images.dtype == object or not (
-            images.dtype == np.uint8 or np.issubdtype(images.dtype, np.floating)
-        ):
+        if images.dtype == object or not (images.dtype == np.uint8 or np.issubdtype(images.dtype, np.floating)):
             raise ValueError(f"images have dtype {images.dtype}; {_ACCEPTED}")
         x = torch.from_numpy(np.ascontiguousarray(images))
     elif isinstance(images, torch.Tensor):
@@ -84,9 +82,7 @@ def _to_nchw(x: torch.Tensor, layout: Layout) -> torch.Tensor:
                 f"images of shape {tuple(x.shape)} could be NCHW or NHWC; pass layout='NCHW' or layout='NHWC'"
             )
         if not (first or last):
-            raise ValueError(
-                f"images of shape {tuple(x.shape)} have no RGB channel axis of size 3; " + _ACCEPTED
-            )
+            raise ValueError(f"images of shape {tuple(x.shape)} have no RGB channel axis of size 3; " + _ACCEPTED)
         chw = first
     else:
         raise ValueError(f"layout must be 'auto', 'NHWC' or 'NCHW', not {layout!r}")

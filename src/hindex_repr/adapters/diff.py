@@ -43,17 +43,14 @@ class CheckpointDiff:
             lines.append(f"{kind:<18} {len(self.changed.get(kind, [])):>8} / {self.counts.get(kind, 0):<8}")
         frac = self.changed_parameters / max(self.total_parameters, 1)
         lines.append(
-            f"changed parameters: {self.changed_parameters:,} of {self.total_parameters:,} "
-            f"({100 * frac:.3f}%)"
+            f"changed parameters: {self.changed_parameters:,} of {self.total_parameters:,} ({100 * frac:.3f}%)"
         )
         verdict = (
             "only BatchNorm affine parameters differ"
             if self.only_bn_affine_params_changed
             else f"NON-BN tensors differ too, e.g. {self.changed['conv_or_other'][:5]}"
         )
-        lines.append(
-            verdict + ("; BN running statistics differ as well" if self.running_stats_changed else "")
-        )
+        lines.append(verdict + ("; BN running statistics differ as well" if self.running_stats_changed else ""))
         return "\n".join(lines)
 
 
@@ -75,9 +72,7 @@ def classify_keys(trunk: nn.Module) -> dict[str, str]:
     return kinds
 
 
-def diff_state_dicts(
-    trunk: nn.Module, base: dict[str, torch.Tensor], other: dict[str, torch.Tensor]
-) -> CheckpointDiff:
+def diff_state_dicts(trunk: nn.Module, base: dict[str, torch.Tensor], other: dict[str, torch.Tensor]) -> CheckpointDiff:
     """Compare two state dicts of ``trunk``'s architecture tensor by tensor (exact equality)."""
     kinds = classify_keys(trunk)
     diff = CheckpointDiff()

@@ -104,9 +104,7 @@ def read_adapter(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
     return tensors, meta
 
 
-def load_adapter(
-    model: nn.Module, path: str | os.PathLike[str], *, check_base: bool = True
-) -> dict[str, str]:
+def load_adapter(model: nn.Module, path: str | os.PathLike[str], *, check_base: bool = True) -> dict[str, str]:
     """Copy an adapter's tensors into ``model`` in place; returns the adapter's metadata.
 
     Refuses (``AdapterMismatchError``) an adapter whose recorded base weights differ from
@@ -118,9 +116,7 @@ def load_adapter(
     if check_base and isinstance(model, Encoder):
         base = meta.get("hindex.base")
         if base and base not in (model.name, _base_name(model)):
-            raise AdapterMismatchError(
-                f"adapter {path} was made for base encoder {base!r}, not {model.name!r}"
-            )
+            raise AdapterMismatchError(f"adapter {path} was made for base encoder {base!r}, not {model.name!r}")
         want, have = meta.get("hindex.base_sha256"), model.weights_sha256
         if want and have and want != have:
             raise AdapterMismatchError(

@@ -27,9 +27,7 @@ def download_adapter(repo_id: str, *, revision: str | None = None) -> Path:
     from ..weights import is_offline
 
     return Path(
-        hf_hub_download(
-            repo_id=repo_id, filename=ADAPTER_FILENAME, revision=revision, local_files_only=is_offline()
-        )
+        hf_hub_download(repo_id=repo_id, filename=ADAPTER_FILENAME, revision=revision, local_files_only=is_offline())
     )
 
 
@@ -42,7 +40,5 @@ def push_adapter(
     read_adapter(folder)  # refuse to publish something that is not a valid adapter
     api = HfApi(token=token)
     api.create_repo(repo_id, private=private, exist_ok=True)
-    info = api.upload_folder(
-        folder_path=str(folder), repo_id=repo_id, commit_message="Upload H-InDex adapter"
-    )
+    info = api.upload_folder(folder_path=str(folder), repo_id=repo_id, commit_message="Upload H-InDex adapter")
     return str(info)

@@ -22,9 +22,7 @@ TRUNK_MODULES = ("conv1.", "bn1.", "layer1.", "layer2.", "layer3.", "layer4.")
 # H-InDex feeds its hand trunk RGB in [0, 1] with no mean/std normalisation
 # (stage3_RL/rrl/representations/hindex_encoder.py: Resize(256), CenterCrop(224) only).
 HAND_PREPROCESS = PreprocessCfg(resize=256, crop=224, mean=None, std=None)
-FRANKMOCAP_URL = (
-    "https://dl.fbaipublicfiles.com/eft/fairmocap_data/hand_module/checkpoints_best/pose_shape_best.pth"
-)
+FRANKMOCAP_URL = "https://dl.fbaipublicfiles.com/eft/fairmocap_data/hand_module/checkpoints_best/pose_shape_best.pth"
 
 
 def build_resnet50_trunk(cfg: EncoderCfg) -> nn.Module:

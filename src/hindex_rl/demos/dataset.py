@@ -100,11 +100,7 @@ def load(
     """Demonstrations for ``task``: ``source`` is ``"human"``, ``"expert"`` or a file path."""
     get_task(task)
     if source in ("human", "expert"):
-        names = (
-            [f"{task}_demos.npz", f"{task}-v0_demos.pickle"]
-            if source == "human"
-            else [f"{task}_expert_demos.npz"]
-        )
+        names = [f"{task}_demos.npz", f"{task}-v0_demos.pickle"] if source == "human" else [f"{task}_expert_demos.npz"]
         path = find_file(names, data_dir)
         if path is None and source == "human" and download:
             path = _download_human(task)
@@ -124,9 +120,7 @@ def load(
             raise FileNotFoundError(f"demo file {path} does not exist")
         source = "file"
     demos, extra = _read(path, task)
-    return DemoSet(
-        task=task, source=str(source), demos=demos, path=path, sha256=file_digest(path), extra=extra
-    )
+    return DemoSet(task=task, source=str(source), demos=demos, path=path, sha256=file_digest(path), extra=extra)
 
 
 def _read(path: Path, task: str) -> tuple[list[Demo], dict[str, np.ndarray]]:

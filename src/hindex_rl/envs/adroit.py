@@ -16,7 +16,7 @@ from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolv
 from .tasks import TaskSpec, episode_success, get_task
 
 ObsMode = Literal["pixels", "state"]
-RewardMode = Literal["paper", "dense"]
+RewardMode = Literal["paper", "v0", "dense"]
 
 
 @functools.cache
@@ -66,8 +66,8 @@ class AdroitEnv(gym.Env):
         self.spec_task: TaskSpec = get_task(task)
         if obs not in ("pixels", "state"):
             raise ValueError(f"obs must be 'pixels' or 'state', not {obs!r}")
-        if reward not in ("paper", "dense"):
-            raise ValueError(f"reward must be 'paper' or 'dense', not {reward!r}")
+        if reward not in ("paper", "v0", "dense"):
+            raise ValueError(f"reward must be 'paper', 'v0' or 'dense', not {reward!r}")
         if max_episode_steps is not None and max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         self.task, self.obs_mode, self.reward_mode = task, obs, reward
@@ -119,7 +119,12 @@ class AdroitEnv(gym.Env):
         goal = bool(self.spec_task.goal(self.sim))
         self._goal_steps += goal
         self._t += 1
-        reward = self.spec_task.paper_reward(self.sim) if self.reward_mode == "paper" else dense
+        if self.reward_mode == "paper":
+            reward = self.spec_task.paper_reward(self.sim)
+        elif self.reward_mode == "v0":
+            reward = self.spec_task.v0_reward(self.sim)
+        else:
+            reward = dense
         fell = self.spec_task.fell
         terminated = bool(fell(self.sim)) if fell is not None else False
         truncated = self._t >= self.horizon and not terminated
@@ -173,7 +178,8 @@ def make(task: str, obs: ObsMode = "pixels", **kwargs: Any) -> AdroitEnv:
     """An Adroit task (``"door" | "hammer" | "pen" | "relocate"``) as the paper ran it.
 
     Keyword arguments: ``camera``, ``width``/``height`` (default 256), ``reward``
-    (``"paper"`` | ``"dense"``), ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``),
+    (``"paper"``: H-InDex's; ``"v0"``: mj_envs v0 dense, the DAPG paper's; ``"dense"``:
+    gymnasium-robotics' own), ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``),
     ``max_episode_steps`` (default: the paper's horizon), ``extra_cameras``.
     """
     return AdroitEnv(task, obs, **kwargs)

@@ -19,12 +19,15 @@ def _has_gpu() -> bool:
 
 
 def choose_backend() -> str:
-    """The backend to use: ``$MUJOCO_GL`` if set, else EGL with a GPU, else OSMesa."""
+    """The backend to use: ``$MUJOCO_GL`` if set, else EGL with a GPU, else OSMesa (or EGL
+    when only EGL is installed)."""
     explicit = os.environ.get("MUJOCO_GL", "").strip().lower()
     if explicit:
         return explicit
     if _has_gpu() and ctypes.util.find_library("EGL"):
         return "egl"
+    if not ctypes.util.find_library("OSMesa") and ctypes.util.find_library("EGL"):
+        return "egl"  # Mesa's EGL renders headless in software too
     return "osmesa"
 
 

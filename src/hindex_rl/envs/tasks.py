@@ -4,7 +4,9 @@ rewards and success rules, in one table.
 Rewards: the paper's runs used the RRL fork's "sparse" rewards for door, hammer and pen and
 the dense reward for relocate; episode returns are only comparable under the same reward.
 Relocate's paper reward is mj_envs v0's dense reward: gymnasium-robotics 1.4.2's v1 flips
-the sign of its 0.1 * ||palm - object|| reach term (fixed upstream only in v2).
+the sign of its 0.1 * ||palm - object|| reach term (fixed upstream only in v2). ``v0_reward``
+is mj_envs v0's dense reward for every task (the DAPG paper's), with the reach terms' sign
+as v0 had it.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ class TaskSpec:
     act_dim: int
     goal: Callable[[object], bool]
     paper_reward: StateFn
+    """H-InDex / RRL reward (sparse for door, hammer, pen; dense for relocate)."""
+    v0_reward: StateFn
+    """mj_envs v0 dense reward, as the DAPG paper trained with."""
     fell: Callable[[object], bool] | None = None
     """Episode-ending failure (pen dropped), or None."""
 
@@ -57,6 +62,13 @@ def _door_pos(env) -> float:
 def door_reward(env) -> float:
     d = _door_pos(env)
     return -0.1 * (d - 1.57) ** 2 + 2.0 * (d > 0.2) + 8.0 * (d > 1.0) + 10.0 * (d > 1.35)
+
+
+def door_reward_v0(env) -> float:
+    """mj_envs v0 dense door reward (the DAPG paper's): reach, open, velocity, bonuses."""
+    palm = env.data.site_xpos[env.grasp_site_id]
+    handle = env.data.site_xpos[env.handle_site_id]
+    return -0.1 * float(np.linalg.norm(palm - handle)) + door_reward(env) - 1e-5 * float(np.sum(env.data.qvel**2))
 
 
 def door_goal(env) -> bool:
@@ -75,6 +87,20 @@ def _nail_depth(env) -> float:
 def hammer_reward(env) -> float:
     d = _nail_depth(env)
     return -10.0 * d + 25.0 * (d < 0.020) + 75.0 * (d < 0.010)
+
+
+def hammer_reward_v0(env) -> float:
+    """mj_envs v0 dense hammer reward: reach the handle, head to nail, drive the nail, lift."""
+    d = env.data
+    hammer = d.xpos[env.obj_body_id]
+    palm = d.site_xpos[env.S_grasp_site_id]
+    head = d.site_xpos[env.tool_site_id]
+    nail = d.site_xpos[env.target_obj_site_id]
+    depth = _nail_depth(env)
+    r = -0.1 * float(np.linalg.norm(palm - hammer)) - float(np.linalg.norm(head - nail))
+    r += -10.0 * depth - 1e-2 * float(np.linalg.norm(d.qvel))
+    r += 2.0 * (hammer[2] > 0.04 and head[2] > 0.04)
+    return r + 25.0 * (depth < 0.020) + 75.0 * (depth < 0.010)
 
 
 def hammer_goal(env) -> bool:
@@ -101,6 +127,13 @@ def _pen_distance(env) -> float:
 
 def pen_reward(env) -> float:
     return 50.0 if (_pen_distance(env) < 0.075 and pen_orientation_similarity(env) > 0.95) else 0.0
+
+
+def pen_reward_v0(env) -> float:
+    """mj_envs v0 dense pen reward (gymnasium-robotics' dense pen reward is the same)."""
+    dist, sim = _pen_distance(env), pen_orientation_similarity(env)
+    r = -dist + sim + 10.0 * (dist < 0.075 and sim > 0.9) + 50.0 * (dist < 0.075 and sim > 0.95)
+    return r - 5.0 * pen_fell(env)
 
 
 def pen_goal(env) -> bool:
@@ -150,6 +183,7 @@ TASKS: dict[str, TaskSpec] = {
         act_dim=28,
         goal=door_goal,
         paper_reward=door_reward,
+        v0_reward=door_reward_v0,
     ),
     "hammer": TaskSpec(
         "hammer",
@@ -164,6 +198,7 @@ TASKS: dict[str, TaskSpec] = {
         act_dim=26,
         goal=hammer_goal,
         paper_reward=hammer_reward,
+        v0_reward=hammer_reward_v0,
     ),
     "pen": TaskSpec(
         "pen",
@@ -178,6 +213,7 @@ TASKS: dict[str, TaskSpec] = {
         act_dim=24,
         goal=pen_goal,
         paper_reward=pen_reward,
+        v0_reward=pen_reward_v0,
         fell=pen_fell,
     ),
     "relocate": TaskSpec(
@@ -193,6 +229,7 @@ TASKS: dict[str, TaskSpec] = {
         act_dim=30,
         goal=relocate_goal,
         paper_reward=relocate_reward,
+        v0_reward=relocate_reward,
     ),
 }
 

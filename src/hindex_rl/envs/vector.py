@@ -34,9 +34,7 @@ def make_vector(
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     context = context or default_context()
     if context == "fork":
-        raise ValueError(
-            "the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'"
-        )
+        raise ValueError("the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'")
     if context not in mp.get_all_start_methods():
         raise ValueError(f"start method {context!r} is not available here: {mp.get_all_start_methods()}")
     fns = [functools.partial(make, task, obs, **kwargs) for _ in range(num_envs)]

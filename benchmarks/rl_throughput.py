@@ -1,0 +1,142 @@
+"""Env-steps/s of pixel DAPG sampling: the batched pipeline vs a loop like the released code's.
+
+(a) batched: N workers, persistent fast renderer, all workers' frames encoded in one batch.
+(b) reference: one env, gymnasium's own ``render()`` every step (the XMLs' full quality, as
+    mujoco-py rendered), one frame preprocessed and encoded at batch 1 in fp32, policy at batch 1.
+Same encoder (random weights: speed does not depend on them), same machine, one run; also
+reports the bf16 variant and its feature drift against fp32.
+
+    python benchmarks/rl_throughput.py --encoder rrl --steps 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import write_results
+
+from hindex_repr import load_encoder
+from hindex_rl.algos import GaussianMLPPolicy
+from hindex_rl.envs import get_task
+from hindex_rl.envs.adroit import _camera_env_class
+from hindex_rl.features import EncoderFeatures
+from hindex_rl.sampler import Sampler
+
+
+def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
+    spec = get_task(task)
+    sim = _camera_env_class(spec.base_env)(
+        extra_cameras=spec.cameras,
+        reward_type="dense",
+        render_mode="rgb_array",
+        width=256,
+        height=256,
+        camera_name=spec.default_camera,
+    )
+    enc = load_encoder(encoder_name, weights=None)
+    policy = GaussianMLPPolicy(enc.feature_dim + 24, spec.act_dim)
+    sim.reset(seed=0)
+    sim.render()  # warm-up: GL context
+    t_render = t_enc = t_pol = t_env = 0.0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        frame = sim.render()
+        t1 = time.perf_counter()
+        with torch.no_grad():
+            f = enc(enc.preprocess(frame.copy()))
+        t2 = time.perf_counter()
+        x = torch.cat([f, torch.from_numpy(sim.data.qpos[spec.proprio].astype(np.float32))[None]], 1)
+        a = policy.act(x, torch.randn(1, spec.act_dim)).numpy()[0]
+        t3 = time.perf_counter()
+        sim.step(a)
+        t4 = time.perf_counter()
+        t_render, t_enc, t_pol, t_env = t_render + t1 - t0, t_enc + t2 - t1, t_pol + t3 - t2, t_env + t4 - t3
+    sim.close()
+    total = t_render + t_enc + t_pol + t_env
+    return {
+        "pipeline": "reference (render() + batch-1 fp32 encode)",
+        "workers": 1,
+        "dtype": "fp32",
+        "env_steps_per_s": steps / total,
+        "render_and_physics_s": t_render + t_env,
+        "encode_s": t_enc,
+        "policy_s": t_pol,
+        "steps": steps,
+    }
+
+
+def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype) -> dict:
+    spec = get_task(task)
+    feats = EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=dtype)
+    policy = GaussianMLPPolicy(feats.dim, spec.act_dim)
+    sampler = Sampler(
+        task,
+        feats,
+        obs_mode="pixels",
+        workers=workers,
+        env_kwargs={"width": 256, "height": 256, "quality": "fast", "max_episode_steps": steps},
+    )
+    sampler.sample(policy, list(range(workers)), noise=torch.Generator().manual_seed(0))  # warm-up
+    t0 = time.perf_counter()
+    _, times = sampler.sample(policy, list(range(100, 100 + workers)), noise=torch.Generator().manual_seed(1))
+    wall = time.perf_counter() - t0
+    sampler.close()
+    return {
+        "pipeline": "batched (persistent fast renderer, one encoder batch per step)",
+        "workers": workers,
+        "dtype": str(dtype).replace("torch.", ""),
+        "env_steps_per_s": times.steps / wall,
+        "render_and_physics_s": times.env,
+        "encode_s": times.features,
+        "policy_s": times.policy,
+        "steps": times.steps,
+    }
+
+
+def bf16_drift(encoder_name: str) -> float:
+    """Mean relative L2 difference of bf16 vs fp32 features on rendered-like random frames."""
+    frames = np.random.default_rng(0).integers(0, 256, (8, 256, 256, 3), dtype=np.uint8)
+    f32 = EncoderFeatures(load_encoder(encoder_name, weights=None)).encode_frames(frames)
+    torch.manual_seed(0)
+    f16 = EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=torch.bfloat16).encode_frames(frames)
+    return float(np.mean(np.linalg.norm(f16 - f32, axis=1) / np.linalg.norm(f32, axis=1)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--task", default="door")
+    ap.add_argument("--encoder", default="rrl")
+    ap.add_argument("--steps", type=int, default=40, help="env steps per worker")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    ref = reference_loop(args.task, args.encoder, args.steps)
+    rows = [ref]
+    for dtype in (torch.float32, torch.bfloat16):
+        rows.append(batched(args.task, args.encoder, args.steps, args.workers, dtype))
+    for r in rows:
+        r["speedup_vs_reference"] = r["env_steps_per_s"] / ref["env_steps_per_s"]
+        print(r, flush=True)
+    drift = bf16_drift(args.encoder)
+    md = write_results(
+        "rl_throughput",
+        rows,
+        f"Pixel DAPG sampling throughput ({args.task}, {args.encoder}, random weights)",
+        notes=[
+            f"bf16 feature drift vs fp32 (mean relative L2, same frames): {drift:.4f}",
+            "speedup_vs_reference: ratio of env-steps/s to the reference row of this run.",
+            "Times are totals over the measured steps (seconds).",
+        ],
+    )
+    print(f"wrote {md}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""Gaussian MLP policy (mjrl's): tanh MLP mean with fixed input/output transforms, learned log-std."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class GaussianMLPPolicy(nn.Module):
+    """obs -> hidden (tanh) -> act; mean = net((obs - in_shift) / in_scale) * out_scale + out_shift.
+
+    The last layer starts 100x smaller than PyTorch's default init (mjrl), so the initial
+    mean is close to ``out_shift``. ``log_std`` is state independent and clamped at
+    ``min_log_std`` after every update.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        *,
+        init_log_std: float | np.ndarray = 0.0,
+        min_log_std: float = -3.0,
+    ) -> None:
+        super().__init__()
+        sizes = [obs_dim, *hidden, act_dim]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
+        with torch.no_grad():
+            self.layers[-1].weight.mul_(1e-2)
+            self.layers[-1].bias.mul_(1e-2)
+        self.register_buffer("in_shift", torch.zeros(obs_dim))
+        self.register_buffer("in_scale", torch.ones(obs_dim))
+        self.register_buffer("out_shift", torch.zeros(act_dim))
+        self.register_buffer("out_scale", torch.ones(act_dim))
+        init = np.array(np.broadcast_to(init_log_std, act_dim), dtype=np.float32)
+        self.log_std = nn.Parameter(torch.from_numpy(init))
+        self.min_log_std = float(min_log_std)
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.clamp_log_std()
+
+    def set_transforms(self, obs: np.ndarray, act: np.ndarray, *, min_scale: float = 1e-3) -> None:
+        """Fix input/output standardisation from data (demo observations and actions).
+
+        mjrl divides by ``std + 1e-8``; the std here is floored at ``min_scale`` so a feature
+        that is constant in the demos cannot be blown up by 1e8 when it varies later.
+        """
+        with torch.no_grad():
+            self.in_shift.copy_(torch.as_tensor(obs.mean(0)))
+            self.in_scale.copy_(torch.as_tensor(np.maximum(obs.std(0), min_scale)))
+            self.out_shift.copy_(torch.as_tensor(act.mean(0)))
+            self.out_scale.copy_(torch.as_tensor(np.maximum(act.std(0), min_scale)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action mean."""
+        h = (obs - self.in_shift) / (self.in_scale + 1e-8)
+        for layer in self.layers[:-1]:
+            h = torch.tanh(layer(h))
+        return self.layers[-1](h) * self.out_scale + self.out_shift
+
+    def log_likelihood(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """log pi(act | obs) per sample."""
+        z = (act - self(obs)) / torch.exp(self.log_std)
+        return -0.5 * (z**2).sum(1) - self.log_std.sum() - 0.5 * self.act_dim * math.log(2 * math.pi)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Mean action, plus ``exp(log_std) * noise`` when standard-normal ``noise`` is given."""
+        mean = self(obs)
+        return mean if noise is None else mean + torch.exp(self.log_std) * noise
+
+    def clamp_log_std(self) -> None:
+        with torch.no_grad():
+            self.log_std.clamp_(min=self.min_log_std)
+
+    def flat_params(self) -> torch.Tensor:
+        return nn.utils.parameters_to_vector(self.parameters()).detach().clone()
+
+    def set_flat_params(self, flat: torch.Tensor) -> None:
+        nn.utils.vector_to_parameters(flat, self.parameters())
+        self.clamp_log_std()
+
+
+def mean_kl(
+    policy: GaussianMLPPolicy, obs: torch.Tensor, old_mean: torch.Tensor, old_log_std: torch.Tensor
+) -> torch.Tensor:
+    """Mean KL(old || new) between diagonal Gaussians (mjrl's formula)."""
+    new_mean, new_log_std = policy(obs), policy.log_std
+    old_std, new_std = torch.exp(old_log_std), torch.exp(new_log_std)
+    num = (old_mean - new_mean) ** 2 + old_std**2 - new_std**2
+    return (num / (2 * new_std**2 + 1e-8) + new_log_std - old_log_std).sum(1).mean()

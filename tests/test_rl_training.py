@@ -1,0 +1,170 @@
+"""DAPG end to end: smoke runs on state and pixels, batched features, resume, NaN guard, config."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hindex_repr import load_encoder
+from hindex_rl import demos
+from hindex_rl.cli import main
+from hindex_rl.config import TrainConfig
+from hindex_rl.features import EncoderFeatures
+from hindex_rl.run import Trainer, TrainingDiverged, train
+
+TIMING = {"wall_s", "t_env", "t_features", "t_policy", "t_update", "t_eval", "env_steps_per_s"}
+
+
+@pytest.fixture
+def tiny_demos(shared_data, tmp_path):
+    """Two expert door demos cut to 12 steps (fast to render and encode)."""
+    ds = demos.load("door", "expert")
+    short = [demos.Demo(d.init_state, d.observations[:12], d.actions[:12], d.rewards[:12]) for d in ds.demos[:2]]
+    return demos.save_demos(demos.DemoSet("door", "expert", short), tmp_path / "tiny_door.npz")
+
+
+def small(tiny_demos, **kw) -> TrainConfig:
+    base = dict(
+        task="door",
+        obs="state",
+        demos=str(tiny_demos),
+        iterations=2,
+        trajectories=3,
+        eval_episodes=2,
+        horizon=15,
+        bc_epochs=2,
+    )
+    return TrainConfig(**(base | kw))
+
+
+def rows(path) -> list[dict]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(f)]
+
+
+def test_state_smoke_run_writes_everything(tmp_path, tiny_demos) -> None:
+    out = tmp_path / "run"
+    metrics = train(small(tiny_demos), out, progress=False)
+    r = rows(metrics)
+    assert [int(x["iteration"]) for x in r] == [0, 1, 2]
+    assert [int(x["env_steps"]) for x in r] == [0, 45, 90]
+    assert {"eval_return", "eval_success"} <= set(r[0])
+    assert 0.0 < float(r[1]["kl"]) < 0.1 and float(r[1]["demo_weight"]) == pytest.approx(0.01)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["train"]["iterations"] == 2 and cfg["env"]["horizon"] == 15
+    assert (out / "learning_curve.png").stat().st_size > 1000
+    assert (out / "checkpoint.safetensors").is_file()
+
+
+def test_pixel_smoke_run_with_random_encoder(tmp_path, tiny_demos, rendering) -> None:
+    out = tmp_path / "pix"
+    cfg = small(
+        tiny_demos,
+        obs="encoder:rrl",
+        weights="random",
+        iterations=1,
+        trajectories=2,
+        eval_episodes=1,
+        horizon=6,
+        size=64,
+        momentum=0.1,
+    )
+    train(cfg, out, progress=False)
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["features"]["pretrained"] is False  # the random encoder is labelled as such
+    assert meta["features"]["dim"] == 2072 and meta["features"]["momentum"] == 0.1
+    assert meta["env"]["render"]["width"] == 64
+    assert len(rows(out / "metrics.csv")) == 2
+
+
+def test_batched_encoding_equals_per_frame(rendering) -> None:
+    enc = load_encoder("frankmocap_hand", weights=None)
+    feats = EncoderFeatures(enc)
+    frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
+    proprio = np.random.default_rng(1).normal(size=(4, 24)).astype(np.float32)
+    batch = feats({"pixels": frames, "proprio": proprio})
+    single = np.concatenate([feats({"pixels": frames[i], "proprio": proprio[i]}) for i in range(4)])
+    assert batch.shape == (4, 2072)
+    np.testing.assert_allclose(batch, single, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(batch[:, 2048:], proprio)
+
+
+def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_demos, monkeypatch) -> None:
+    cfg = small(tiny_demos, iterations=3)
+    straight = rows(train(cfg, tmp_path / "a", progress=False))
+
+    calls = {"n": 0}
+    original = Trainer.rl_iteration
+
+    def crash_on_second(self):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt("simulated kill")
+        return original(self)
+
+    monkeypatch.setattr(Trainer, "rl_iteration", crash_on_second)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "b", progress=False)
+    assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["iteration"] == 1
+    monkeypatch.setattr(Trainer, "rl_iteration", original)
+    resumed = rows(train(cfg, tmp_path / "b", resume=True, progress=False))
+    assert resumed == straight
+    from hindex_repr.serialization import read_safetensors
+
+    ta, _ = read_safetensors(tmp_path / "a" / "checkpoint.safetensors")
+    tb, _ = read_safetensors(tmp_path / "b" / "checkpoint.safetensors")
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
+
+
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_demos, monkeypatch) -> None:
+    import hindex_rl.run as run_mod
+
+    real = run_mod.dapg_update
+
+    def poisoned(policy, *a, **kw):
+        stats = real(policy, *a, **kw)
+        with torch.no_grad():
+            policy.layers[0].weight[0, 0] = float("nan")
+        return stats
+
+    monkeypatch.setattr(run_mod, "dapg_update", poisoned)
+    with pytest.raises(TrainingDiverged, match="non-finite") as err:
+        train(small(tiny_demos), tmp_path / "nan", progress=False)
+    assert "checkpoint" in str(err.value)
+    assert json.loads((tmp_path / "nan" / "checkpoint.json").read_text())["iteration"] == 0
+
+
+def test_bad_config_values_are_rejected_with_a_message() -> None:
+    with pytest.raises(ValueError) as err:
+        TrainConfig(task="door", momentum=2.0, workers=0, obs="pixels").resolved()
+    msg = str(err.value)
+    assert "momentum=2.0" in msg and "workers=0" in msg and "encoder:<name>" in msg
+    with pytest.raises(ValueError, match="unknown task"):
+        TrainConfig(task="drawer").resolved()
+    d = TrainConfig(task="hammer").resolved()
+    assert (d.trajectories, d.iterations, d.momentum) == (100, 100, 0.1)
+
+
+def test_cli_bc_and_eval(tmp_path, tiny_demos) -> None:
+    out = tmp_path / "bc"
+    rc = main(["bc", "--task", "door", "--demos", str(tiny_demos), "--out", str(out), "--eval-episodes", "1"])
+    assert rc == 0 and len(rows(out / "metrics.csv")) == 1
+    assert main(["eval", "--ckpt", str(out), "--episodes", "1"]) == 0
+
+
+def test_state_demos_are_replayed_observations(tmp_path, shared_data) -> None:
+    """As in the released code: BC sees the states the env produces, not the stored ones."""
+    t = Trainer(
+        TrainConfig(task="door", obs="state", demos="human", num_demos=1, eval_episodes=0),
+        tmp_path / "r",
+        progress=False,
+    )
+    d = demos.load("door", "human")[0]
+    replayed = demos.replay("door", d, render=False).states[: len(d)]
+    np.testing.assert_array_equal(t.demos.obs, replayed.astype(np.float32))
+    assert np.abs(t.demos.obs[0] - d.observations[0]).max() > 0.1  # stored obs[0] differs
+    t.sampler.close()
