@@ -87,6 +87,41 @@ def cmd_adapter_from_checkpoint(args: argparse.Namespace) -> int:
     return 0 if diff.only_bn_affine_params_changed or not args.strict else 3
 
 
+def cmd_adapt(args: argparse.Namespace) -> int:
+    from .adapt import AdaptConfig, Stage2Trainer, bn_shift_report
+
+    if args.report:
+        rows, png = bn_shift_report(args.report)
+        print(f"{'layer':<24} {'mean |dgamma|':>14} {'mean |dbeta|':>13} {'rel |dgamma|':>13}")
+        for r in rows:
+            print(f"{r['layer']:<24} {r['gamma_shift']:>14.3g} {r['beta_shift']:>13.3g} {r['gamma_rel']:>13.3g}")
+        print(f"wrote {png}")
+        return 0
+    if not args.videos or not args.out:
+        raise SystemExit("error: adapt needs --videos and --out (or --report RUN)")
+    cfg = AdaptConfig(
+        videos=args.videos,
+        encoder=args.encoder,
+        weights=args.weights,
+        task=args.task,
+        iters=args.iters,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        perceptual=args.perceptual,
+        checkpoint_every=args.checkpoint_every,
+        seed=args.seed,
+        device=args.device,
+        channels_last=args.channels_last,
+        bf16=args.bf16,
+    )
+    trainer = Stage2Trainer(cfg, args.out)
+    if not trainer.encoder.pretrained:
+        print(f"warning: adapting a RANDOM-WEIGHT {args.encoder} trunk (weights=random)", file=sys.stderr)
+    adapter = trainer.run(resume=args.resume)
+    print(f"wrote {adapter} ({adapter.stat().st_size:,} bytes), {Path(args.out) / 'loss.png'}, keypoint images")
+    return 0
+
+
 def cmd_adapter_push(args: argparse.Namespace) -> int:
     from .adapters.hub import push_adapter
 
@@ -121,6 +156,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--strict", action="store_true", help="exit 3 if any non-BatchNorm tensor differs")
     s.set_defaults(func=cmd_adapter_from_checkpoint)
 
+    s = sub.add_parser("adapt", help="stage 2: keypoint adaptation of the trunk's BN affine parameters")
+    s.add_argument("--encoder", default="frankmocap_hand")
+    s.add_argument("--videos", help="demo-video .npz, .mp4, or a folder of frame folders")
+    s.add_argument("--task", default=None)
+    s.add_argument("--iters", type=int, default=100_000)
+    s.add_argument("--out", help="run folder; the adapter lands at OUT/adapter.safetensors")
+    s.add_argument("--weights", default="official", help="official | random | PATH")
+    s.add_argument("--perceptual", default="vgg16", choices=["vgg16", "pixel"])
+    s.add_argument("--batch-size", type=int, default=8)
+    s.add_argument("--lr", type=float, default=1e-4)
+    s.add_argument("--checkpoint-every", type=int, default=1000)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--device", default=None)
+    s.add_argument("--channels-last", action="store_true")
+    s.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
+    s.add_argument("--resume", action="store_true")
+    s.add_argument("--report", default=None, metavar="RUN", help="print/plot the per-layer BN shift of a run")
+    s.set_defaults(func=cmd_adapt)
+
     s = sub.add_parser("adapter-push", help="upload an adapter folder to the Hugging Face hub")
     s.add_argument("folder")
     s.add_argument("repo_id")
@@ -145,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (HindexError, FileNotFoundError) as exc:
+    except (HindexError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

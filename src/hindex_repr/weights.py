@@ -177,28 +177,36 @@ def resolve_official(entry: EncoderEntry) -> Weights:
         if meta.get("hindex.encoder") == cfg.name and meta.get("hindex.source_sha256"):
             return Weights(tensors, meta["hindex.source_sha256"], f"cache {cached}")
 
+    raw, sha = fetch_file(cfg.name, cfg.sources)
+    return convert_and_cache(entry, raw, sha)
+
+
+def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
+    """A verified local copy of a file from ``sources``: ``downloads/<name>/`` cache, hub, URL.
+
+    Returns ``(path, sha256)``. Raises ``ChecksumError`` for a corrupt file and
+    ``WeightsNotFoundError`` listing every place tried and where to put the file.
+    """
     tried: list[str] = []
-    for source in cfg.sources:
-        raw = download_path(cfg, source)
+    for source in sources:
+        raw = hindex_home() / "downloads" / name / source.file_name
         if raw.is_file():
-            return convert_and_cache(entry, raw, verify_file(raw, source))
+            return raw, verify_file(raw, source)
         if source.kind == "hub":
             path = _try_hub(source, tried)
             if path is not None:
-                return convert_and_cache(entry, path, verify_file(path, source))
+                return path, verify_file(path, source)
         elif source.kind == "url":
             if is_offline():
                 tried.append(f"{source.describe()}: skipped (offline)")
                 continue
             try:
-                sha = download_url(source.location, raw, source)
+                return raw, download_url(source.location, raw, source)
             except (urllib.error.URLError, OSError, TimeoutError) as exc:
                 tried.append(f"{source.describe()}: {exc}")
-                continue
-            return convert_and_cache(entry, raw, sha)
         else:
             tried.append(f"{source.describe()}: needs a manual download")
-    raise WeightsNotFoundError(_not_found_message(cfg, tried))
+    raise WeightsNotFoundError(_not_found_message(name, sources, tried))
 
 
 def _try_hub(source: Source, tried: list[str]) -> Path | None:
@@ -218,13 +226,14 @@ def _try_hub(source: Source, tried: list[str]) -> Path | None:
         return None
 
 
-def _not_found_message(cfg: EncoderCfg, tried: list[str]) -> str:
-    where = "\n".join(f"  - {s.describe()}  ->  save as {download_path(cfg, s)}" for s in cfg.sources)
+def _not_found_message(name: str, sources: tuple[Source, ...], tried: list[str]) -> str:
+    home = hindex_home() / "downloads" / name
+    where = "\n".join(f"  - {s.describe()}  ->  save as {home / s.file_name}" for s in sources)
     attempts = "\n".join(f"  * {t}" for t in tried) or "  * (no sources)"
     return (
-        f"no weights found for encoder {cfg.name!r}.\nTried:\n{attempts}\n"
+        f"no weights found for {name!r}.\nTried:\n{attempts}\n"
         f"Get the official file from one of:\n{where}\n"
-        f"or pass load_encoder({cfg.name!r}, weights='/path/to/file'), or weights=None for a "
+        f"or pass weights='/path/to/file' (e.g. load_encoder({name!r}, weights=...)), or weights=None for a "
         f"random-weight encoder. (Cache root: $HINDEX_HOME = {hindex_home()})"
     )
 

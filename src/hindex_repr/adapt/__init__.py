@@ -1,0 +1,20 @@
+"""Stage 2: self-supervised keypoint adaptation of BN-affine parameters."""
+
+from .data import FramePairs, load_videos
+from .loss import PerceptualLoss, load_vgg16_features
+from .model import KeypointModel, expected_coordinates, gaussian_maps
+from .train import AdaptConfig, Stage2Trainer, bn_shift_report, draw_keypoints
+
+__all__ = [
+    "AdaptConfig",
+    "FramePairs",
+    "KeypointModel",
+    "PerceptualLoss",
+    "Stage2Trainer",
+    "bn_shift_report",
+    "draw_keypoints",
+    "expected_coordinates",
+    "gaussian_maps",
+    "load_vgg16_features",
+    "load_videos",
+]

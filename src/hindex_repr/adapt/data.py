@@ -1,0 +1,94 @@
+"""Stage-2 training data: pairs of distinct frames of one video, drawn uniformly.
+
+Videos come from hindex demo-video files (``hindex-rl demos render``), a folder holding one
+sub-folder of PNG/JPEG frames per episode (or frames directly), or mp4 files.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def load_videos(path: str | os.PathLike[str]) -> list[np.ndarray]:
+    """A list of uint8 (T, H, W, 3) videos from a file or folder; bad input raises ValueError."""
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"videos path {p} does not exist")
+    if p.is_file():
+        videos = _from_file(p)
+    else:
+        files = sorted(f for f in p.iterdir() if f.suffix.lower() in (".npz", ".mp4"))
+        subdirs = sorted(d for d in p.iterdir() if d.is_dir())
+        videos = []
+        for f in files:
+            videos += _from_file(f)
+        for d in subdirs:
+            if any(f.suffix.lower() in IMAGE_SUFFIXES for f in d.iterdir()):
+                videos.append(_from_frames(d))
+        if any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir()):
+            videos.append(_from_frames(p))
+        if not videos:
+            raise ValueError(
+                f"no videos in {p}: expected .npz demo videos, .mp4 files, or folders of "
+                f"{'/'.join(IMAGE_SUFFIXES)} frames"
+            )
+    for i, v in enumerate(videos):
+        if v.ndim != 4 or v.shape[-1] != 3 or v.dtype != np.uint8:
+            raise ValueError(f"video {i} of {p} has shape {v.shape} / dtype {v.dtype}; expected uint8 (T, H, W, 3)")
+        if len(v) < 2:
+            raise ValueError(f"video {i} of {p} has {len(v)} frame(s); frame pairs need at least 2")
+    return videos
+
+
+def _from_file(f: Path) -> list[np.ndarray]:
+    if f.suffix == ".npz":
+        with np.load(f, allow_pickle=False) as z:
+            if "num_episodes" not in z.files:
+                raise ValueError(f"{f} is not a hindex demo-video file (make one with `hindex-rl demos render`)")
+            return [z[f"frames_{i}"] for i in range(int(z["num_episodes"]))]
+    if f.suffix == ".mp4":
+        import imageio.v2 as imageio
+
+        return [np.stack([np.asarray(fr)[..., :3] for fr in imageio.get_reader(str(f))]).astype(np.uint8)]
+    raise ValueError(f"unsupported video file {f}: expected .npz or .mp4")
+
+
+def _from_frames(folder: Path) -> np.ndarray:
+    from PIL import Image
+
+    files = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
+    frames = [np.asarray(Image.open(f).convert("RGB")) for f in files]
+    sizes = {fr.shape for fr in frames}
+    if len(sizes) > 1:
+        raise ValueError(f"frames in {folder} have different sizes {sorted(sizes)}; resize them to one size")
+    return np.stack(frames)
+
+
+class FramePairs:
+    """Samples (source, target) batches: a uniform video, then two distinct uniform frames."""
+
+    def __init__(self, videos: list[np.ndarray], seed: int = 0) -> None:
+        if not videos:
+            raise ValueError("no videos to sample frame pairs from")
+        self.videos = videos
+        self.rng = np.random.default_rng(seed)
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        src, tgt = [], []
+        for v in self.rng.integers(0, len(self.videos), batch_size):
+            video = self.videos[v]
+            i, j = self.rng.choice(len(video), size=2, replace=False)
+            src.append(video[i])
+            tgt.append(video[j])
+        return np.stack(src), np.stack(tgt)
+
+    def get_state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state
