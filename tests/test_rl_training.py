@@ -149,11 +149,13 @@ def test_bad_config_values_are_rejected_with_a_message() -> None:
     assert (d.trajectories, d.iterations, d.momentum) == (100, 100, 0.1)
 
 
-def test_cli_bc_and_eval(tmp_path, tiny_demos) -> None:
+def test_cli_bc_and_eval(tmp_path, tiny_demos, rendering) -> None:
     out = tmp_path / "bc"
     rc = main(["bc", "--task", "door", "--demos", str(tiny_demos), "--out", str(out), "--eval-episodes", "1"])
     assert rc == 0 and len(rows(out / "metrics.csv")) == 1
-    assert main(["eval", "--ckpt", str(out), "--episodes", "1"]) == 0
+    mp4 = tmp_path / "rollout.mp4"
+    assert main(["eval", "--ckpt", str(out), "--episodes", "1", "--mp4", str(mp4)]) == 0
+    assert mp4.stat().st_size > 1000
 
 
 def test_state_demos_are_replayed_observations(tmp_path, shared_data) -> None:

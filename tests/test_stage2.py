@@ -178,36 +178,20 @@ def test_resume_continues_exactly(tmp_path) -> None:
             checkpoint_every=2,
         )
 
-    a = Stage2Trainer(
-        cfg(4),
-        tmp_path / "a",
-        encoder=tiny_encoder(),
-        trunk_channels=32,
-        trunk_stride=8,
-        base_channels=8,
-        progress=False,
-    )
-    a.run()
-    b = Stage2Trainer(
-        cfg(2),
-        tmp_path / "b",
-        encoder=tiny_encoder(),
-        trunk_channels=32,
-        trunk_stride=8,
-        base_channels=8,
-        progress=False,
-    )
-    b.run()
-    b2 = Stage2Trainer(
-        cfg(4),
-        tmp_path / "b",
-        encoder=tiny_encoder(),
-        trunk_channels=32,
-        trunk_stride=8,
-        base_channels=8,
-        progress=False,
-    )
-    b2.run(resume=True)
+    def tiny_trainer(iters: int, run: str) -> Stage2Trainer:
+        return Stage2Trainer(
+            cfg(iters),
+            tmp_path / run,
+            encoder=tiny_encoder(),
+            trunk_channels=32,
+            trunk_stride=8,
+            base_channels=8,
+            progress=False,
+        )
+
+    tiny_trainer(4, "a").run()
+    tiny_trainer(2, "b").run()  # stops after 2 iterations, as if killed there
+    tiny_trainer(4, "b").run(resume=True)
     la = (tmp_path / "a" / "loss.csv").read_text().splitlines()
     lb = (tmp_path / "b" / "loss.csv").read_text().splitlines()
     assert [r.split(",")[:2] for r in la] == [r.split(",")[:2] for r in lb]

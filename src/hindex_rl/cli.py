@@ -92,7 +92,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     ckpt = run / "checkpoint.safetensors" if run.is_dir() else run
     cfg = TrainConfig.from_json(json.loads(ckpt.with_suffix(".json").read_text())["config"])
     out = Path(args.out or ckpt.parent / "eval")
-    trainer = Trainer(cfg, out, progress=False)
+    trainer = Trainer(cfg, out, progress=False, load_demos=False)
     trainer.restore(ckpt)
     ret, succ = trainer.evaluate(args.episodes)
     print(

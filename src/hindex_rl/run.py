@@ -47,7 +47,7 @@ def _seeds(cfg: TrainConfig, iteration: int, n: int) -> list[int]:
 class Trainer:
     """One DAPG run writing into ``out``: config.json, metrics.csv, checkpoint, plots."""
 
-    def __init__(self, cfg: TrainConfig, out: str | Path, *, progress: bool = True) -> None:
+    def __init__(self, cfg: TrainConfig, out: str | Path, *, progress: bool = True, load_demos: bool = True) -> None:
         self.cfg = cfg.resolved()
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -82,15 +82,20 @@ class Trainer:
             workers=self.cfg.workers,
             env_kwargs=self.env_kwargs,
         )
-        self.demos = self._demo_data()
+        # Without demos (evaluating a checkpoint) the transforms and log-std come from the checkpoint.
+        self.demos = self._demo_data() if load_demos else None
+        init_log_std = (
+            np.maximum(np.log(self.demos.act.std(0) + 1e-8), self.cfg.min_log_std) if self.demos is not None else 0.0
+        )
         self.policy = GaussianMLPPolicy(
             self.features.dim,
             self.spec.act_dim,
             self.cfg.policy_hidden,
-            init_log_std=np.maximum(np.log(self.demos.act.std(0) + 1e-8), self.cfg.min_log_std),
+            init_log_std=init_log_std,
             min_log_std=self.cfg.min_log_std,
         )
-        self.policy.set_transforms(self.demos.obs, self.demos.act)
+        if self.demos is not None:
+            self.policy.set_transforms(self.demos.obs, self.demos.act)
         self.baseline = ValueBaseline(
             self.features.dim,
             self.cfg.vf_hidden,
@@ -169,7 +174,7 @@ class Trainer:
                 "env": probe,
                 "features": self.features.identity(),
                 "hindex_version": __version__,
-                "demo_samples": len(self.demos.obs),
+                "demo_samples": len(self.demos.obs) if self.demos is not None else None,
             },
         )
 
