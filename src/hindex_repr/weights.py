@@ -47,9 +47,10 @@ def is_offline() -> bool:
     return any(os.environ.get(v, "").strip().lower() in _TRUTHY for v in ("HF_HUB_OFFLINE", "HINDEX_OFFLINE"))
 
 
-def download_path(cfg: EncoderCfg, source: Source) -> Path:
-    """Where an upstream file for ``cfg`` is (or should be) kept: ``downloads/<name>/<file>``."""
-    return hindex_home() / "downloads" / cfg.name / source.file_name
+def download_path(cfg: EncoderCfg | str, source: Source) -> Path:
+    """Where an upstream file is (or should be) kept: ``$HINDEX_HOME/downloads/<name>/<file>``."""
+    name = cfg if isinstance(cfg, str) else cfg.name
+    return hindex_home() / "downloads" / name / source.file_name
 
 
 def converted_path(cfg: EncoderCfg) -> Path:
@@ -189,7 +190,7 @@ def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
     """
     tried: list[str] = []
     for source in sources:
-        raw = hindex_home() / "downloads" / name / source.file_name
+        raw = download_path(name, source)
         if raw.is_file():
             return raw, verify_file(raw, source)
         if source.kind == "hub":
@@ -227,8 +228,7 @@ def _try_hub(source: Source, tried: list[str]) -> Path | None:
 
 
 def _not_found_message(name: str, sources: tuple[Source, ...], tried: list[str]) -> str:
-    home = hindex_home() / "downloads" / name
-    where = "\n".join(f"  - {s.describe()}  ->  save as {home / s.file_name}" for s in sources)
+    where = "\n".join(f"  - {s.describe()}  ->  save as {download_path(name, s)}" for s in sources)
     attempts = "\n".join(f"  * {t}" for t in tried) or "  * (no sources)"
     return (
         f"no weights found for {name!r}.\nTried:\n{attempts}\n"
