@@ -85,6 +85,11 @@ def main() -> None:
             "Eval: 25 episodes, mean action, fixed seeds; success = goal on > 25 steps (pen 20).",
             "hammer/pen/relocate use expert-policy rollouts as demos: the human demos for those "
             "tasks are not available offline here.",
+            "reward v0 = mj_envs v0 dense reward, the one the DAPG paper trained with (the H-InDex door "
+            "reward has no reach term; from this BC policy it gave no learning signal).",
+            "Demo observations are replayed in the env, as the released code does; 100 trajectories x "
+            "200 steps per iteration, 2 workers, paper DAPG constants.",
+            "iterations_run: where the run was stopped (it continues with --resume).",
         ],
     )
 

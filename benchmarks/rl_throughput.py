@@ -101,11 +101,14 @@ def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch
 
 
 def bf16_drift(encoder_name: str) -> float:
-    """Mean relative L2 difference of bf16 vs fp32 features on rendered-like random frames."""
+    """Mean relative L2 difference of bf16 vs fp32 features of the same network on the same frames."""
+    import copy
+
     frames = np.random.default_rng(0).integers(0, 256, (8, 256, 256, 3), dtype=np.uint8)
-    f32 = EncoderFeatures(load_encoder(encoder_name, weights=None)).encode_frames(frames)
-    torch.manual_seed(0)
-    f16 = EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=torch.bfloat16).encode_frames(frames)
+    enc = load_encoder(encoder_name, weights=None)
+    twin = copy.deepcopy(enc)
+    f32 = EncoderFeatures(enc).encode_frames(frames)
+    f16 = EncoderFeatures(twin, dtype=torch.bfloat16).encode_frames(frames)
     return float(np.mean(np.linalg.norm(f16 - f32, axis=1) / np.linalg.norm(f32, axis=1)))
 
 
