@@ -101,47 +101,21 @@ def test_dapg_gradient_equals_an_independent_loss() -> None:
     w = torch.cat([a / (a.std(unbiased=False) + 1e-8), torch.full((40,), lam0 * lam1**k, dtype=torch.float64)])
     ll = pol.log_likelihood(torch.cat([obs, demo_o]), torch.cat([act, demo_a]))
     g_ref = flat_grad((ll * 1e-2 * w.float()).sum() / len(obs), list(pol.parameters()))
-    g, _ = dapg_gradient(
-        pol,
-        obs,
-        act,
-        adv.numpy(),
-        demo_obs=demo_o.numpy(),
-        demo_act=demo_a.numpy(),
-        iteration=k,
-        lam0=lam0,
-        lam1=lam1,
-    )
+    demo = {"demo_obs": demo_o.numpy(), "demo_act": demo_a.numpy()}
+    no_demo = {"demo_obs": None, "demo_act": None}
+
+    def grad(policy, demos, lam0=lam0):
+        return dapg_gradient(policy, obs, act, adv.numpy(), **demos, iteration=k, lam0=lam0, lam1=lam1)
+
+    g, _ = grad(pol, demo)
     torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-7)
     # without demos the demo term vanishes; with lam0 = 0 too
-    g0, _ = dapg_gradient(pol, obs, act, adv.numpy(), demo_obs=None, demo_act=None, iteration=k, lam0=lam0, lam1=lam1)
-    g00, _ = dapg_gradient(
-        pol,
-        obs,
-        act,
-        adv.numpy(),
-        demo_obs=demo_o.numpy(),
-        demo_act=demo_a.numpy(),
-        iteration=k,
-        lam0=0.0,
-        lam1=lam1,
-    )
-    torch.testing.assert_close(g0, g00)
+    torch.testing.assert_close(grad(pol, no_demo)[0], grad(pol, demo, lam0=0.0)[0])
     assert demo_weight(k, lam0, lam1) == lam0 * lam1**k
     # the update is exactly one NPG step along that gradient
     twin = GaussianMLPPolicy(5, 3, (16, 16))
     twin.load_state_dict(pol.state_dict())
-    _, rl_adv = dapg_gradient(
-        twin,
-        obs,
-        act,
-        adv.numpy(),
-        demo_obs=demo_o.numpy(),
-        demo_act=demo_a.numpy(),
-        iteration=k,
-        lam0=lam0,
-        lam1=lam1,
-    )
+    _, rl_adv = grad(twin, demo)
     npg_step(twin, obs, act, rl_adv, g, delta=0.05)
     dapg_update(
         pol,
