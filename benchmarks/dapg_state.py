@@ -87,8 +87,8 @@ def main() -> None:
             "tasks are not available offline here.",
             "reward v0 = mj_envs v0 dense reward, the one the DAPG paper trained with (the H-InDex door "
             "reward has no reach term; from this BC policy it gave no learning signal).",
-            "Demo observations are replayed in the env, as the released code does; 100 trajectories x "
-            "200 steps per iteration, 2 workers, paper DAPG constants.",
+            "Demo observations are replayed in the env, as the released code does; the paper's trajectories "
+            "per iteration (door, hammer 100; pen, relocate 200), 2 workers, paper DAPG constants.",
             "iterations_run: where the run was stopped (it continues with --resume).",
         ],
     )
