@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from hindex_repr.serialization import flatten_optimizer, unflatten_optimizer
+
 from . import checkpoint
 from .algos import (
     GaussianMLPPolicy,
@@ -290,7 +292,7 @@ class Trainer:
     def save(self) -> Path:
         tensors = {f"policy.{k}": v for k, v in self.policy.state_dict().items()}
         tensors |= {f"baseline.{k}": v for k, v in self.baseline.net.state_dict().items()}
-        opt_t, opt_meta = checkpoint.flatten_optimizer(self.baseline.optimizer, "vf_opt")
+        opt_t, opt_meta = flatten_optimizer(self.baseline.optimizer, "vf_opt")
         tensors |= opt_t
         tensors |= {f"features.{k}": v for k, v in self.features.state_dict().items()}
         tensors["rng.torch"] = torch.get_rng_state()
@@ -317,7 +319,7 @@ class Trainer:
 
         self.policy.load_state_dict(part("policy"))
         self.baseline.net.load_state_dict(part("baseline"))
-        checkpoint.unflatten_optimizer(self.baseline.optimizer, tensors, state["vf_opt"], "vf_opt")
+        unflatten_optimizer(self.baseline.optimizer, tensors, state["vf_opt"], "vf_opt")
         self.features.load_state_dict(part("features"))
         torch.set_rng_state(tensors["rng.torch"])
         self.noise.set_state(tensors["rng.noise"])

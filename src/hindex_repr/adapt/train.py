@@ -23,7 +23,13 @@ from tqdm.auto import tqdm
 
 from ..adapters import bn_layers, freeze_all_but_bn_affine, save_adapter
 from ..encoder import ResNetEncoder
-from ..serialization import atomic_write_json, read_safetensors, save_safetensors_atomic
+from ..serialization import (
+    atomic_write_json,
+    flatten_optimizer,
+    read_safetensors,
+    save_safetensors_atomic,
+    unflatten_optimizer,
+)
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss
 from .model import KeypointModel
@@ -177,12 +183,10 @@ class Stage2Trainer:
     def save_checkpoint(self) -> Path:
         tensors = {f"model.{k}": v for k, v in self.model.state_dict().items()}
         tensors |= {f"loss.{k}": v for k, v in self.loss.state_dict().items() if k == "running"}
-        opt = self.optimizer.state_dict()
-        for idx, st in opt["state"].items():
-            for k, v in st.items():
-                tensors[f"opt.{idx}.{k}"] = v if isinstance(v, torch.Tensor) else torch.tensor(v)
+        opt_tensors, opt_meta = flatten_optimizer(self.optimizer, "opt")
+        tensors |= opt_tensors
         tensors["rng.torch"] = torch.get_rng_state()
-        state = {"iteration": self.iteration, "param_groups": opt["param_groups"], "pairs_rng": self.pairs.get_state()}
+        state = {"iteration": self.iteration, "opt": opt_meta, "pairs_rng": self.pairs.get_state()}
         return save_safetensors_atomic(
             self.out / "checkpoint.safetensors",
             tensors,
@@ -194,12 +198,7 @@ class Stage2Trainer:
         state = json.loads(meta["state"])
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         self.loss.running.copy_(tensors["loss.running"])
-        opt_state: dict[int, dict[str, torch.Tensor]] = {}
-        for k, v in tensors.items():
-            if k.startswith("opt."):
-                _, idx, name = k.split(".", 2)
-                opt_state.setdefault(int(idx), {})[name] = v
-        self.optimizer.load_state_dict({"state": opt_state, "param_groups": state["param_groups"]})
+        unflatten_optimizer(self.optimizer, tensors, state["opt"], "opt")
         torch.set_rng_state(tensors["rng.torch"])
         self.pairs.set_state(state["pairs_rng"])
         self.iteration = state["iteration"]
