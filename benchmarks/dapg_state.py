@@ -22,11 +22,17 @@ from common import RESULTS, write_results
 REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
 
+from hindex_repr.rundir import read_metrics  # noqa: E402
 from hindex_rl.config import TrainConfig  # noqa: E402
-from hindex_rl.metrics import read_metrics  # noqa: E402
-from hindex_rl.run import train  # noqa: E402
+from hindex_rl.trainer import train  # noqa: E402
 
-DEMOS = {"door": "human", "hammer": "expert", "pen": "expert", "relocate": "expert"}
+
+def demo_source(task: str) -> str:
+    """The human demos where a file of them is at hand, else the expert rollouts (offline here)."""
+    from hindex_rl.demos.dataset import find_file
+    from hindex_rl.tasks import get_task
+
+    return "human" if find_file(list(get_task(task).demos.files["human"])) else "expert"
 
 
 def main() -> None:
@@ -51,19 +57,19 @@ def main() -> None:
             task=task,
             obs="state",
             seed=args.seed,
-            demos=DEMOS[task],
+            demos=demo_source(task),
             workers=args.workers,
             iterations=args.iterations,
             trajectories=args.trajectories,
             reward=args.reward,
         )
-        train(cfg, out, resume=args.resume or (out / "checkpoint.safetensors").is_file())
+        train(cfg, out, mode="resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new")
         m = read_metrics(out / "metrics.csv")
         first90 = next((int(r["iteration"]) for r in m if r["eval_success"] >= 0.9), None)
         rows.append(
             {
                 "task": task,
-                "demos": f"{DEMOS[task]} (25)",
+                "demos": f"{cfg.demos} (25)",
                 "reward": args.reward,
                 "seed": args.seed,
                 "bc_only_success": m[0]["eval_success"],
@@ -80,7 +86,7 @@ def main() -> None:
     write_results(
         "dapg_state",
         rows,
-        "State-based DAPG (paper settings)",
+        "State-based DAPG (H-InDex run settings, the DAPG paper's v0 reward)",
         notes=[
             "Eval: 25 episodes, mean action, fixed seeds; success = goal on > 25 steps (pen 20).",
             "hammer/pen/relocate use expert-policy rollouts as demos: the human demos for those "

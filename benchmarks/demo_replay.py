@@ -19,8 +19,8 @@ REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
 
 from hindex_rl import demos  # noqa: E402
-from hindex_rl.envs import get_task  # noqa: E402
 from hindex_rl.plots import contact_sheet  # noqa: E402
+from hindex_rl.tasks import get_task  # noqa: E402
 
 
 def main() -> None:
@@ -44,7 +44,7 @@ def main() -> None:
                 "demos": len(ds),
                 "succeed (rule)": int(sum(e.success for e in eps)),
                 "goal on any step": int((goal_steps > 0).sum()),
-                "rule": f"goal on > {spec.success_min_steps} steps",
+                "rule": spec.success.describe(),
                 "median goal steps": float(np.median(goal_steps)),
                 "max abs(obs - stored obs)": max(obs_diff),
             }

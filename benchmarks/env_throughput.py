@@ -17,7 +17,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results
 
-from hindex_rl.envs import TASKS, make, make_vector
+from hindex_rl.envs import make, make_vector
+from hindex_rl.tasks import list_tasks
 
 
 def steps_per_s(env, steps: int, vector: bool = False) -> float:
@@ -36,7 +37,7 @@ def steps_per_s(env, steps: int, vector: bool = False) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--tasks", nargs="+", default=list(TASKS))
+    ap.add_argument("--tasks", nargs="+", default=list_tasks("adroit"))
     ap.add_argument("--steps", type=int, default=200)
     args = ap.parse_args()
     rows = []

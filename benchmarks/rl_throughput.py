@@ -24,21 +24,21 @@ from common import write_results
 
 from hindex_repr import load_encoder
 from hindex_rl.algos import GaussianMLPPolicy
-from hindex_rl.envs import get_task
-from hindex_rl.envs.adroit import _camera_env_class
-from hindex_rl.features import EncoderFeatures
+from hindex_rl.envs.adroit import _camera_env_class, _sim_class
+from hindex_rl.features import CombinedFeatures, EncoderFeatures, ProprioFeatures
 from hindex_rl.sampler import Sampler
+from hindex_rl.tasks import get_task
 
 
 def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
     spec = get_task(task)
-    sim = _camera_env_class(spec.base_env)(
-        extra_cameras=spec.cameras,
+    sim = _camera_env_class(_sim_class(spec.sim.env_class))(
+        extra_cameras=spec.extra_cameras,
         reward_type="dense",
         render_mode="rgb_array",
         width=256,
         height=256,
-        camera_name=spec.default_camera,
+        camera_name=spec.cameras[0],
     )
     enc = load_encoder(encoder_name, weights=None)
     policy = GaussianMLPPolicy(enc.feature_dim + 24, spec.act_dim)
@@ -52,7 +52,7 @@ def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
         with torch.no_grad():
             f = enc(enc.preprocess(frame.copy()))
         t2 = time.perf_counter()
-        x = torch.cat([f, torch.from_numpy(sim.data.qpos[spec.proprio].astype(np.float32))[None]], 1)
+        x = torch.cat([f, torch.from_numpy(sim.data.qpos[spec.sim.proprio].astype(np.float32))[None]], 1)
         a = policy.act(x, torch.randn(1, spec.act_dim)).numpy()[0]
         t3 = time.perf_counter()
         sim.step(a)
@@ -74,12 +74,16 @@ def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
 
 def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype) -> dict:
     spec = get_task(task)
-    feats = EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=dtype)
-    policy = GaussianMLPPolicy(feats.dim, spec.act_dim)
+    feats = CombinedFeatures(
+        {
+            "pixels": EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=dtype),
+            "proprio": ProprioFeatures(spec.proprio_dim),
+        }
+    )
+    policy = GaussianMLPPolicy(feats.features_dim, spec.act_dim)
     sampler = Sampler(
-        task,
+        spec,
         feats,
-        obs_mode="pixels",
         workers=workers,
         env_kwargs={"width": 256, "height": 256, "quality": "fast", "max_episode_steps": steps},
     )
@@ -107,8 +111,8 @@ def bf16_drift(encoder_name: str) -> float:
     frames = np.random.default_rng(0).integers(0, 256, (8, 256, 256, 3), dtype=np.uint8)
     enc = load_encoder(encoder_name, weights=None)
     twin = copy.deepcopy(enc)
-    f32 = EncoderFeatures(enc).encode_frames(frames)
-    f16 = EncoderFeatures(twin, dtype=torch.bfloat16).encode_frames(frames)
+    f32 = EncoderFeatures(enc).encode_frames(frames).numpy()
+    f16 = EncoderFeatures(twin, dtype=torch.bfloat16).encode_frames(frames).numpy()
     return float(np.mean(np.linalg.norm(f16 - f32, axis=1) / np.linalg.norm(f32, axis=1)))
 
 

@@ -19,7 +19,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results
 
-from hindex_repr.adapt import AdaptConfig, Stage2Trainer
+from hindex_repr.stage2 import AdaptConfig, Stage2Trainer
 from hindex_rl.demos.replay import Episode, save_videos
 
 

@@ -6,8 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from hindex_rl.envs import TASKS, get_task, make, make_vector
-from hindex_rl.envs.cameras import CameraSpec
+from hindex_rl.envs import camera_key, make, make_vector
+from hindex_rl.tasks import CameraSpec, get_task, list_tasks
+
+TASKS = list_tasks("adroit")
 
 DIMS = {"door": (39, 28), "hammer": (46, 26), "pen": (45, 24), "relocate": (39, 30)}
 HAND_JOINT_PREFIXES = ("WRJ", "FFJ", "MFJ", "RFJ", "LFJ", "THJ")
@@ -36,11 +38,11 @@ def test_pixel_mode_observation(task, rendering) -> None:
     assert env.observation_space.contains(obs)
     assert obs["pixels"].std() > 10  # not blank
     qpos = env.data.qpos.copy()
-    qpos[env.spec_task.proprio] += 0.4  # bend every hand joint
+    qpos[env.task_spec.sim.proprio] += 0.4  # bend every hand joint
     env.sim.set_state(qpos, env.data.qvel)
     moved = env.render()
     assert np.abs(moved.astype(int) - obs["pixels"]).mean() > 0.5
-    assert env.config()["render"]["camera"] == env.spec_task.default_camera
+    assert env.config()["render"]["cameras"] == [env.task_spec.cameras[0]]
     env.close()
 
 
@@ -95,13 +97,13 @@ def test_door_paper_reward_and_goal() -> None:
     env.reset(seed=0)
     spec = get_task("door")
     _set_joint(env, "door_hinge", 1.5)
-    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 0.07**2 + 20)
+    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 0.07**2 + 20)
     assert spec.goal(env.sim)
     _set_joint(env, "door_hinge", 1.38)  # past the 1.35 bonus, short of the 1.4 goal
-    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 0.19**2 + 20)
+    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 0.19**2 + 20)
     assert not spec.goal(env.sim)
     _set_joint(env, "door_hinge", 0.5)
-    assert spec.paper_reward(env.sim) == pytest.approx(-0.1 * 1.07**2 + 2)
+    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 1.07**2 + 2)
 
 
 def test_hammer_paper_reward_follows_nail_depth() -> None:
@@ -109,7 +111,7 @@ def test_hammer_paper_reward_follows_nail_depth() -> None:
     env.reset(seed=0)
     d = float(np.linalg.norm(env.data.site("S_target").xpos - env.data.site("nail_goal").xpos))
     assert d > 0.02
-    assert get_task("hammer").paper_reward(env.sim) == pytest.approx(-10 * d)
+    assert get_task("hammer").rewards["paper"](env.sim) == pytest.approx(-10 * d)
     assert not get_task("hammer").goal(env.sim)
 
 
@@ -124,7 +126,7 @@ def test_pen_reward_when_aligned_and_fall_ends_episode() -> None:
     sim = spec.goal.__globals__["pen_orientation_similarity"](env.sim)
     assert sim > 0.999 and spec.goal(env.sim) and sim0 < 0.95
     dist = float(np.linalg.norm(env.data.body("Object").xpos - env.data.site("eps_ball").xpos))
-    assert spec.paper_reward(env.sim) == (50.0 if dist < 0.075 else 0.0)
+    assert spec.rewards["paper"](env.sim) == (50.0 if dist < 0.075 else 0.0)
     # drop the pen below z = 0.075 along whichever slide joint points (most) along world z
     slides = [env.model.joint(n).id for n in ("OBJTx", "OBJTy", "OBJTz")]
     j = max(slides, key=lambda i: abs(env.data.xaxis[i][2]))
@@ -151,7 +153,7 @@ def test_relocate_goal_at_target() -> None:
     expected = -0.1 * np.linalg.norm(palm - obj) + 30.0
     if lifted:
         expected += 1.0 - 0.5 * np.linalg.norm(palm - target) - 0.5 * np.linalg.norm(obj - target)
-    assert spec.paper_reward(env.sim) == pytest.approx(expected, abs=1e-6)
+    assert spec.rewards["paper"](env.sim) == pytest.approx(expected, abs=1e-6)
 
 
 def test_horizon_truncates_and_seeded_reset_is_deterministic(rendering) -> None:
@@ -211,10 +213,26 @@ def test_v0_reward_is_v1_dense_with_the_reach_sign_restored(task, reach) -> None
     rng = np.random.default_rng(0)
     for _ in range(3):
         _, dense, _, _, _ = env.sim.step(rng.uniform(-1, 1, env.action_space.shape))
-        v0 = env.spec_task.v0_reward(env.sim)
+        v0 = env.task_spec.rewards["v0"](env.sim)
         if reach is None:
             assert v0 == pytest.approx(dense)
         else:
             a = getattr(env.data, reach[1])(reach[0]).xpos
             b = getattr(env.data, reach[3])(reach[2]).xpos
             assert v0 - dense == pytest.approx(-0.2 * np.linalg.norm(a - b), abs=1e-9)
+
+
+def test_several_cameras_render_different_frames(rendering) -> None:
+    """relocate's three release cameras: one observation key each, three different images."""
+    cams = ("vil_camera", "cam2", "cam3")
+    env = make("relocate", cameras=cams, width=48, height=48)
+    obs, _ = env.reset(seed=0)
+    keys = [camera_key(i, c) for i, c in enumerate(cams)]
+    assert keys == ["pixels", "pixels/cam2", "pixels/cam3"]
+    assert env.observation_space.contains(obs)
+    frames = [obs[k].astype(int) for k in keys]
+    for i in range(3):
+        for j in range(i + 1, 3):
+            assert np.abs(frames[i] - frames[j]).mean() > 5
+    assert env.config()["render"]["cameras"] == list(cams)
+    env.close()

@@ -1,4 +1,4 @@
-"""DAPG end to end: smoke runs on state and pixels, batched features, resume, NaN guard, config."""
+"""DAPG end to end: smoke runs on state and pixels, batched features, resume, NaN guard, config, load_run."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from hindex_repr import load_encoder
-from hindex_rl import demos
+from hindex_repr.rundir import validate_run_dir
+from hindex_rl import demos, load_run
 from hindex_rl.cli import main
 from hindex_rl.config import TrainConfig
-from hindex_rl.features import EncoderFeatures
-from hindex_rl.run import Trainer, TrainingDiverged, train
+from hindex_rl.features import CombinedFeatures, EncoderFeatures, ProprioFeatures
+from hindex_rl.trainer import Trainer, TrainingDiverged, train
 
 TIMING = {"wall_s", "t_env", "t_features", "t_policy", "t_update", "t_eval", "env_steps_per_s"}
 
@@ -55,7 +56,10 @@ def test_state_smoke_run_writes_everything(tmp_path, tiny_demos) -> None:
     assert {"eval_return", "eval_success"} <= set(r[0])
     assert 0.0 < float(r[1]["kl"]) < 0.1 and float(r[1]["demo_weight"]) == pytest.approx(0.01)
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg["train"]["iterations"] == 2 and cfg["env"]["horizon"] == 15
+    assert cfg["config"]["iterations"] == 2 and cfg["env"]["horizon"] == 15
+    assert cfg["library"]["hindex_version"] and cfg["kind"] == "rl"
+    summary = validate_run_dir(out, "rl")
+    assert summary.done["iteration"] == summary.last_iteration == summary.checkpoint_iteration == 2
     assert (out / "learning_curve.png").stat().st_size > 1000
     assert (out / "checkpoint.safetensors").is_file()
 
@@ -75,19 +79,28 @@ def test_pixel_smoke_run_with_random_encoder(tmp_path, tiny_demos, rendering) ->
     )
     train(cfg, out, progress=False)
     meta = json.loads((out / "config.json").read_text())
-    assert meta["features"]["pretrained"] is False  # the random encoder is labelled as such
-    assert meta["features"]["dim"] == 2072 and meta["features"]["momentum"] == 0.1
+    pix = meta["features"]["extractors"]["pixels"]
+    assert pix["pretrained"] is False  # the random encoder is labelled as such
+    assert meta["features"]["features_dim"] == 2072 and pix["momentum"] == 0.1
     assert meta["env"]["render"]["width"] == 64
     assert len(rows(out / "metrics.csv")) == 2
+    # EMA-BN statistics are checkpointed by layer name, and load_run restores them
+    run = load_run(out)
+    ema = run.features.adaptive_state_dict()
+    assert "pixels.trunk.layer1.0.bn1.running_mean" in ema and len(ema) == 2 * 53
+    from hindex_repr.io import read_safetensors
+
+    saved, _ = read_safetensors(out / "checkpoint.safetensors")
+    assert all(torch.equal(saved[f"features.{k}"], v) for k, v in ema.items())
 
 
 def test_batched_encoding_equals_per_frame(rendering) -> None:
     enc = load_encoder("frankmocap_hand", weights=None)
-    feats = EncoderFeatures(enc)
+    feats = CombinedFeatures({"pixels": EncoderFeatures(enc), "proprio": ProprioFeatures(24)})
     frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
     proprio = np.random.default_rng(1).normal(size=(4, 24)).astype(np.float32)
-    batch = feats({"pixels": frames, "proprio": proprio})
-    single = np.concatenate([feats({"pixels": frames[i], "proprio": proprio[i]}) for i in range(4)])
+    batch = feats.extract({"pixels": frames, "proprio": proprio})
+    single = np.concatenate([feats.extract({"pixels": frames[i], "proprio": proprio[i]}) for i in range(4)])
     assert batch.shape == (4, 2072)
     np.testing.assert_allclose(batch, single, rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(batch[:, 2048:], proprio)
@@ -111,9 +124,9 @@ def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_de
         train(cfg, tmp_path / "b", progress=False)
     assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["iteration"] == 1
     monkeypatch.setattr(Trainer, "rl_iteration", original)
-    resumed = rows(train(cfg, tmp_path / "b", resume=True, progress=False))
+    resumed = rows(train(cfg, tmp_path / "b", mode="resume", progress=False))
     assert resumed == straight
-    from hindex_repr.serialization import read_safetensors
+    from hindex_repr.io import read_safetensors
 
     ta, _ = read_safetensors(tmp_path / "a" / "checkpoint.safetensors")
     tb, _ = read_safetensors(tmp_path / "b" / "checkpoint.safetensors")
@@ -121,7 +134,7 @@ def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_de
 
 
 def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_demos, monkeypatch) -> None:
-    import hindex_rl.run as run_mod
+    import hindex_rl.trainer as run_mod
 
     real = run_mod.dapg_update
 
@@ -139,14 +152,19 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, tiny_dem
 
 
 def test_bad_config_values_are_rejected_with_a_message() -> None:
-    with pytest.raises(ValueError) as err:
+    from hindex_repr.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
         TrainConfig(task="door", momentum=2.0, workers=0, obs="pixels").resolved()
     msg = str(err.value)
     assert "momentum=2.0" in msg and "workers=0" in msg and "encoder:<name>" in msg
-    with pytest.raises(ValueError, match="unknown task"):
+    with pytest.raises(ConfigError, match="unknown task"):
         TrainConfig(task="drawer").resolved()
-    d = TrainConfig(task="hammer").resolved()
-    assert (d.trajectories, d.iterations, d.momentum) == (100, 100, 0.1)
+    with pytest.raises(ConfigError, match="adapter"):
+        TrainConfig(task="door", adapter="a.safetensors").resolved()
+    d, spec = TrainConfig(task="hammer").resolve()
+    assert (d.trajectories, d.iterations, d.momentum, d.num_demos, d.horizon) == (100, 100, 0.1, 25, 200)
+    assert spec.name == "hammer" and d.cameras == ("top",)
 
 
 def test_cli_bc_and_eval(tmp_path, tiny_demos, rendering) -> None:
@@ -169,4 +187,43 @@ def test_state_demos_are_replayed_observations(tmp_path, shared_data) -> None:
     replayed = demos.replay("door", d, render=False).states[: len(d)]
     np.testing.assert_array_equal(t.demos.obs, replayed.astype(np.float32))
     assert np.abs(t.demos.obs[0] - d.observations[0]).max() > 0.1  # stored obs[0] differs
-    t.sampler.close()
+    t.close()
+
+
+def test_load_run_reproduces_the_logged_and_the_cli_numbers(tmp_path, tiny_demos, capsys) -> None:
+    out = tmp_path / "run"
+    train(small(tiny_demos, eval_episodes=3), out, progress=False)
+    last = rows(out / "metrics.csv")[-1]
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    run = load_run(out)
+    res = run.evaluate()
+    assert res.episodes == 3 and run.iteration == 2
+    assert res.mean_return == pytest.approx(float(last["eval_return"]), abs=1e-9)
+    assert res.success_rate == pytest.approx(float(last["eval_success"]))
+    assert main(["eval", "--ckpt", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"eval return {res.mean_return:.2f}" in printed
+    # eval wrote only under eval/; everything else in the run folder is untouched
+    after = {p.name: p.stat().st_mtime_ns for p in out.iterdir() if p.name != "eval"}
+    assert after == before and any((out / "eval").iterdir())
+    a = run.act(np.zeros(39))
+    assert a.shape == (28,) and run.act(np.zeros((5, 39))).shape == (5, 28)
+    roll = run.rollout(seed=10_000)
+    assert len(roll.rewards) == 15 and roll.episode_return == pytest.approx(res.returns[0], abs=1e-9)
+
+
+def test_run_folder_refuses_reuse_and_changed_resume(tmp_path, tiny_demos) -> None:
+    from hindex_repr.errors import RunDirError
+
+    out = tmp_path / "run"
+    train(small(tiny_demos, iterations=1), out, progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    with pytest.raises(RunDirError, match="already holds a finished run"):
+        train(small(tiny_demos, iterations=1), out, progress=False)
+    with pytest.raises(RunDirError, match="trajectories: 3 -> 4"):
+        train(small(tiny_demos, iterations=2, trajectories=4), out, mode="resume", progress=False)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before  # nothing written
+    train(small(tiny_demos, iterations=2), out, mode="resume", progress=False)  # more iterations: allowed
+    assert [int(r["iteration"]) for r in rows(out / "metrics.csv")] == [0, 1, 2]
+    train(small(tiny_demos, iterations=1), out, mode="overwrite", progress=False)
+    assert [int(r["iteration"]) for r in rows(out / "metrics.csv")] == [0, 1]

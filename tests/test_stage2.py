@@ -10,10 +10,11 @@ import torch
 from torch import nn
 
 from hindex_repr import EncoderCfg, PreprocessCfg, ResNetEncoder, load_encoder
-from hindex_repr.adapt import AdaptConfig, KeypointModel, Stage2Trainer, bn_shift_report, expected_coordinates
-from hindex_repr.adapt.data import load_videos
 from hindex_repr.adapters import read_adapter
 from hindex_repr.cli import main
+from hindex_repr.rundir import validate_run_dir
+from hindex_repr.stage2 import AdaptConfig, KeypointModel, Stage2Trainer, bn_shift_report, expected_coordinates
+from hindex_repr.stage2.data import load_videos
 
 
 def test_shapes_end_to_end_resnet50() -> None:
@@ -146,7 +147,7 @@ def test_keypoints_learn_a_moving_blob(tmp_path) -> None:
         progress=False,
     )
     adapter = tr.run()
-    with open(tmp_path / "run" / "loss.csv") as f:
+    with open(tmp_path / "run" / "metrics.csv") as f:
         loss = [float(r["raw_loss"]) for r in csv.DictReader(f)]
     assert np.mean(loss[-40:]) < 0.5 * np.mean(loss[:40])
     tr.model.eval()
@@ -161,6 +162,9 @@ def test_keypoints_learn_a_moving_blob(tmp_path) -> None:
     assert (tmp_path / "run" / "loss.png").is_file() and (tmp_path / "run" / "keypoints_000400.png").is_file()
     rows, png = bn_shift_report(tmp_path / "run")
     assert len(rows) == 3 and max(r["gamma_shift"] for r in rows) > 0 and png.is_file()
+    summary = validate_run_dir(tmp_path / "run", "stage2")
+    assert summary.done["iteration"] == summary.checkpoint_iteration == summary.last_iteration == 400
+    assert summary.config["iters"] == 400 and summary.document["encoder"]["pretrained"] is False
 
 
 def test_resume_continues_exactly(tmp_path) -> None:
@@ -178,10 +182,11 @@ def test_resume_continues_exactly(tmp_path) -> None:
             checkpoint_every=2,
         )
 
-    def tiny_trainer(iters: int, run: str) -> Stage2Trainer:
+    def tiny_trainer(iters: int, run: str, mode: str = "new") -> Stage2Trainer:
         return Stage2Trainer(
             cfg(iters),
             tmp_path / run,
+            mode=mode,
             encoder=tiny_encoder(),
             trunk_channels=32,
             trunk_stride=8,
@@ -191,9 +196,13 @@ def test_resume_continues_exactly(tmp_path) -> None:
 
     tiny_trainer(4, "a").run()
     tiny_trainer(2, "b").run()  # stops after 2 iterations, as if killed there
-    tiny_trainer(4, "b").run(resume=True)
-    la = (tmp_path / "a" / "loss.csv").read_text().splitlines()
-    lb = (tmp_path / "b" / "loss.csv").read_text().splitlines()
+    assert (tmp_path / "b" / "adapter.safetensors").exists()
+    resumed = tiny_trainer(4, "b", mode="resume")
+    assert not (tmp_path / "b" / "adapter.safetensors").exists()  # stale while the run continues
+    assert not (tmp_path / "b" / "DONE.json").exists()
+    resumed.run()
+    la = (tmp_path / "a" / "metrics.csv").read_text().splitlines()
+    lb = (tmp_path / "b" / "metrics.csv").read_text().splitlines()
     assert [r.split(",")[:2] for r in la] == [r.split(",")[:2] for r in lb]
     ta, _ = read_adapter(tmp_path / "a" / "adapter.safetensors")
     tb, _ = read_adapter(tmp_path / "b" / "adapter.safetensors")

@@ -23,7 +23,7 @@ from hindex_repr import (
     load_encoder,
     registry,
 )
-from hindex_repr.serialization import file_digest, is_safetensors, read_safetensors
+from hindex_repr.io import file_digest, is_safetensors, read_safetensors
 from hindex_repr.weights import converted_path, download_path
 
 

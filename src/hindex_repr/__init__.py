@@ -4,46 +4,62 @@
 >>> enc = load_encoder("rrl", weights=None)   # random weights: enc.pretrained is False
 >>> enc.encode(frames_uint8_nhwc).shape        # doctest: +SKIP
 torch.Size([N, 2048])
+
+Public modules: ``io`` (atomic writes, safetensors + JSON, digests, downloads, the demo-video
+format), ``rundir`` (the run-folder contract), ``adapters``, ``stage2``, ``errors``.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("hindex")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
-
+from . import encoders  # registers every zoo encoder (timm-style: no lazy registry import)
 from .cfg import EncoderCfg, PreprocessCfg, Source
 from .encoder import Encoder, ResNetEncoder
 from .errors import (
     AdapterMismatchError,
     CheckpointLayoutError,
     ChecksumError,
+    ConfigError,
+    DataError,
     HindexError,
+    RunDirError,
     UnknownEncoderError,
     UnsafeCheckpointError,
     WeightsNotFoundError,
 )
+from .io import hindex_home, is_offline
 from .load import load_encoder
 from .registry import get_entry, list_encoders
-from .weights import hindex_home
+
+DISTRIBUTION = "hindex-dex"
+"""The name on the package index (``pip install hindex-dex``); ``hindex`` there is another project."""
+
+try:
+    __version__ = version(DISTRIBUTION)
+except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = "0.0.0+unknown"
 
 __all__ = [
+    "DISTRIBUTION",
     "AdapterMismatchError",
     "CheckpointLayoutError",
     "ChecksumError",
+    "ConfigError",
+    "DataError",
     "Encoder",
     "EncoderCfg",
     "HindexError",
     "PreprocessCfg",
     "ResNetEncoder",
+    "RunDirError",
     "Source",
     "UnknownEncoderError",
     "UnsafeCheckpointError",
     "WeightsNotFoundError",
     "__version__",
+    "encoders",
     "get_entry",
     "hindex_home",
+    "is_offline",
     "list_encoders",
     "load_encoder",
 ]

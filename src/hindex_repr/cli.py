@@ -1,22 +1,47 @@
-"""``hindex-repr``: list, inspect, convert and run zoo encoders from the shell."""
+"""``hindex-repr``: list, inspect, convert and run zoo encoders; stage 2 and adapters.
+
+Every verb's flags are generated from a dataclass (``hindex_repr.cli_app``); ``adapt``'s are
+``AdaptConfig``'s fields, so each one reaches the run's ``config.json``.
+"""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+import tyro
+
+from .cli_app import App, RunFolderArgs, Verb
+from .errors import ConfigError, DataError
+from .stage2.config import AdaptConfig
+
+Positional = tyro.conf.Positional
+
+
+def _all_encoders():
+    from .registry import registry_view
+
+    return Literal[tuple(registry_view())]  # type: ignore[valid-type]
+
+
+EncoderName = Annotated[str, tyro.conf.arg(constructor_factory=_all_encoders)]
 
 
 def _weights_arg(value: str) -> str | None:
     return None if value in ("random", "none", "None") else value
 
 
-def cmd_list(args: argparse.Namespace) -> int:
+@dataclass
+class ListArgs:
+    """Zoo encoders: names, feature sizes, architectures, licenses."""
+
+
+def cmd_list(args: ListArgs) -> int:
     from .registry import registry_view
 
     rows = [(n, e.cfg.architecture, e.cfg.feature_dim, e.cfg.license) for n, e in registry_view().items()]
@@ -26,7 +51,15 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_info(args: argparse.Namespace) -> int:
+@dataclass
+class InfoArgs:
+    """Configuration, sources, checksums, preprocessing, parameter count and license of an encoder."""
+
+    name: Positional[EncoderName]
+    """Encoder name."""
+
+
+def cmd_info(args: InfoArgs) -> int:
     from .registry import get_entry
 
     entry = get_entry(args.name)
@@ -37,39 +70,76 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_convert(args: argparse.Namespace) -> int:
+@dataclass
+class ConvertArgs:
+    """Upstream checkpoint -> hindex safetensors (the trunk's own key names)."""
+
+    name: Positional[EncoderName]
+    """Encoder the checkpoint belongs to."""
+    src: Positional[Path]
+    """Upstream file (torch.save / safetensors, in the encoder's upstream layout)."""
+    dst: Positional[Path]
+    """Output .safetensors path."""
+
+
+def cmd_convert(args: ConvertArgs) -> int:
     from .registry import get_entry
     from .weights import save_converted, strict_load, weights_from_file
 
     entry = get_entry(args.name)
-    src = Path(args.src)
-    loaded = weights_from_file(entry, src)
+    loaded = weights_from_file(entry, args.src)
     trunk = entry.build(entry.cfg)
-    strict_load(trunk, loaded.state_dict, what=str(src))
-    dst = save_converted(entry.cfg, trunk.state_dict(), Path(args.dst), loaded.sha256, src.name)
+    strict_load(trunk, loaded.state_dict, what=str(args.src))
+    dst = save_converted(entry.cfg, trunk.state_dict(), args.dst, loaded.sha256, args.src.name)
     print(f"wrote {dst} ({dst.stat().st_size / 1e6:.1f} MB, source sha256 {loaded.sha256})")
     return 0
 
 
-def cmd_embed(args: argparse.Namespace) -> int:
+@dataclass
+class EmbedArgs:
+    """Encode image files into a .npy feature matrix (one row per image, in argument order)."""
+
+    name: Positional[EncoderName]
+    """Encoder name."""
+    images: Positional[tuple[Path, ...]]
+    """Image files (PNG, JPEG...)."""
+    out: Path
+    """Output .npy path."""
+    weights: str = "official"
+    """'official', 'random' (random init, labelled) or a file path."""
+    batch_size: int = 32
+    """Images per forward pass."""
+    device: str | None = None
+    """Torch device (default: cpu)."""
+
+
+def cmd_embed(args: EmbedArgs) -> int:
     import torch
-    from PIL import Image
+    from PIL import Image, UnidentifiedImageError
     from tqdm.auto import tqdm
 
     from .load import load_encoder
 
-    paths = [Path(p) for p in args.images]
-    missing = [str(p) for p in paths if not p.is_file()]
+    missing = [str(p) for p in args.images if not p.is_file()]
     if missing:
-        raise SystemExit(f"error: image files not found: {missing[:5]}")
+        raise DataError(f"image files not found: {missing[:5]}")
+    if args.batch_size < 1:
+        raise ConfigError(f"batch_size={args.batch_size}: must be >= 1")
     enc = load_encoder(args.name, weights=_weights_arg(args.weights), device=args.device)
     if not enc.pretrained:
         print(f"warning: {args.name} has RANDOM WEIGHTS; features are not meaningful", file=sys.stderr)
+
+    def read(p: Path) -> np.ndarray:
+        try:
+            return np.asarray(Image.open(p).convert("RGB"))
+        except (UnidentifiedImageError, OSError) as exc:
+            raise DataError(f"{p} is not a readable image ({exc})") from exc
+
     feats = []
-    with torch.inference_mode(), tqdm(total=len(paths), unit="img", desc="embed") as bar:
-        for i in range(0, len(paths), args.batch_size):
-            chunk = paths[i : i + args.batch_size]
-            x = torch.cat([enc.preprocess(np.asarray(Image.open(p).convert("RGB"))) for p in chunk])
+    with torch.inference_mode(), tqdm(total=len(args.images), unit="img", desc="embed") as bar:
+        for i in range(0, len(args.images), args.batch_size):
+            chunk = args.images[i : i + args.batch_size]
+            x = torch.cat([enc.preprocess(read(p)) for p in chunk])
             feats.append(enc(x).cpu().numpy())
             bar.update(len(chunk))
     out = np.concatenate(feats)
@@ -78,7 +148,23 @@ def cmd_embed(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_adapter_from_checkpoint(args: argparse.Namespace) -> int:
+@dataclass
+class FromCheckpointArgs:
+    """Stage-2 checkpoint -> BN adapter over its stage-1 base; reports which tensors differ."""
+
+    base: Positional[Path]
+    """Stage-1 file (frankmocap_hand layout or hindex safetensors)."""
+    stage2: Positional[Path]
+    """H-InDex stage-2 {task}.pth."""
+    out: Positional[Path]
+    """Adapter .safetensors path, or a folder (hub layout)."""
+    task: str | None = None
+    """Task recorded in the adapter's metadata."""
+    strict: bool = False
+    """Exit 3 if any non-BatchNorm tensor differs."""
+
+
+def cmd_adapter_from_checkpoint(args: FromCheckpointArgs) -> int:
     from .adapters.diff import adapter_from_checkpoint
 
     path, diff = adapter_from_checkpoint(args.base, args.stage2, args.out, task=args.task)
@@ -87,121 +173,107 @@ def cmd_adapter_from_checkpoint(args: argparse.Namespace) -> int:
     return 0 if diff.only_bn_affine_params_changed or not args.strict else 3
 
 
-def cmd_adapt(args: argparse.Namespace) -> int:
-    from .adapt import AdaptConfig, Stage2Trainer, bn_shift_report
+@dataclass
+class PushArgs:
+    """Upload an adapter folder (adapter.safetensors + model card) to the Hugging Face hub."""
 
-    if args.report:
-        rows, png = bn_shift_report(args.report)
-        print(f"{'layer':<24} {'mean |dgamma|':>14} {'mean |dbeta|':>13} {'rel |dgamma|':>13}")
-        for r in rows:
-            print(f"{r['layer']:<24} {r['gamma_shift']:>14.3g} {r['beta_shift']:>13.3g} {r['gamma_rel']:>13.3g}")
-        print(f"wrote {png}")
-        return 0
-    if not args.videos or not args.out:
-        raise SystemExit("error: adapt needs --videos and --out (or --report RUN)")
-    cfg = AdaptConfig(
-        videos=args.videos,
-        encoder=args.encoder,
-        weights=args.weights,
-        task=args.task,
-        iters=args.iters,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        perceptual=args.perceptual,
-        checkpoint_every=args.checkpoint_every,
-        seed=args.seed,
-        device=args.device,
-        channels_last=args.channels_last,
-        bf16=args.bf16,
-    )
-    trainer = Stage2Trainer(cfg, args.out)
-    if not trainer.encoder.pretrained:
-        print(f"warning: adapting a RANDOM-WEIGHT {args.encoder} trunk (weights=random)", file=sys.stderr)
-    adapter = trainer.run(resume=args.resume)
-    print(f"wrote {adapter} ({adapter.stat().st_size:,} bytes), {Path(args.out) / 'loss.png'}, keypoint images")
-    return 0
+    folder: Positional[Path]
+    """Folder written by save_adapter(..., folder)."""
+    repo_id: Positional[str]
+    """Hub repository, org/name."""
+    private: bool = False
+    """Create the repository as private."""
 
 
-def cmd_adapter_push(args: argparse.Namespace) -> int:
+def cmd_adapter_push(args: PushArgs) -> int:
     from .adapters.hub import push_adapter
 
     print(push_adapter(args.folder, args.repo_id, private=args.private))
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hindex-repr", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+@dataclass
+class AdaptArgs:
+    """Stage 2: keypoint adaptation of the trunk's BN affine parameters (writes a run folder)."""
 
-    sub.add_parser("list", help="list zoo encoders").set_defaults(func=cmd_list)
+    config: Annotated[AdaptConfig, tyro.conf.arg(name="")]
+    run: Annotated[RunFolderArgs, tyro.conf.arg(name="")]
 
-    s = sub.add_parser("info", help="configuration, parameter count and license of an encoder")
-    s.add_argument("name")
-    s.set_defaults(func=cmd_info)
 
-    s = sub.add_parser("convert", help="upstream checkpoint -> hindex safetensors")
-    s.add_argument("name")
-    s.add_argument("src")
-    s.add_argument("dst")
-    s.set_defaults(func=cmd_convert)
+def cmd_adapt(args: AdaptArgs) -> int:
+    from .stage2 import Stage2Trainer
 
-    s = sub.add_parser(
-        "adapter-from-checkpoint",
-        help="stage-2 checkpoint -> BN adapter over its stage-1 base; reports what differed",
-    )
-    s.add_argument("base", help="stage-1 file (frankmocap_hand layout or hindex safetensors)")
-    s.add_argument("stage2", help="H-InDex stage-2 {task}.pth")
-    s.add_argument("out", help="adapter .safetensors path, or a folder (hub layout)")
-    s.add_argument("--task", default=None)
-    s.add_argument("--strict", action="store_true", help="exit 3 if any non-BatchNorm tensor differs")
-    s.set_defaults(func=cmd_adapter_from_checkpoint)
+    mode = args.run.mode
+    args.config.validate()
+    if args.run.dry_run:
+        print(json.dumps(args.config.to_json(), indent=2, sort_keys=True))
+        return 0
+    trainer = Stage2Trainer(args.config, args.run.out, mode=mode)
+    if not trainer.encoder.pretrained:
+        print(f"warning: adapting a RANDOM-WEIGHT {args.config.encoder} trunk (weights=random)", file=sys.stderr)
+    adapter = trainer.run()
+    print(f"wrote {adapter} ({adapter.stat().st_size:,} bytes), {args.run.out / 'loss.png'}, keypoint images")
+    return 0
 
-    s = sub.add_parser("adapt", help="stage 2: keypoint adaptation of the trunk's BN affine parameters")
-    s.add_argument("--encoder", default="frankmocap_hand")
-    s.add_argument("--videos", help="demo-video .npz, .mp4, or a folder of frame folders")
-    s.add_argument("--task", default=None)
-    s.add_argument("--iters", type=int, default=100_000)
-    s.add_argument("--out", help="run folder; the adapter lands at OUT/adapter.safetensors")
-    s.add_argument("--weights", default="official", help="official | random | PATH")
-    s.add_argument("--perceptual", default="vgg16", choices=["vgg16", "pixel"])
-    s.add_argument("--batch-size", type=int, default=8)
-    s.add_argument("--lr", type=float, default=1e-4)
-    s.add_argument("--checkpoint-every", type=int, default=1000)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--device", default=None)
-    s.add_argument("--channels-last", action="store_true")
-    s.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
-    s.add_argument("--resume", action="store_true")
-    s.add_argument("--report", default=None, metavar="RUN", help="print/plot the per-layer BN shift of a run")
-    s.set_defaults(func=cmd_adapt)
 
-    s = sub.add_parser("adapter-push", help="upload an adapter folder to the Hugging Face hub")
-    s.add_argument("folder")
-    s.add_argument("repo_id")
-    s.add_argument("--private", action="store_true")
-    s.set_defaults(func=cmd_adapter_push)
+@dataclass
+class AdaptReportArgs:
+    """Per-layer BN shift of a finished stage-2 run: a table and OUT/bn_shift.png."""
 
-    s = sub.add_parser("embed", help="encode image files into a .npy feature matrix")
-    s.add_argument("name")
-    s.add_argument("images", nargs="+")
-    s.add_argument("--out", required=True, help="output .npy path")
-    s.add_argument("--weights", default="official", help="official | random | PATH")
-    s.add_argument("--batch-size", type=int, default=32)
-    s.add_argument("--device", default=None)
-    s.set_defaults(func=cmd_embed)
-    return p
+    run: Positional[Path]
+    """Stage-2 run folder."""
+
+
+def cmd_adapt_report(args: AdaptReportArgs) -> int:
+    from .stage2 import bn_shift_report
+
+    rows, png = bn_shift_report(args.run)
+    print(f"{'layer':<24} {'mean |dgamma|':>14} {'mean |dbeta|':>13} {'rel |dgamma|':>13}")
+    for r in rows:
+        print(f"{r['layer']:<24} {r['gamma_shift']:>14.3g} {r['beta_shift']:>13.3g} {r['gamma_rel']:>13.3g}")
+    print(f"wrote {png}")
+    return 0
+
+
+APP = App(
+    "hindex-repr",
+    "The H-InDex encoder zoo, stage-2 adaptation and BatchNorm adapters.",
+    [
+        Verb("list", ListArgs, cmd_list, "list zoo encoders"),
+        Verb("info", InfoArgs, cmd_info, "configuration, sources, parameter count and license of an encoder"),
+        Verb("convert", ConvertArgs, cmd_convert, "upstream checkpoint -> hindex safetensors"),
+        Verb("embed", EmbedArgs, cmd_embed, "encode image files into a .npy feature matrix"),
+        Verb("adapt", AdaptArgs, cmd_adapt, "stage 2: keypoint adaptation of the BN affine parameters"),
+        Verb(
+            "adapt report",
+            AdaptReportArgs,
+            cmd_adapt_report,
+            "per-layer BN shift of a stage-2 run",
+            aliases=("adapt --report",),
+        ),
+        Verb(
+            "adapter from-checkpoint",
+            FromCheckpointArgs,
+            cmd_adapter_from_checkpoint,
+            "stage-2 checkpoint -> adapter; reports what differed",
+            aliases=("adapter-from-checkpoint",),
+        ),
+        Verb(
+            "adapter push",
+            PushArgs,
+            cmd_adapter_push,
+            "upload an adapter folder to the Hugging Face hub",
+            aliases=("adapter-push",),
+        ),
+    ],
+)
+
+__all__ = ["APP", "main"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hindex-repr`` command."""
-    from .errors import HindexError
-
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (HindexError, FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return APP.main(argv)
 
 
 if __name__ == "__main__":

@@ -34,3 +34,19 @@ class UnsafeCheckpointError(HindexError, ValueError):
 
 class AdapterMismatchError(HindexError, ValueError):
     """An adapter file made for a different base encoder or architecture."""
+
+
+class DataError(HindexError, ValueError):
+    """An input file that cannot be used: truncated, the wrong kind, missing keys, wrong shapes."""
+
+
+class ConfigError(HindexError, ValueError):
+    """A configuration value outside what is accepted (each message names value and fix)."""
+
+
+class RunDirError(HindexError, RuntimeError):
+    """A run folder that cannot be used as asked (another run's, incomplete, or not a run)."""
+
+
+class RenderBackendError(HindexError, RuntimeError):
+    """No OpenGL context could be made for rendering (names the system package to install)."""

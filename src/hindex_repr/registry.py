@@ -54,13 +54,11 @@ def register_encoder(
 
 def list_encoders() -> list[str]:
     """Names accepted by ``load_encoder``, in registration order."""
-    _ensure_loaded()
     return list(_REGISTRY)
 
 
 def get_entry(name: str) -> EncoderEntry:
     """The registry entry for ``name``; unknown names raise with the valid list and a suggestion."""
-    _ensure_loaded()
     key = _ALIASES.get(name.lower(), name.lower()) if isinstance(name, str) else name
     if key in _REGISTRY:
         return _REGISTRY[key]
@@ -72,10 +70,4 @@ def get_entry(name: str) -> EncoderEntry:
 
 def registry_view() -> Mapping[str, EncoderEntry]:
     """Read-only view of all entries (for docs and the CLI)."""
-    _ensure_loaded()
     return dict(_REGISTRY)
-
-
-def _ensure_loaded() -> None:
-    # The family modules register themselves on import.
-    from . import encoders  # noqa: F401

@@ -7,44 +7,31 @@ is fetched at import time, and offline runs get an error naming the file and whe
 
 from __future__ import annotations
 
-import hashlib
 import os
-import tempfile
-import urllib.error
-import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from .cfg import EncoderCfg, Source
 from .errors import CheckpointLayoutError, ChecksumError, WeightsNotFoundError
-from .registry import EncoderEntry
-from .serialization import (
+from .io import (
+    FORMAT_KEY,
+    DownloadError,
     digest_matches,
+    download_url,
     file_digest,
+    hindex_home,
+    is_offline,
     is_safetensors,
     load_torch_checkpoint,
     read_safetensors,
     save_safetensors_atomic,
 )
+from .registry import EncoderEntry
 
-FORMAT_KEY = "hindex.format"
 ENCODER_FORMAT = "encoder"
-_TRUTHY = {"1", "true", "yes", "on"}
-
-
-def hindex_home() -> Path:
-    """Root of hindex's cache: ``$HINDEX_HOME``, default ``~/.cache/hindex``."""
-    return Path(os.environ.get("HINDEX_HOME", Path.home() / ".cache" / "hindex")).expanduser()
-
-
-def is_offline() -> bool:
-    """True when ``HF_HUB_OFFLINE`` or ``HINDEX_OFFLINE`` is set: no network access is tried."""
-    return any(os.environ.get(v, "").strip().lower() in _TRUTHY for v in ("HF_HUB_OFFLINE", "HINDEX_OFFLINE"))
 
 
 def download_path(cfg: EncoderCfg | str, source: Source) -> Path:
@@ -203,7 +190,7 @@ def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
                 continue
             try:
                 return raw, download_url(source.location, raw, source)
-            except (urllib.error.URLError, OSError, TimeoutError) as exc:
+            except DownloadError as exc:
                 tried.append(f"{source.describe()}: {exc}")
         else:
             tried.append(f"{source.describe()}: needs a manual download")
@@ -236,41 +223,3 @@ def _not_found_message(name: str, sources: tuple[Source, ...], tried: list[str])
         f"or pass weights='/path/to/file' (e.g. load_encoder({name!r}, weights=...)), or weights=None for a "
         f"random-weight encoder. (Cache root: $HINDEX_HOME = {hindex_home()})"
     )
-
-
-def download_url(url: str, dst: Path, source: Source | None = None, timeout: float = 60) -> str:
-    """Stream ``url`` to ``dst`` with a progress bar, verifying before the final rename.
-
-    Returns the file's sha256. A failed checksum deletes the partial file and raises.
-    """
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".part", dir=dst.parent)
-    tmp = Path(tmp_name)
-    os.fchmod(fd, 0o644)
-    algo = source.checksum[0] if source is not None and source.checksum else "sha256"
-    hashers: dict[str, Any] = {"sha256": hashlib.sha256()}
-    hashers.setdefault(algo, hashlib.new(algo))
-    try:
-        req = urllib.request.Request(url, headers={"User-Agent": "hindex"})
-        with os.fdopen(fd, "wb") as f, urllib.request.urlopen(req, timeout=timeout) as resp:
-            total = int(resp.headers.get("Content-Length") or 0) or None
-            with tqdm(total=total, unit="B", unit_scale=True, desc=dst.name, leave=False) as bar:
-                for chunk in iter(lambda: resp.read(1 << 20), b""):
-                    f.write(chunk)
-                    for h in hashers.values():
-                        h.update(chunk)
-                    bar.update(len(chunk))
-            f.flush()
-            os.fsync(f.fileno())
-        if source is not None and source.checksum is not None:
-            expected = source.checksum[1]
-            actual = hashers[algo].hexdigest()
-            if not digest_matches(actual, expected):
-                raise ChecksumError(
-                    f"download of {url} failed its {algo} check: expected {expected}, got "
-                    f"{actual}; the partial file was deleted, nothing was cached"
-                )
-        os.replace(tmp, dst)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return hashers["sha256"].hexdigest()

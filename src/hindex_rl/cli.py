@@ -1,17 +1,180 @@
-"""``hindex-rl``: demonstrations and (later) DAPG training from the shell."""
+"""``hindex-rl``: tasks, demonstrations, DAPG training and evaluation from the shell.
+
+Every verb's flags are generated from a dataclass (``hindex_repr.cli_app``): ``train`` and
+``bc`` take every ``TrainConfig`` field, so each flag reaches the run's ``config.json``; task
+choices come from the task registry.
+"""
 
 from __future__ import annotations
 
-import argparse
-import sys
+import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from hindex_repr.cli_app import App, RunFolderArgs, Verb
+from hindex_repr.errors import ConfigError
+
+from .config import TrainConfig, _task_choices
+
+TaskName = Annotated[str, tyro.conf.arg(constructor_factory=_task_choices)]
 
 
-def cmd_demos_render(args: argparse.Namespace) -> int:
+@dataclass
+class TasksArgs:
+    """The task registry: suite, horizon, cameras, demos and the paper's run settings per task."""
+
+    suite: str | None = None
+    """Only this suite's tasks (e.g. adroit)."""
+    json: bool = False
+    """Print the rows as JSON instead of a table."""
+
+
+def cmd_tasks(args: TasksArgs) -> int:
+    from .tasks import get_task, list_tasks
+
+    rows = [get_task(n).summary() for n in list_tasks(args.suite)]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    head = ("task", "suite", "horizon", "cameras", "act", "demos", "traj x iters", "env steps", "EMA m", "success rule")
+    table = [
+        (
+            r["task"],
+            r["suite"],
+            str(r["horizon"]),
+            ",".join(r["cameras"]),
+            str(r["act_dim"]),
+            f"{r['demos']} ({'/'.join(r['demo_sources'])})",
+            f"{r['trajectories']} x {r['iterations']}",
+            f"{r['env_steps'] / 1e6:g}M",
+            f"{r['ema_momentum']:g}",
+            r["success"],
+        )
+        for r in rows
+    ]
+    widths = [max(len(x) for x in col) for col in zip(head, *table, strict=True)]
+    for line in (head, *table):
+        print("  ".join(x.ljust(w) for x, w in zip(line, widths, strict=True)).rstrip())
+    return 0
+
+
+@dataclass
+class TrainArgs:
+    """BC then DAPG on state or encoder features; OUT becomes a run folder."""
+
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")]
+    run: Annotated[RunFolderArgs, tyro.conf.arg(name="")]
+
+
+def _run_train(args: TrainArgs, *, bc_only: bool) -> int:
+    from .trainer import train
+
+    mode = args.run.mode
+    if args.run.dry_run:
+        print(json.dumps(args.config.resolved().to_json(), indent=2, sort_keys=True))
+        return 0
+    metrics = train(args.config, args.run.out, mode=mode, bc_only=bc_only)
+    print(f"wrote {metrics} and {args.run.out / 'learning_curve.png'}")
+    return 0
+
+
+def cmd_train(args: TrainArgs) -> int:
+    return _run_train(args, bc_only=False)
+
+
+def cmd_bc(args: TrainArgs) -> int:
+    return _run_train(args, bc_only=True)
+
+
+@dataclass
+class EvalArgs:
+    """Evaluate a run's policy (mean action, the run's evaluation seeds); optionally an mp4."""
+
+    ckpt: Annotated[Path, tyro.conf.arg(aliases=("--run",))]
+    """Run folder (or its checkpoint.safetensors)."""
+    episodes: int | None = None
+    """Evaluation episodes (default: the run's eval_episodes)."""
+    workers: int = 1
+    """Parallel environment workers."""
+    out: Path | None = None
+    """Where to write eval.json (default: RUN/eval/); nothing else in the run folder changes."""
+    mp4: Path | None = None
+    """Also write one evaluation rollout (every camera side by side) as an mp4 here."""
+
+
+def cmd_eval(args: EvalArgs) -> int:
+    import numpy as np
+
+    from hindex_repr.io import atomic_write_json
+
+    from .evaluate import load_run
+
+    run = load_run(args.ckpt)
+    res = run.evaluate(args.episodes, workers=args.workers)
+    print(
+        f"{run.config.task} ({run.config.obs}) iteration {run.iteration}: eval return {res.mean_return:.2f}, "
+        f"success {res.success_rate:.2f} over {res.episodes} episodes"
+    )
+    out = args.out or run.path / "eval"
+    path = atomic_write_json(
+        out / f"eval_it{run.iteration:04d}_n{res.episodes}.json",
+        {
+            "iteration": run.iteration,
+            "episodes": res.episodes,
+            "mean_return": res.mean_return,
+            "success_rate": res.success_rate,
+            "returns": res.returns,
+            "successes": res.successes,
+        },
+    )
+    print(f"wrote {path}")
+    if args.mp4:
+        from .demos import write_mp4
+
+        roll = run.rollout(record=True)
+        frames = np.concatenate([roll.frames[k] for k in sorted(roll.frames, key=lambda k: k != "pixels")], axis=2)
+        write_mp4(args.mp4, frames)
+        print(f"wrote {args.mp4} (return {roll.episode_return:.2f}, success {roll.success})")
+    return 0
+
+
+@dataclass
+class DemosRenderArgs:
+    """Replay demos and render the task camera(s) into a demo-video dataset (+ a PNG contact sheet)."""
+
+    task: TaskName
+    """Task."""
+    out: Path
+    """Output .npz (a .png contact sheet goes beside it)."""
+    source: str = "expert"
+    """'human', 'expert' or a demo file path."""
+    camera: str | None = None
+    """Camera to render (default: the task's first paper camera)."""
+    size: int = 256
+    """Frame size in pixels."""
+    quality: Literal["auto", "fast", "full"] = "auto"
+    """'auto' (fast on software GL), 'fast' or 'full'."""
+    episodes: int | None = None
+    """Only the first N demos."""
+    data_dir: Path | None = None
+    """Folder holding the demo files (else $HINDEX_DATA_DIR, $HINDEX_HOME/data)."""
+    mp4: bool = False
+    """Also write one mp4 per episode."""
+
+
+def cmd_demos_render(args: DemosRenderArgs) -> int:
+    from hindex_repr.rundir import check_writable
+
     from . import demos
     from .plots import contact_sheet
 
+    check_writable(args.out.parent)
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"episodes={args.episodes}: must be >= 1")
     ds = demos.load(args.task, args.source, data_dir=args.data_dir)
     eps = demos.render_demos(ds, camera=args.camera, size=args.size, quality=args.quality, limit=args.episodes)
     meta = {
@@ -41,163 +204,53 @@ def cmd_demos_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demos_generate(args: argparse.Namespace) -> int:
+@dataclass
+class DemosGenerateArgs:
+    """Expert-policy rollouts that meet the success rule, saved as a demo file."""
+
+    task: TaskName
+    """Task."""
+    out: Path
+    """Output .npz demo file."""
+    episodes: int = 25
+    """Successful episodes to keep."""
+    noise: bool = True
+    """Add the expert's Gaussian exploration noise (as the paper's video generation did)."""
+    seed: int = 123
+    """Seeds the first reset and the action noise."""
+    keep_failures: bool = False
+    """Keep episodes that fail the success rule too."""
+
+
+def cmd_demos_generate(args: DemosGenerateArgs) -> int:
+    from hindex_repr.rundir import check_writable
+
     from . import demos
 
+    check_writable(args.out.parent)
     ds = demos.generate(args.task, args.episodes, noise=args.noise, seed=args.seed, keep_failures=args.keep_failures)
     out = demos.save_demos(ds, args.out)
     print(f"wrote {out}: {len(ds)} episodes kept of {int(ds.extra['attempts'])} attempts")
     return 0 if len(ds) == args.episodes else 1
 
 
-def _train_config(args: argparse.Namespace):
-    from .config import TrainConfig
-
-    return TrainConfig(
-        task=args.task,
-        obs=args.obs,
-        seed=args.seed,
-        iterations=args.iterations,
-        trajectories=args.trajectories,
-        eval_episodes=args.eval_episodes,
-        demos=args.demos,
-        weights=args.weights,
-        adapter=args.adapter,
-        momentum=args.momentum,
-        workers=args.workers,
-        camera=args.camera,
-        size=args.size,
-        render_quality=args.quality,
-        device=args.device,
-        bf16=args.bf16,
-        step_size=args.step_size,
-    )
-
-
-def cmd_train(args: argparse.Namespace, *, bc_only: bool = False) -> int:
-    from .run import train
-
-    metrics = train(_train_config(args), args.out, resume=args.resume, bc_only=bc_only)
-    print(f"wrote {metrics} and {Path(args.out) / 'learning_curve.png'}")
-    return 0
-
-
-def cmd_eval(args: argparse.Namespace) -> int:
-    import json
-
-    from .config import TrainConfig
-    from .run import Trainer
-
-    run = Path(args.ckpt)
-    ckpt = run / "checkpoint.safetensors" if run.is_dir() else run
-    cfg = TrainConfig.from_json(json.loads(ckpt.with_suffix(".json").read_text())["config"])
-    out = Path(args.out or ckpt.parent / "eval")
-    trainer = Trainer(cfg, out, progress=False, load_demos=False)
-    trainer.restore(ckpt)
-    ret, succ = trainer.evaluate(args.episodes)
-    print(
-        f"{cfg.task} ({cfg.obs}) iteration {trainer.iteration}: eval return {ret:.2f}, "
-        f"success {succ:.2f} over {args.episodes or cfg.eval_episodes} episodes"
-    )
-    if args.mp4:
-        from . import demos
-        from .envs import make
-
-        env = make(cfg.task, obs="pixels", camera=cfg.camera, width=cfg.size, height=cfg.size)
-        obs, _ = env.reset(seed=cfg.eval_seed)
-        frames, done = [obs["pixels"]], False
-        import torch
-
-        with trainer.features.paused():
-            while not done:
-                a = trainer.policy.act(torch.from_numpy(trainer.features(obs if cfg.obs != "state" else obs["state"])))
-                obs, _, term, trunc, _ = env.step(a.numpy()[0])
-                frames.append(obs["pixels"])
-                done = term or trunc
-        demos.write_mp4(args.mp4, frames)
-        print(f"wrote {args.mp4}")
-    trainer.sampler.close()
-    return 0
-
-
-def _add_train_args(s: argparse.ArgumentParser) -> None:
-    s.add_argument("--task", required=True, choices=["door", "hammer", "pen", "relocate"])
-    s.add_argument("--obs", default="state", help="state | encoder:<name> (e.g. encoder:hindex)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", required=True, help="run folder (metrics.csv, config.json, checkpoint)")
-    s.add_argument("--iterations", type=int, default=None, help="default: the task's paper value")
-    s.add_argument("--trajectories", type=int, default=None, help="per iteration (default: paper)")
-    s.add_argument("--eval-episodes", type=int, default=25)
-    s.add_argument("--demos", default="human", help="human | expert | PATH")
-    s.add_argument(
-        "--reward",
-        default="paper",
-        choices=["paper", "v0", "dense"],
-        help="paper: H-InDex's; v0: mj_envs v0 dense (DAPG paper); dense: gymnasium-robotics'",
-    )
-    s.add_argument("--weights", default="official", help="official | random | PATH (encoder weights)")
-    s.add_argument("--adapter", default=None, help="BN adapter file, folder or hub id")
-    s.add_argument("--momentum", type=float, default=None, help="EMA-BN momentum (default: paper)")
-    s.add_argument("--workers", type=int, default=1)
-    s.add_argument("--camera", default=None)
-    s.add_argument("--size", type=int, default=256)
-    s.add_argument("--quality", default="auto", choices=["auto", "fast", "full"])
-    s.add_argument("--device", default=None)
-    s.add_argument("--bf16", action="store_true", help="run the encoder in bfloat16")
-    s.add_argument("--step-size", type=float, default=0.05)
-    s.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.safetensors")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hindex-rl", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demos", help="demonstrations: render videos, generate expert rollouts")
-    dsub = d.add_subparsers(dest="demos_command", required=True)
-
-    r = dsub.add_parser("render", help="replay demos and render the task camera to a video dataset")
-    r.add_argument("--task", required=True, choices=["door", "hammer", "pen", "relocate"])
-    r.add_argument("--source", default="expert", help="human | expert | PATH")
-    r.add_argument("--out", required=True, help="output .npz (a .png contact sheet goes beside it)")
-    r.add_argument("--camera", default=None)
-    r.add_argument("--size", type=int, default=256)
-    r.add_argument("--quality", default="auto", choices=["auto", "fast", "full"])
-    r.add_argument("--episodes", type=int, default=None, help="only the first N demos")
-    r.add_argument("--data-dir", default=None)
-    r.add_argument("--mp4", action="store_true", help="also write one mp4 per episode")
-    r.set_defaults(func=cmd_demos_render)
-
-    g = dsub.add_parser("generate", help="expert-policy rollouts that meet the success rule")
-    g.add_argument("--task", required=True, choices=["door", "hammer", "pen", "relocate"])
-    g.add_argument("--episodes", type=int, default=25)
-    g.add_argument("--noise", action=argparse.BooleanOptionalAction, default=True)
-    g.add_argument("--seed", type=int, default=123)
-    g.add_argument("--keep-failures", action="store_true")
-    g.add_argument("--out", required=True)
-    g.set_defaults(func=cmd_demos_generate)
-
-    t = sub.add_parser("train", help="BC then DAPG on state or encoder features")
-    _add_train_args(t)
-    t.set_defaults(func=cmd_train)
-    b = sub.add_parser("bc", help="behaviour cloning + evaluation only")
-    _add_train_args(b)
-    b.set_defaults(func=lambda a: cmd_train(a, bc_only=True))
-    e = sub.add_parser("eval", help="evaluate a run's checkpoint (optionally write an mp4)")
-    e.add_argument("--ckpt", required=True, help="run folder or checkpoint.safetensors")
-    e.add_argument("--episodes", type=int, default=None)
-    e.add_argument("--out", default=None)
-    e.add_argument("--mp4", default=None, help="write one evaluation rollout as mp4")
-    e.set_defaults(func=cmd_eval)
-    return p
+APP = App(
+    "hindex-rl",
+    "Dexterous-hand tasks from pixels, demonstrations, and DAPG on any hindex_repr encoder.",
+    [
+        Verb("tasks", TasksArgs, cmd_tasks, "list the registered tasks and their paper settings"),
+        Verb("train", TrainArgs, cmd_train, "BC then DAPG on state or encoder features"),
+        Verb("bc", TrainArgs, cmd_bc, "behaviour cloning + evaluation only"),
+        Verb("eval", EvalArgs, cmd_eval, "evaluate a run's policy (optionally write an mp4)"),
+        Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
+        Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
+    ],
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hindex-rl`` command."""
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (FileNotFoundError, ValueError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return APP.main(argv)
 
 
 if __name__ == "__main__":

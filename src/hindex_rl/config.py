@@ -1,35 +1,47 @@
-"""Run configuration: one dataclass with a docstring per field, and the paper's per-task table.
+"""``TrainConfig``: everything that defines a DAPG run, one docstring per field.
 
-Per-task values (trajectories per iteration, iterations, EMA-BN momentum) come from the
-H-InDex paper / released configs: hammer 100 x 100 (2M steps at horizon 200), door 100 x 200
-(4M), pen 200 x 400 (8M at horizon 100), relocate 200 x 300; momentum hammer 0.1, door 0,
-pen 0, relocate 0.01. The algorithm constants are the released DAPG settings.
+The ``hindex-rl train`` / ``bc`` command lines are generated from this dataclass (``tyro``),
+so every field is a flag and no flag can be dropped on the way to ``config.json``. Per-task
+defaults (trajectories, iterations, EMA momentum, number of demos, cameras, horizon) come
+from the task registry (``hindex_rl.tasks``) when the config is resolved; the resolved
+config is what a run records. Importing this module imports neither torch nor mujoco.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-TASK_DEFAULTS: dict[str, dict[str, Any]] = {
-    "door": {"trajectories": 100, "iterations": 200, "momentum": 0.0},
-    "hammer": {"trajectories": 100, "iterations": 100, "momentum": 0.1},
-    "pen": {"trajectories": 200, "iterations": 400, "momentum": 0.0},
-    "relocate": {"trajectories": 200, "iterations": 300, "momentum": 0.01},
-}
+import tyro
+
+if TYPE_CHECKING:
+    from .tasks import TaskSpec
+
+
+def _task_choices() -> Any:
+    from .tasks import list_tasks
+
+    return Literal[tuple(list_tasks())]  # type: ignore[valid-type]
+
+
+Reward = Literal["paper", "v0", "dense"]
+RenderQuality = Literal["auto", "fast", "full"]
+
+RESUMABLE = frozenset({"iterations", "workers", "device"})
+"""Settings a resumed run may change: more iterations, another worker count or device.
+(Another worker count changes which action noise each episode draws from then on.)"""
 
 
 @dataclass
 class TrainConfig:
-    """Everything that defines a DAPG run; written to ``OUT/config.json``."""
+    """BC, then DAPG, on state or encoder features of a task's camera frames."""
 
-    task: str = "door"
-    """Adroit task: door, hammer, pen or relocate."""
+    task: Annotated[str, tyro.conf.arg(constructor_factory=_task_choices)] = "door"
+    """Task (any of `hindex-rl tasks`)."""
     obs: str = "state"
-    """Policy input: 'state' or 'encoder:<name>' (features of the camera frame + 24-d proprio)."""
+    """Policy input: 'state' (privileged simulator state) or 'encoder:<name>' (features of the
+    camera frames + proprioception), e.g. encoder:hindex."""
     seed: int = 0
     """Seeds policy init, action noise, minibatch order and environment resets."""
     iterations: int | None = None
@@ -38,27 +50,27 @@ class TrainConfig:
     """Trajectories sampled per iteration (default: the task's paper value)."""
     eval_episodes: int = 25
     """Evaluation episodes after BC and after each iteration (mean action, fixed seeds)."""
-    reward: str = "paper"
+    reward: Reward = "paper"
     """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's) or 'dense' (gymnasium-robotics')."""
     demos: str = "human"
-    """'human', 'expert' or a demo file path."""
+    """Demonstrations: 'human', 'expert' or a demo file path."""
     num_demos: int | None = None
-    """Use only the first N demos (default: all, 25 in the paper)."""
+    """Use only the first N demos (default: the task's paper number, 25 for Adroit)."""
     horizon: int | None = None
     """Episode length override (default: the task's paper horizon); for short smoke runs."""
     weights: str = "official"
-    """Encoder weights: 'official', 'random' (random init, flagged everywhere) or a file path."""
+    """Encoder weights: 'official', 'random' (random init, labelled everywhere) or a file path."""
     adapter: str | None = None
     """BN-affine adapter applied on the encoder (file, folder or hub id)."""
     momentum: float | None = None
     """EMA-BN momentum m (default: the task's paper value; 0 = frozen BatchNorm)."""
     workers: int = 1
     """Parallel environment workers (the encoder stays in the main process)."""
-    camera: str | None = None
-    """Camera to render (default: the task's paper camera)."""
+    cameras: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--camera",))] = ()
+    """Camera(s) to render, features concatenated in this order (default: the task's first paper camera)."""
     size: int = 256
     """Render size; encoders then resize to 256 and centre-crop 224."""
-    render_quality: str = "auto"
+    render_quality: Annotated[RenderQuality, tyro.conf.arg(aliases=("--quality",))] = "auto"
     """'auto' (fast on software GL, full on GPU), 'fast' or 'full'."""
     device: str | None = None
     """Encoder device (default: cuda if available, else cpu)."""
@@ -71,13 +83,19 @@ class TrainConfig:
     bc_epochs: int = 5
     """Behaviour-cloning epochs on the demos before RL."""
     bc_batch_size: int = 32
+    """Behaviour-cloning minibatch size."""
     bc_lr: float = 1e-3
+    """Behaviour-cloning Adam learning rate."""
     vf_hidden: tuple[int, ...] = (128, 128)
     """Value-baseline MLP hidden sizes (ReLU)."""
     vf_lr: float = 1e-3
+    """Value-baseline Adam learning rate."""
     vf_weight_decay: float = 1e-3
+    """Value-baseline Adam weight decay."""
     vf_batch_size: int = 64
+    """Value-baseline minibatch size."""
     vf_epochs: int = 2
+    """Value-baseline epochs per iteration."""
     gamma: float = 0.995
     """Discount factor."""
     gae_lambda: float = 0.97
@@ -85,33 +103,47 @@ class TrainConfig:
     step_size: float = 0.05
     """Normalised NPG step delta: alpha = sqrt(delta / g^T F^-1 g)."""
     cg_iters: int = 10
+    """Conjugate-gradient iterations for F^-1 g."""
     cg_damping: float = 1e-4
+    """Damping added to the Fisher-vector product."""
     lam0: float = 0.01
     """DAPG demo weight lambda0."""
     lam1: float = 0.95
     """DAPG demo-weight decay lambda1 (weight lambda0 * lambda1^k at iteration k)."""
     eval_seed: int = 10_000
     """Evaluation episode i resets with seed eval_seed + i, the same every iteration."""
-    extra: dict[str, Any] = field(default_factory=dict)
-    """Free-form notes recorded with the run."""
+    extra: dict[str, str] = field(default_factory=dict)
+    """Free-form notes recorded with the run (key value pairs)."""
 
-    def resolved(self) -> TrainConfig:
-        """A copy with per-task defaults filled in (validated)."""
-        from .envs.tasks import get_task
+    def resolve(self) -> tuple[TrainConfig, TaskSpec]:
+        """The config with the task's defaults filled in (validated), and the task's spec.
 
-        get_task(self.task)
-        d = TASK_DEFAULTS[self.task]
+        The task name is resolved here, once; the spec is what the rest of the run uses.
+        """
+        from .tasks import get_task
+
+        spec = get_task(self.task)
+        d = spec.defaults
         cfg = dataclasses.replace(
             self,
-            iterations=d["iterations"] if self.iterations is None else self.iterations,
-            trajectories=d["trajectories"] if self.trajectories is None else self.trajectories,
-            momentum=d["momentum"] if self.momentum is None else self.momentum,
+            iterations=d.iterations if self.iterations is None else self.iterations,
+            trajectories=d.trajectories if self.trajectories is None else self.trajectories,
+            momentum=d.ema_momentum if self.momentum is None else self.momentum,
+            num_demos=d.num_demos if self.num_demos is None else self.num_demos,
+            horizon=spec.horizon if self.horizon is None else self.horizon,
+            cameras=self.cameras or spec.cameras[:1],
         )
-        cfg.validate()
-        return cfg
+        cfg.validate(spec)
+        return cfg, spec
 
-    def validate(self) -> None:
-        """Raise ``ValueError`` naming every bad value and what is accepted."""
+    def resolved(self) -> TrainConfig:
+        """``resolve()``'s config alone."""
+        return self.resolve()[0]
+
+    def validate(self, spec: TaskSpec | None = None) -> None:
+        """Raise ``ConfigError`` naming every bad value and what is accepted."""
+        from hindex_repr.errors import ConfigError  # imports torch: only when a run is resolved
+
         errs = []
 
         def need(ok: bool, msg: str) -> None:
@@ -119,9 +151,20 @@ class TrainConfig:
                 errs.append(msg)
 
         need(
-            self.obs == "state" or self.obs.startswith("encoder:"),
+            self.obs == "state" or (self.obs.startswith("encoder:") and len(self.obs) > len("encoder:")),
             f"obs={self.obs!r}: use 'state' or 'encoder:<name>'",
         )
+        if self.obs.startswith("encoder:") and len(self.obs) > len("encoder:"):
+            from hindex_repr import list_encoders
+
+            need(
+                self.obs.split(":", 1)[1].lower() in list_encoders(),
+                f"obs={self.obs!r}: unknown encoder; use one of encoder:{', encoder:'.join(list_encoders())}",
+            )
+        if self.obs == "state":
+            need(self.adapter is None, f"adapter={self.adapter!r} needs an encoder: pass --obs encoder:<name>")
+            need(self.weights == "official", f"weights={self.weights!r} needs an encoder: pass --obs encoder:<name>")
+            need(not self.bf16, "bf16 casts the encoder: pass --obs encoder:<name>")
         need(self.iterations is None or self.iterations >= 0, f"iterations={self.iterations}: must be >= 0")
         need(
             self.trajectories is None or self.trajectories >= 1,
@@ -146,24 +189,35 @@ class TrainConfig:
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
         need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
+        need(self.bc_batch_size >= 1 and self.vf_batch_size >= 1, "bc_batch_size and vf_batch_size must be >= 1")
+        need(self.cg_iters >= 1, f"cg_iters={self.cg_iters}: must be >= 1")
+        need(all(h >= 1 for h in (*self.policy_hidden, *self.vf_hidden)), "hidden sizes must be >= 1")
+        if spec is not None:
+            need(
+                self.reward in spec.rewards,
+                f"reward={self.reward!r}: {spec.name} has rewards {', '.join(spec.rewards)}",
+            )
         if errs:
-            raise ValueError("invalid training config: " + "; ".join(errs))
+            raise ConfigError("invalid training config: " + "; ".join(errs))
 
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The config as a JSON-able dict (what ``config.json`` stores under ``config``)."""
+        d = dataclasses.asdict(self)
+        for k in ("policy_hidden", "vf_hidden", "cameras"):
+            d[k] = list(d[k])
+        return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TrainConfig:
+        """Rebuild from ``to_json()``; unknown keys are an error."""
+        from hindex_repr.errors import ConfigError
+
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
         if unknown:
-            raise ValueError(f"unknown config keys {sorted(unknown)}")
+            raise ConfigError(f"unknown config keys {sorted(unknown)}; this run was written by another version")
         d = dict(d)
-        for k in ("policy_hidden", "vf_hidden"):
+        for k in ("policy_hidden", "vf_hidden", "cameras"):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
-
-    @classmethod
-    def load(cls, path: str | Path) -> TrainConfig:
-        return cls.from_json(json.loads(Path(path).read_text())["train"])

@@ -1,19 +1,27 @@
-"""One small interface from environment observations to policy inputs.
+"""From environment observations to policy inputs: one ``nn.Module`` per observation key.
 
-``state``: the env's state vector. ``encoder:<name>``: any hindex_repr encoder's features of
-the camera frame, concatenated with the 24-d proprioception (2048 + 24 = 2072 for ResNets).
-A user's own ``nn.Module`` plugs in through ``EncoderFeatures(module, preprocess=...)``.
-Frames of all parallel envs are encoded in one batch; EMA-BN (momentum > 0) updates on
-those batches and is paused for evaluation and for demo features.
+In the manner of stable-baselines3's ``CombinedExtractor``: ``CombinedFeatures`` holds one
+extractor per observation key and concatenates their outputs in a fixed order:
+
+1. ``pixels`` (``EncoderFeatures``): the encoder's features of every camera, in the task's
+   camera order (``pixels``, then ``pixels/<camera>`` for the others), all cameras and all
+   parallel envs encoded in one batch;
+2. ``proprio`` (``ProprioFeatures``): the hand's joint positions (24-d for Adroit);
+3. ``state`` (``StateFeatures``): the simulator's state vector (privileged; ``obs="state"``).
+
+So a ResNet encoder on one camera gives 2048 + 24 = 2072 inputs, on three cameras
+3 x 2048 + 24 = 6168. A user's own ``nn.Module`` plugs in as
+``EncoderFeatures(module, preprocess=...)``. EMA BatchNorm (momentum > 0) lives inside the
+encoder, updates on the batches it encodes, and is paused by ``paused()`` (evaluation, demo
+features); its statistics are saved by layer name (``adaptive_state_dict``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
-from contextlib import nullcontext
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -21,52 +29,49 @@ import numpy as np
 import torch
 from torch import nn
 
-Obs = dict[str, np.ndarray] | np.ndarray
+from hindex_repr.errors import ConfigError, DataError
+
+Obs = Mapping[str, np.ndarray] | np.ndarray
+
+KEY_ORDER = ("pixels", "proprio", "state")
+"""The order ``CombinedFeatures`` concatenates its extractors in."""
 
 
-class FeatureExtractor(ABC):
-    """Maps a batch of observations to float32 policy inputs (N, dim)."""
+class FeaturesExtractor(nn.Module):
+    """One observation key's array (batched, numpy) -> float32 features (N, features_dim)."""
 
-    dim: int
-    name: str
+    features_dim: int
 
-    @abstractmethod
-    def __call__(self, obs: Obs) -> np.ndarray: ...
-
-    def identity(self) -> dict[str, Any]:
-        """Everything that changes the features (for cache keys and run configs)."""
-        return {"name": self.name, "dim": self.dim}
-
-    def paused(self):
-        """Context in which extraction leaves any adaptive state (EMA-BN) untouched."""
-        return nullcontext()
-
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        """Adaptive state to checkpoint (EMA-BN statistics); empty when there is none."""
-        return {}
-
-    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        if state:
-            raise ValueError(f"{self.name} has no state to load, got {list(state)[:4]}")
+    def fingerprint(self) -> dict[str, Any]:
+        """Everything that changes this extractor's output (cache keys, run configs)."""
+        return {"type": type(self).__name__, "features_dim": self.features_dim}
 
 
-class StateFeatures(FeatureExtractor):
-    """The environment's state vector (39 / 46 / 45 / 39 for door / hammer / pen / relocate)."""
+class StateFeatures(FeaturesExtractor):
+    """The simulator's state vector, as float32 (39 / 46 / 45 / 39 for door / hammer / pen / relocate)."""
 
     def __init__(self, state_dim: int) -> None:
-        self.dim, self.name = state_dim, "state"
+        super().__init__()
+        self.features_dim = int(state_dim)
 
-    def __call__(self, obs: Obs) -> np.ndarray:
-        x = obs["state"] if isinstance(obs, dict) else obs
+    def forward(self, x: np.ndarray) -> torch.Tensor:
         x = np.asarray(x, dtype=np.float32)
-        return x[None] if x.ndim == 1 else x
+        x = x[None] if x.ndim == 1 else x
+        if x.shape[-1] != self.features_dim:
+            raise DataError(f"state observations have {x.shape[-1]} values, expected {self.features_dim}")
+        return torch.from_numpy(np.ascontiguousarray(x))
 
 
-class EncoderFeatures(FeatureExtractor):
-    """Encoder features of ``obs["pixels"]`` concatenated with ``obs["proprio"]``.
+class ProprioFeatures(StateFeatures):
+    """The robot's proprioception (hand joint positions), as float32."""
+
+
+class EncoderFeatures(FeaturesExtractor):
+    """Encoder features of one or more camera frames, concatenated in camera order.
 
     ``encoder`` is an ``hindex_repr.Encoder`` (its own preprocessing is used) or any
     ``nn.Module`` with a ``preprocess`` callable (uint8 NHWC numpy -> model input tensor).
+    ``keys`` are the observation keys of the cameras (``("pixels",)`` for one camera).
     ``dtype=torch.bfloat16`` casts the encoder for speed (an option, never a default;
     features drift slightly from fp32). Features are always returned as float32.
     """
@@ -75,43 +80,45 @@ class EncoderFeatures(FeatureExtractor):
         self,
         encoder: nn.Module,
         *,
+        keys: Sequence[str] = ("pixels",),
         preprocess: Callable[[np.ndarray], torch.Tensor] | None = None,
         momentum: float = 0.0,
-        proprio_dim: int = 24,
         dtype: torch.dtype = torch.float32,
         batch_size: int = 64,
         channels_last: bool = True,
     ) -> None:
+        super().__init__()
         from hindex_repr import Encoder
-        from hindex_repr.adapters import convert_to_ema_bn, ema_bn_layers
+        from hindex_repr.adapters import convert_to_ema_bn
 
+        if not keys:
+            raise ConfigError("EncoderFeatures needs at least one camera key")
         self.encoder = encoder.eval()
         self.encoder.requires_grad_(False)
         if preprocess is None:
             if not isinstance(encoder, Encoder):
-                raise ValueError("a plain nn.Module encoder needs preprocess=... (frames -> tensor)")
+                raise ConfigError("a plain nn.Module encoder needs preprocess=... (uint8 frames -> tensor)")
             preprocess = encoder.preprocess
         self.preprocess = preprocess
+        self.keys = tuple(keys)
         self.momentum = float(momentum)
         if self.momentum > 0:
             convert_to_ema_bn(self.encoder, self.momentum)
-        self._ema = ema_bn_layers(self.encoder)
         self.dtype, self.batch_size = dtype, batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.encoder.to(dtype=dtype, memory_format=self.memory_format)
         self.device = next(self.encoder.parameters()).device
-        self.proprio_dim = proprio_dim
-        self.feature_dim = int(getattr(encoder, "feature_dim", 0)) or self._probe_dim()
-        self.dim = self.feature_dim + proprio_dim
-        self.name = f"encoder:{getattr(encoder, 'name', type(encoder).__name__)}"
+        self.frame_dim = int(getattr(encoder, "feature_dim", 0)) or self._probe_dim()
+        self.features_dim = self.frame_dim * len(self.keys)
+        self.name = getattr(encoder, "name", type(encoder).__name__)
 
     def _probe_dim(self) -> int:
         with torch.inference_mode():
             x = self.preprocess(np.zeros((1, 224, 224, 3), np.uint8)).to(self.device, self.dtype)
             return int(self.encoder(x).reshape(1, -1).shape[1])
 
-    def encode_frames(self, frames: np.ndarray) -> np.ndarray:
-        """(N, H, W, 3) uint8 -> (N, feature_dim) float32, in chunks of ``batch_size``."""
+    def encode_frames(self, frames: np.ndarray) -> torch.Tensor:
+        """(N, H, W, 3) uint8 -> (N, frame_dim) float32 on the CPU, in chunks of ``batch_size``."""
         out = []
         with torch.inference_mode():
             for i in range(0, len(frames), self.batch_size):
@@ -120,27 +127,41 @@ class EncoderFeatures(FeatureExtractor):
                     .to(self.device, self.dtype)
                     .contiguous(memory_format=self.memory_format)
                 )
-                out.append(self.encoder(x).float().reshape(len(x), -1).cpu().numpy())
-        return np.concatenate(out)
+                out.append(self.encoder(x).float().reshape(len(x), -1).cpu())
+        return torch.cat(out)
 
-    def __call__(self, obs: Obs) -> np.ndarray:
-        if not isinstance(obs, dict) or "pixels" not in obs:
-            raise ValueError("encoder features need pixel observations: make the env with obs='pixels'")
-        pixels, proprio = np.asarray(obs["pixels"]), np.asarray(obs["proprio"], np.float32)
-        if pixels.ndim == 3:
-            pixels, proprio = pixels[None], proprio[None]
-        return np.concatenate([self.encode_frames(pixels), proprio], axis=1)
+    def forward(self, obs: Mapping[str, np.ndarray]) -> torch.Tensor:
+        missing = [k for k in self.keys if k not in obs]
+        if missing:
+            raise DataError(
+                f"observations have no {missing} frames (keys {sorted(obs)}); make the env with obs='pixels' "
+                f"and cameras for {list(self.keys)}"
+            )
+        views = [np.asarray(obs[k]) for k in self.keys]
+        views = [v[None] if v.ndim == 3 else v for v in views]
+        n = len(views[0])
+        feats = self.encode_frames(np.concatenate(views) if len(views) > 1 else views[0])  # one batch
+        return feats.reshape(len(views), n, self.frame_dim).permute(1, 0, 2).reshape(n, self.features_dim)
 
     def paused(self):
+        """Context in which encoding leaves the EMA-BN statistics untouched."""
         from hindex_repr.adapters import ema_bn_paused
 
         return ema_bn_paused(self.encoder)
 
-    def identity(self) -> dict[str, Any]:
+    def ema_layers(self) -> list[tuple[str, nn.Module]]:
+        """(name, layer) of every EMA-BN layer in the encoder, by module name."""
+        from hindex_repr.adapters import EmaBatchNorm2d
+
+        return [(n, m) for n, m in self.encoder.named_modules() if isinstance(m, EmaBatchNorm2d)]
+
+    def fingerprint(self) -> dict[str, Any]:
         enc = self.encoder
         return {
-            "name": self.name,
-            "dim": self.dim,
+            "type": type(self).__name__,
+            "encoder": self.name,
+            "features_dim": self.features_dim,
+            "cameras": list(self.keys),
             "weights_sha256": getattr(enc, "weights_sha256", None),
             "pretrained": getattr(enc, "pretrained", None),
             "adapter_sha256": getattr(enc, "adapter_sha256", None),
@@ -148,74 +169,160 @@ class EncoderFeatures(FeatureExtractor):
             "dtype": str(self.dtype).replace("torch.", ""),
         }
 
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        out = {}
-        for i, m in enumerate(self._ema):
-            out[f"ema.{i}.running_mean"] = m.running_mean.detach().float().cpu().clone()
-            out[f"ema.{i}.running_var"] = m.running_var.detach().float().cpu().clone()
+
+class CombinedFeatures(nn.Module):
+    """Concatenation of one extractor per observation key, in ``KEY_ORDER``.
+
+    ``forward`` takes a dict of batched (or single) observations, or the bare state vector
+    when ``state`` is the only key, and returns float32 (N, features_dim) on the CPU.
+    """
+
+    def __init__(self, extractors: Mapping[str, FeaturesExtractor]) -> None:
+        super().__init__()
+        unknown = set(extractors) - set(KEY_ORDER)
+        if unknown or not extractors:
+            raise ConfigError(f"extractor keys must be among {KEY_ORDER}, got {sorted(extractors)}")
+        self.extractors = nn.ModuleDict({k: extractors[k] for k in KEY_ORDER if k in extractors})
+        self.features_dim = sum(e.features_dim for e in self.extractors.values())
+
+    @property
+    def obs_mode(self) -> str:
+        """What the env must produce: ``"state"`` (the vector alone) or ``"pixels"`` (the dict)."""
+        return "state" if list(self.extractors) == ["state"] else "pixels"
+
+    @property
+    def pixels(self) -> EncoderFeatures | None:
+        return self.extractors["pixels"] if "pixels" in self.extractors else None  # noqa: SIM401
+
+    @property
+    def name(self) -> str:
+        return "state" if self.pixels is None else f"encoder:{self.pixels.name}"
+
+    def forward(self, obs: Obs) -> torch.Tensor:
+        if not isinstance(obs, Mapping):
+            if self.obs_mode != "state":
+                raise DataError("encoder features need pixel observations: make the env with obs='pixels'")
+            obs = {"state": obs}
+        parts = []
+        for key, ext in self.extractors.items():
+            if key == "pixels":
+                parts.append(ext(obs))
+            elif key not in obs:
+                raise DataError(f"observations have no {key!r} (keys {sorted(obs)})")
+            else:
+                parts.append(ext(obs[key]))
+        return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
+
+    def extract(self, obs: Obs) -> np.ndarray:
+        """``forward`` as a float32 numpy array."""
+        return self(obs).numpy()
+
+    @contextmanager
+    def paused(self) -> Iterator[None]:
+        """Context in which extraction leaves any adaptive state (EMA-BN) untouched."""
+        with self.pixels.paused() if self.pixels is not None else nullcontext():
+            yield
+
+    def fingerprint(self) -> dict[str, Any]:
+        """Everything that changes the features (cache keys and run configs)."""
+        return {
+            "name": self.name,
+            "features_dim": self.features_dim,
+            "order": list(self.extractors),
+            "extractors": {k: e.fingerprint() for k, e in self.extractors.items()},
+        }
+
+    def adaptive_state_dict(self) -> dict[str, torch.Tensor]:
+        """EMA-BN statistics by layer name (``pixels.<layer>.running_mean``); empty without EMA-BN."""
+        out: dict[str, torch.Tensor] = {}
+        if self.pixels is not None:
+            for name, m in self.pixels.ema_layers():
+                out[f"pixels.{name}.running_mean"] = m.running_mean.detach().float().cpu().clone()
+                out[f"pixels.{name}.running_var"] = m.running_var.detach().float().cpu().clone()
         return out
 
-    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        if len(state) != 2 * len(self._ema):
-            raise ValueError(f"EMA-BN state has {len(state) // 2} layers, this encoder {len(self._ema)}")
+    def load_adaptive_state_dict(self, state: Mapping[str, torch.Tensor]) -> None:
+        """Restore what ``adaptive_state_dict`` returned; any name mismatch is an error."""
+        have = set(self.adaptive_state_dict())
+        if set(state) != have:
+            raise DataError(
+                f"EMA-BN state does not match this encoder: missing {sorted(have - set(state))[:4]}, "
+                f"unexpected {sorted(set(state) - have)[:4]}"
+            )
+        if self.pixels is None:
+            return
         with torch.no_grad():
-            for i, m in enumerate(self._ema):
-                m.running_mean.copy_(state[f"ema.{i}.running_mean"])
-                m.running_var.copy_(state[f"ema.{i}.running_var"])
+            for name, m in self.pixels.ema_layers():
+                m.running_mean.copy_(state[f"pixels.{name}.running_mean"])
+                m.running_var.copy_(state[f"pixels.{name}.running_var"])
 
 
 def make_features(
-    spec: str,
+    obs: str,
+    task: Any,
     *,
-    state_dim: int,
+    cameras: Sequence[str] = (),
     weights: str | None = "official",
     adapter: str | None = None,
     momentum: float = 0.0,
     device: str | None = None,
     dtype: torch.dtype = torch.float32,
-    task: str | None = None,
-) -> FeatureExtractor:
-    """``"state"`` or ``"encoder:<name>"`` (any name of ``hindex_repr.list_encoders()``)."""
-    if spec == "state":
-        return StateFeatures(state_dim)
-    if not spec.startswith("encoder:"):
-        raise ValueError(f"observation spec must be 'state' or 'encoder:<name>', not {spec!r}")
+) -> CombinedFeatures:
+    """``"state"`` or ``"encoder:<name>"`` (any of ``hindex_repr.list_encoders()``) for ``task``.
+
+    ``cameras`` default to the task's first paper camera; with several, one encoder sees all.
+    """
+    from .tasks.spec import camera_key, get_task
+
+    spec = get_task(task)
+    if obs == "state":
+        return CombinedFeatures({"state": StateFeatures(spec.state_dim)})
+    if not obs.startswith("encoder:"):
+        raise ConfigError(f"obs={obs!r}: use 'state' or 'encoder:<name>'")
     from hindex_repr import load_encoder
 
-    name = spec.split(":", 1)[1]
+    name = obs.split(":", 1)[1]
     kwargs: dict[str, Any] = {"device": device}
     if adapter:
         kwargs["adapter"] = adapter
-    elif name == "hindex" and weights == "official" and task:
-        kwargs["task"] = task
+    elif name == "hindex" and weights == "official":
+        kwargs["task"] = spec.name
     enc = load_encoder(name, weights=weights, **kwargs)
-    return EncoderFeatures(enc, momentum=momentum, dtype=dtype)
+    cams = tuple(cameras) or spec.cameras[:1]
+    keys = [camera_key(i, c) for i, c in enumerate(cams)]
+    return CombinedFeatures(
+        {
+            "pixels": EncoderFeatures(enc, keys=keys, momentum=momentum, dtype=dtype),
+            "proprio": ProprioFeatures(spec.proprio_dim),
+        }
+    )
 
 
 def cached_features(
-    extractor: FeatureExtractor,
+    extractor: CombinedFeatures,
     key: dict[str, Any],
     cache_dir: Path,
-    produce: Callable[[], tuple[Sequence[np.ndarray], Sequence[np.ndarray], Sequence[np.ndarray]]],
+    produce: Callable[[], tuple[Sequence[Mapping[str, np.ndarray]], Sequence[np.ndarray]]],
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Demo (features, actions) per episode, computed once per key, cached as safetensors + JSON.
 
-    ``produce()`` renders the episodes only on a cache miss and returns (frames, proprio,
-    actions) per episode. ``key`` must hold every input that changes the result besides the
-    extractor's identity (task, demo file checksum, camera, render size and quality...).
+    ``produce()`` renders the episodes only on a cache miss and returns (observations,
+    actions) per episode, observations as a dict of arrays over the episode's steps. ``key``
+    must hold every input that changes the result besides the extractor's fingerprint (task,
+    demo file checksum, cameras, render size and quality...).
     """
-    from hindex_repr.serialization import atomic_write_json, read_safetensors, save_safetensors_atomic
+    from hindex_repr.io import atomic_write_json, read_safetensors, save_safetensors_atomic
 
-    full = {"extractor": extractor.identity(), **key}
+    full = {"extractor": extractor.fingerprint(), **key}
     digest = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode()).hexdigest()[:20]
     path = cache_dir / f"{digest}.safetensors"
     if path.is_file():
         tensors, _ = read_safetensors(path)
         n = len(tensors) // 2
         return [tensors[f"feat{i}"].numpy() for i in range(n)], [tensors[f"act{i}"].numpy() for i in range(n)]
-    frames, proprio, actions = produce()
+    observations, actions = produce()
     with extractor.paused():
-        feats = [extractor({"pixels": f, "proprio": p}) for f, p in zip(frames, proprio, strict=True)]
+        feats = [extractor.extract(o) for o in observations]
     acts = [np.asarray(a, np.float32) for a in actions]
     tensors = {f"feat{i}": torch.from_numpy(f) for i, f in enumerate(feats)}
     tensors |= {f"act{i}": torch.from_numpy(a) for i, a in enumerate(acts)}

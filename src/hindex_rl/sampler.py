@@ -14,9 +14,8 @@ import numpy as np
 import torch
 
 from .algos.policy import GaussianMLPPolicy
-from .envs import make_vector
-from .envs.tasks import episode_success, get_task
-from .features import FeatureExtractor
+from .features import CombinedFeatures
+from .tasks.spec import TaskSpec, get_task
 
 
 @dataclass
@@ -52,21 +51,26 @@ class SampleTimes:
 
 
 class Sampler:
-    """Rolls out a policy on ``workers`` copies of a task."""
+    """Rolls out a policy on ``workers`` copies of a task, features extracted in one batch."""
 
     def __init__(
         self,
-        task: str,
-        features: FeatureExtractor,
+        task: str | TaskSpec,
+        features: CombinedFeatures,
         *,
-        obs_mode: str,
         workers: int = 1,
         env_kwargs: dict | None = None,
     ) -> None:
-        self.task, self.features, self.workers = task, features, workers
+        from .envs import make_vector
+
         self.spec = get_task(task)
-        self.envs = make_vector(task, workers, obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
+        self.features, self.workers = features, workers
+        self.envs = make_vector(self.spec, workers, features.obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
         self.act_dim = self.spec.act_dim
+
+    def env_config(self) -> dict:
+        """The env's own description of what it renders and rewards (for config.json)."""
+        return self.envs.call("config")[0]
 
     def close(self) -> None:
         self.envs.close()
@@ -101,10 +105,11 @@ class Sampler:
         goal_steps = np.zeros(n, int)
         while not done.all():
             t0 = time.perf_counter()
-            feats = self.features(obs)
+            feats_t = self.features(obs)
+            feats = feats_t.numpy()
             t1 = time.perf_counter()
             eps = None if noise is None else torch.randn((n, self.act_dim), generator=noise)
-            act = policy.act(torch.from_numpy(feats), eps).numpy()
+            act = policy.act(feats_t, eps).numpy()
             t2 = time.perf_counter()
             obs, rew, term, trunc, info = self.envs.step(act.astype(np.float32))
             t3 = time.perf_counter()
@@ -126,7 +131,19 @@ class Sampler:
                 rewards=np.asarray(buf_r[i], np.float64),
                 goal_steps=int(goal_steps[i]),
                 terminated=bool(terminated[i]),
-                success=episode_success(int(goal_steps[i]), self.spec),
+                success=self.spec.episode_success(int(goal_steps[i])),
             )
             for i in range(n)
         ]
+
+
+def evaluate_policy(
+    sampler: Sampler, policy: GaussianMLPPolicy, seeds: list[int]
+) -> tuple[float, float, list[Trajectory]]:
+    """(mean return, success rate, trajectories) of the mean action on episodes ``seeds``,
+    with adaptive feature state (EMA-BN) paused: what training logs and ``Run.evaluate`` report."""
+    if not seeds:
+        return float("nan"), float("nan"), []
+    with sampler.features.paused():
+        trajs, _ = sampler.sample(policy, seeds, noise=None)
+    return float(np.mean([t.rewards.sum() for t in trajs])), float(np.mean([t.success for t in trajs])), trajs

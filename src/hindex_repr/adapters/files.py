@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from ..errors import AdapterMismatchError, CheckpointLayoutError
-from ..serialization import file_digest, is_safetensors, read_safetensors, save_safetensors_atomic
+from ..io import FORMAT_KEY, file_digest, is_safetensors, read_safetensors, save_safetensors_atomic
 from .bn_affine import bn_layers, trunk_of
 
 ADAPTER_FORMAT = "adapter"
@@ -64,7 +64,7 @@ def save_adapter(
     if not tensors:
         raise ValueError(f"{type(trunk_of(model)).__name__} has no affine BatchNorm layers to save")
     meta: dict[str, Any] = {
-        "hindex.format": ADAPTER_FORMAT,
+        FORMAT_KEY: ADAPTER_FORMAT,
         "hindex.base": base or "",
         "hindex.base_sha256": base_sha256 or "",
         "hindex.task": task or "",
@@ -96,7 +96,7 @@ def read_adapter(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
         tensors, meta = read_safetensors(p)
     except Exception as exc:  # safetensors raises its own error types on bad headers/data
         raise CheckpointLayoutError(f"{p} is a corrupted safetensors file: {exc}") from exc
-    if meta.get("hindex.format") != ADAPTER_FORMAT:
+    if meta.get(FORMAT_KEY) != ADAPTER_FORMAT:
         raise CheckpointLayoutError(
             f"{p} is not a hindex adapter (format {meta.get('hindex.format')!r}); "
             "encoder weights load with load_encoder(name, weights=path)"

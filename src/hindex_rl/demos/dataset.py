@@ -14,21 +14,17 @@ from typing import Literal
 
 import numpy as np
 
-from hindex_repr.serialization import file_digest
+from hindex_repr.errors import DataError, WeightsNotFoundError
+from hindex_repr.io import file_digest
 
-from ..envs.tasks import get_task
+from ..tasks.spec import TaskSpec, get_task
 from .restricted_pickle import load_demo_pickle
 
-HAND_DAPG_URL = (
-    "https://raw.githubusercontent.com/aravindr93/hand_dapg/master/dapg/demonstrations/{task}-v0_demos.pickle"
-)
-INIT_KEYS = {
-    "door": ("door_body_pos", "qpos", "qvel"),
-    "hammer": ("board_pos", "qpos", "qvel"),
-    "pen": ("desired_orien", "qpos", "qvel"),
-    "relocate": ("obj_pos", "target_pos", "qpos", "qvel"),
-}
 Source = Literal["human", "expert"]
+
+
+class DemosNotFoundError(WeightsNotFoundError):
+    """No demonstration file for a task and source (names where it looked and how to get one)."""
 
 
 @dataclass
@@ -82,7 +78,7 @@ def data_dirs(data_dir: str | os.PathLike[str] | None = None) -> list[Path]:
 
 def find_file(names: list[str], data_dir: str | os.PathLike[str] | None = None) -> Path | None:
     for d in data_dirs(data_dir):
-        for sub in ("adroit-demos", ""):
+        for sub in ("adroit-demos", "dexmv-demos", ""):
             for name in names:
                 p = d / sub / name if sub else d / name
                 if p.is_file():
@@ -91,51 +87,56 @@ def find_file(names: list[str], data_dir: str | os.PathLike[str] | None = None) 
 
 
 def load(
-    task: str,
+    task: str | TaskSpec,
     source: Source | str | os.PathLike[str] = "expert",
     *,
     data_dir: str | os.PathLike[str] | None = None,
     download: bool = True,
 ) -> DemoSet:
     """Demonstrations for ``task``: ``source`` is ``"human"``, ``"expert"`` or a file path."""
-    get_task(task)
+    spec = get_task(task)
+    name = spec.name
     if source in ("human", "expert"):
-        names = [f"{task}_demos.npz", f"{task}-v0_demos.pickle"] if source == "human" else [f"{task}_expert_demos.npz"]
-        path = find_file(names, data_dir)
-        if path is None and source == "human" and download:
-            path = _download_human(task)
+        names = list(spec.demos.files.get(str(source), ()))
+        path = find_file(names, data_dir) if names else None
+        if path is None and source == "human" and download and spec.demos.human_url:
+            path = _download_human(spec)
         if path is None:
             where = ", ".join(str(d) for d in data_dirs(data_dir))
             how = (
-                f"run `hindex-rl demos generate --task {task} --episodes 25 --out "
-                f"$HINDEX_HOME/data/{task}_expert_demos.npz`"
+                f"run `hindex-rl demos generate --task {name} --episodes 25 --out "
+                f"$HINDEX_HOME/data/{name}_expert_demos.npz`"
+                if source == "expert"
+                else f"download {spec.demos.human_url} there"
+                if spec.demos.human_url
+                else f"{name} has no human demos"
             )
-            raise FileNotFoundError(
-                f"no {source} demos for {task!r}: looked for {names} in {where}. "
-                + (how if source == "expert" else f"Download {HAND_DAPG_URL.format(task=task)}.")
+            raise DemosNotFoundError(
+                f"no {source} demos for {name!r}: looked for {names} in {where}; {how}, set HINDEX_DATA_DIR to "
+                "the folder holding them, or pass --demos PATH"
             )
     else:
         path = Path(source)
         if not path.is_file():
-            raise FileNotFoundError(f"demo file {path} does not exist")
+            raise DemosNotFoundError(f"demo file {path} does not exist; pass human, expert or an existing file")
         source = "file"
-    demos, extra = _read(path, task)
-    return DemoSet(task=task, source=str(source), demos=demos, path=path, sha256=file_digest(path), extra=extra)
+    demos, extra = _read(path, spec)
+    return DemoSet(task=name, source=str(source), demos=demos, path=path, sha256=file_digest(path), extra=extra)
 
 
-def _read(path: Path, task: str) -> tuple[list[Demo], dict[str, np.ndarray]]:
+def _read(path: Path, spec: TaskSpec) -> tuple[list[Demo], dict[str, np.ndarray]]:
     if path.suffix == ".npz":
-        return _read_npz(path, task)
+        return _read_npz(path, spec)
     if path.suffix in (".pickle", ".pkl"):
-        return _read_pickle(path, task), {}
-    raise ValueError(f"demo file {path}: expected a .npz or hand_dapg .pickle file")
+        return _read_pickle(path, spec), {}
+    raise DataError(f"demo file {path}: expected a .npz or hand_dapg .pickle file")
 
 
-def _read_npz(path: Path, task: str) -> tuple[list[Demo], dict[str, np.ndarray]]:
+def _read_npz(path: Path, spec: TaskSpec) -> tuple[list[Demo], dict[str, np.ndarray]]:
     with np.load(path, allow_pickle=False) as z:
         if "num_demos" not in z.files:
-            raise ValueError(f"{path} is not a hindex/hand_dapg demo archive (no 'num_demos')")
-        keys = [str(k) for k in z["init_keys"]] if "init_keys" in z.files else list(INIT_KEYS[task])
+            raise DataError(f"{path} is not a hindex/hand_dapg demo archive (no 'num_demos')")
+        keys = [str(k) for k in z["init_keys"]] if "init_keys" in z.files else list(spec.demos.init_keys)
         demos = [
             Demo(
                 init_state={k: z[f"{k}_{i}"] for k in keys},
@@ -149,16 +150,16 @@ def _read_npz(path: Path, task: str) -> tuple[list[Demo], dict[str, np.ndarray]]
     return demos, extra
 
 
-def _read_pickle(path: Path, task: str) -> list[Demo]:
+def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
     raw = load_demo_pickle(path)
     if not isinstance(raw, list) or not raw or not isinstance(raw[0], dict):
-        raise ValueError(f"{path}: expected a list of demo dicts, got {type(raw).__name__}")
+        raise DataError(f"{path}: expected a list of demo dicts, got {type(raw).__name__}")
     out = []
     for d in raw:
         isd = d["init_state_dict"]
         out.append(
             Demo(
-                init_state={k: np.asarray(isd[k]) for k in INIT_KEYS[task] if k in isd},
+                init_state={k: np.asarray(isd[k]) for k in spec.demos.init_keys if k in isd},
                 observations=np.asarray(d["observations"]),
                 actions=np.asarray(d["actions"]),
                 rewards=np.asarray(d["rewards"]),
@@ -167,15 +168,15 @@ def _read_pickle(path: Path, task: str) -> list[Demo]:
     return out
 
 
-def _download_human(task: str) -> Path | None:
-    from hindex_repr import hindex_home
-    from hindex_repr.weights import download_url, is_offline
+def _download_human(spec: TaskSpec) -> Path | None:
+    from hindex_repr.io import DownloadError, download_url, hindex_home, is_offline
 
-    if is_offline():
+    if is_offline() or spec.demos.human_url is None:
         return None
-    dst = hindex_home() / "data" / "adroit-demos" / f"{task}-v0_demos.pickle"
+    url = spec.demos.human_url
+    dst = hindex_home() / "data" / f"{spec.suite}-demos" / url.rsplit("/", 1)[-1]
     try:
-        download_url(HAND_DAPG_URL.format(task=task), dst)
-    except OSError:
+        download_url(url, dst)
+    except DownloadError:
         return None
     return dst

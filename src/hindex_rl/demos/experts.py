@@ -13,9 +13,8 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from ..envs.adroit import make
-from ..envs.tasks import episode_success, get_task
-from .dataset import INIT_KEYS, Demo, DemoSet, data_dirs
+from ..tasks.spec import TaskSpec, get_task
+from .dataset import Demo, DemoSet, data_dirs
 
 
 @dataclass(frozen=True)
@@ -52,7 +51,9 @@ class ExpertPolicy:
                 p = (d / sub if sub else d) / f"{task}_expert.npz"
                 if p.is_file():
                     return cls.from_npz(p)
-        raise FileNotFoundError(
+        from .dataset import DemosNotFoundError
+
+        raise DemosNotFoundError(
             f"no expert policy {task}_expert.npz in {[str(d) for d in data_dirs(data_dir)]}; "
             "set HINDEX_DATA_DIR to the folder holding adroit-experts/"
         )
@@ -73,7 +74,7 @@ class ExpertPolicy:
 
 
 def generate(
-    task: str,
+    task: str | TaskSpec,
     episodes: int,
     *,
     noise: bool = True,
@@ -89,16 +90,19 @@ def generate(
     ``np.random.RandomState(seed)``. Stops after ``episodes`` kept episodes (or
     ``max_attempts``, default 4x) and says how many attempts it took in ``extra``.
     """
+    from ..envs import make
+
     spec = get_task(task)
+    task = spec.name
     policy = policy or ExpertPolicy.for_task(task)
-    env = make(task, obs="state")
+    env = make(spec, obs="state")
     rng = np.random.RandomState(seed)
     kept: list[Demo] = []
     attempts, limit = 0, max_attempts or 4 * episodes
     bar = tqdm(total=episodes, desc=f"{task} expert rollouts", unit="ep", disable=not progress)
     while len(kept) < episodes and attempts < limit:
         obs, _ = env.reset(seed=seed if attempts == 0 else None)
-        state = {k: np.array(v, copy=True) for k, v in env.get_env_state().items() if k in INIT_KEYS[task]}
+        state = {k: np.array(v, copy=True) for k, v in env.get_env_state().items() if k in spec.demos.init_keys}
         obs_l, act_l, rew_l = [], [], []
         info: dict = {"goal_steps": 0}
         for _ in range(spec.horizon):
@@ -110,7 +114,7 @@ def generate(
             if term or trunc:
                 break
         attempts += 1
-        if keep_failures or episode_success(info["goal_steps"], spec):
+        if keep_failures or spec.episode_success(info["goal_steps"]):
             kept.append(Demo(state, np.asarray(obs_l), np.asarray(act_l), np.asarray(rew_l)))
             bar.update(1)
     bar.close()
@@ -127,13 +131,13 @@ def save_demos(demos: DemoSet, path: str | os.PathLike[str]) -> Path:
     """Write demos in the pickle-free npz layout ``load`` reads (compressed, atomic)."""
     import io
 
-    from hindex_repr.serialization import atomic_write_bytes
+    from hindex_repr.io import atomic_write_bytes
 
     arrays: dict[str, np.ndarray] = {
         "num_demos": np.array(len(demos)),
         "lengths": np.array([len(d) for d in demos]),
         "init_keys": np.array(list(demos[0].init_state) if len(demos) else []),
-        "env_id": np.array(get_task(demos.task).gym_id),
+        "env_id": np.array(getattr(get_task(demos.task).sim, "gym_id", demos.task)),
         "kind": np.array(demos.source),
     }
     for k, v in demos.extra.items():

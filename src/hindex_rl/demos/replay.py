@@ -6,20 +6,19 @@ task camera. Observations o_0..o_T are stored, so action t was taken at frame t.
 
 from __future__ import annotations
 
-import io
-import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from hindex_repr.serialization import atomic_write_bytes
+from hindex_repr.io import read_video_dataset, write_video_dataset
 
-from ..envs.adroit import make
-from ..envs.tasks import episode_success, get_task
+from ..tasks.spec import TaskSpec, get_task
 from .dataset import Demo, DemoSet
+
+EPISODE_ARRAYS = ("frames", "actions", "proprio", "states", "rewards", "goal", "success")
 
 
 @dataclass
@@ -33,34 +32,48 @@ class Episode:
     states: np.ndarray
     proprio: np.ndarray
     frames: np.ndarray | None = None
+    """The first camera's frames o_0..o_T (uint8), when rendered."""
     success: bool = False
+    extra_views: dict[str, np.ndarray] = field(default_factory=dict)
+    """Frames of the other cameras, keyed ``pixels/<camera>``, when several were rendered."""
+
+    def views(self) -> dict[str, np.ndarray]:
+        """Every camera's frames keyed as in pixel observations (``pixels``, ``pixels/<cam>``...)."""
+        if self.frames is None:
+            raise ValueError("this episode was not rendered")
+        return {"pixels": self.frames, **self.extra_views}
 
 
 def replay(
-    task: str,
+    task: str | TaskSpec,
     demo: Demo,
     *,
     render: bool = True,
     camera: str | None = None,
+    cameras: tuple[str, ...] = (),
     size: int = 256,
     quality: str = "auto",
     env=None,
 ) -> Episode:
-    """Replay ``demo`` open loop; frames from ``camera`` (default: the task's) if ``render``."""
+    """Replay ``demo`` open loop; frames from ``camera`` / ``cameras`` (default: the task's
+    first) if ``render``; an ``env`` passed in renders its own cameras."""
+    from ..envs import make
+
     spec = get_task(task)
     own = env is None
     if own:
         env = make(
-            task,
+            spec,
             obs="state",
             camera=camera,
+            cameras=tuple(cameras) or None,
             width=size,
             height=size,
             quality=quality,
             max_episode_steps=max(len(demo), 1),
         )
     state, _ = env.reset(options={"initial_state_dict": demo.init_state})
-    frames = [env.render()] if render else None
+    frames = [env.render_all()] if render else None
     states, proprio = [state], [env.proprio]
     rewards, goals = [], []
     for a in demo.actions:
@@ -70,7 +83,7 @@ def replay(
         states.append(state)
         proprio.append(env.proprio)
         if render:
-            frames.append(env.render())
+            frames.append(env.render_all())
         if term:
             break
     if own:
@@ -82,8 +95,13 @@ def replay(
         goal=goal,
         states=np.asarray(states),
         proprio=np.asarray(proprio, dtype=np.float32),
-        frames=np.asarray(frames, dtype=np.uint8) if render else None,
-        success=episode_success(int(goal.sum()), spec),
+        frames=np.asarray([f["pixels"] for f in frames], dtype=np.uint8) if render else None,
+        success=spec.episode_success(int(goal.sum())),
+        extra_views={
+            k: np.asarray([f[k] for f in frames], dtype=np.uint8)
+            for k in (frames[0] if render else {})
+            if k != "pixels"
+        },
     )
 
 
@@ -91,18 +109,26 @@ def render_demos(
     demos: DemoSet,
     *,
     camera: str | None = None,
+    cameras: tuple[str, ...] = (),
     size: int = 256,
     quality: str = "auto",
     limit: int | None = None,
     progress: bool = True,
 ) -> list[Episode]:
     """Replay and render every demo (or the first ``limit``) with one persistent renderer."""
+    from ..envs import make
+
     chosen = demos.demos[:limit] if limit else demos.demos
+    if not chosen:
+        from hindex_repr.errors import DataError
+
+        raise DataError(f"no demos to render in {demos.path or demos.source}")
     horizon = max(len(d) for d in chosen)
     env = make(
         demos.task,
         obs="state",
         camera=camera,
+        cameras=tuple(cameras) or None,
         width=size,
         height=size,
         quality=quality,
@@ -118,48 +144,17 @@ def render_demos(
 
 
 def save_videos(path: str | os.PathLike[str], episodes: list[Episode], meta: dict) -> Path:
-    """Write a demo-video dataset as one compressed npz (atomic): frames, actions, proprio..."""
-    arrays: dict[str, np.ndarray] = {
-        "num_episodes": np.array(len(episodes)),
-        "success": np.array([e.success for e in episodes]),
-        "meta": np.array(json.dumps(meta, sort_keys=True)),
-    }
-    for i, e in enumerate(episodes):
-        if e.frames is None:
-            raise ValueError("save_videos needs rendered episodes (replay with render=True)")
-        arrays.update(
-            {
-                f"frames_{i}": e.frames,
-                f"actions_{i}": e.actions,
-                f"proprio_{i}": e.proprio,
-                f"states_{i}": e.states,
-                f"rewards_{i}": e.rewards,
-                f"goal_{i}": e.goal,
-            }
-        )
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return atomic_write_bytes(path, buf.getvalue())
+    """Write a demo-video dataset (``hindex_repr.io``'s format): frames, actions, proprio..."""
+    if any(e.frames is None for e in episodes):
+        raise ValueError("save_videos needs rendered episodes (replay with render=True)")
+    arrays = [{k: np.asarray(getattr(e, k)) for k in EPISODE_ARRAYS} for e in episodes]
+    return write_video_dataset(path, arrays, meta)
 
 
 def load_videos(path: str | os.PathLike[str]) -> tuple[list[Episode], dict]:
     """Read a dataset written by ``save_videos``."""
-    with np.load(path, allow_pickle=False) as z:
-        if "num_episodes" not in z.files:
-            raise ValueError(f"{path} is not a hindex demo-video file (no 'num_episodes')")
-        eps = [
-            Episode(
-                actions=z[f"actions_{i}"],
-                rewards=z[f"rewards_{i}"],
-                goal=z[f"goal_{i}"],
-                states=z[f"states_{i}"],
-                proprio=z[f"proprio_{i}"],
-                frames=z[f"frames_{i}"],
-                success=bool(z["success"][i]),
-            )
-            for i in range(int(z["num_episodes"]))
-        ]
-        meta = json.loads(str(z["meta"]))
+    arrays, meta = read_video_dataset(path, keys=EPISODE_ARRAYS)
+    eps = [Episode(**{k: (bool(a[k]) if k == "success" else a[k]) for k in EPISODE_ARRAYS}) for a in arrays]
     return eps, meta
 
 

@@ -1,23 +1,16 @@
-"""Adroit environments as the paper ran them (gymnasium + the maintained mujoco bindings)."""
+"""Task environments as the paper ran them (gymnasium + the maintained mujoco bindings).
+
+Importing this package selects a headless GL backend (EGL with a GPU, OSMesa on CPU) unless
+``MUJOCO_GL`` is set, then imports mujoco. ``import hindex_rl`` alone does neither.
+"""
 
 from . import gl
 
 gl.configure()  # before mujoco is imported anywhere below
 
-from .adroit import AdroitEnv, make  # noqa: E402
-from .cameras import CameraSpec  # noqa: E402
+from .adroit import AdroitEnv, camera_key  # noqa: E402
+from .factory import make  # noqa: E402
 from .render import RenderConfig  # noqa: E402
-from .tasks import TASKS, TaskSpec, episode_success, get_task  # noqa: E402
 from .vector import make_vector  # noqa: E402
 
-__all__ = [
-    "TASKS",
-    "AdroitEnv",
-    "CameraSpec",
-    "RenderConfig",
-    "TaskSpec",
-    "episode_success",
-    "get_task",
-    "make",
-    "make_vector",
-]
+__all__ = ["AdroitEnv", "RenderConfig", "camera_key", "make", "make_vector"]

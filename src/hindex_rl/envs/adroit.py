@@ -1,8 +1,12 @@
-"""Adroit tasks from pixels or state, with the paper's cameras, rewards and success rules."""
+"""Adroit tasks from pixels or state, with the paper's cameras, rewards and success rules.
+
+The environment reads everything task-specific from its ``TaskSpec`` (``hindex_rl.tasks``).
+"""
 
 from __future__ import annotations
 
 import functools
+import importlib
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -10,13 +14,33 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from hindex_repr.errors import ConfigError
+
+from ..tasks.spec import CameraSpec, TaskSpec, camera_key, get_task
 from . import gl
-from .cameras import CameraSpec, model_with_cameras
+from .cameras import model_with_cameras
 from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
-from .tasks import TaskSpec, episode_success, get_task
 
 ObsMode = Literal["pixels", "state"]
-RewardMode = Literal["paper", "v0", "dense"]
+
+
+def _sim_class(path: str) -> type:
+    module, _, name = path.partition(":")
+    _silence_adroit_reward_notice()
+    return getattr(importlib.import_module(module), name)
+
+
+def _silence_adroit_reward_notice() -> None:
+    """gymnasium-robotics prints, on import, that its Adroit v1 dense rewards changed in 1.2.1.
+
+    hindex accounts for it: the paper's and v0 rewards are computed here (``hindex_rl.tasks.adroit``),
+    and ``reward="dense"`` is documented as gymnasium-robotics' own. So the notice is dropped.
+    """
+    try:
+        import farama_notifications
+    except ImportError:
+        return
+    farama_notifications.notifications.pop("gymnasium_robotics", None)
 
 
 @functools.cache
@@ -42,7 +66,8 @@ class AdroitEnv(gym.Env):
     """An Adroit task as the paper ran it.
 
     Observations: ``obs="state"`` gives gymnasium-robotics' state vector; ``obs="pixels"``
-    gives ``{"pixels": uint8 (H, W, 3), "proprio": float32 (24,), "state": float64 vector}``.
+    gives ``{"pixels": uint8 (H, W, 3), "proprio": float32 (24,), "state": float64 vector}``,
+    plus ``"pixels/<camera>"`` for each camera after the first when ``cameras`` names several.
     ``info`` carries ``goal_achieved`` (this step, the paper's rule), ``goal_steps`` (so far)
     and ``episode_success`` (goal held on more than 25 steps; pen: 20).
     """
@@ -51,55 +76,61 @@ class AdroitEnv(gym.Env):
 
     def __init__(
         self,
-        task: str,
+        task: str | TaskSpec,
         obs: ObsMode = "pixels",
         *,
         camera: str | None = None,
+        cameras: tuple[str, ...] | None = None,
         width: int = 256,
         height: int = 256,
-        reward: RewardMode = "paper",
+        reward: str = "paper",
         quality: Quality = "auto",
         max_episode_steps: int | None = None,
         extra_cameras: tuple[CameraSpec, ...] = (),
         render_mode: str | None = None,
     ) -> None:
-        self.spec_task: TaskSpec = get_task(task)
+        self.task_spec: TaskSpec = get_task(task)
+        spec = self.task_spec
         if obs not in ("pixels", "state"):
-            raise ValueError(f"obs must be 'pixels' or 'state', not {obs!r}")
-        if reward not in ("paper", "v0", "dense"):
-            raise ValueError(f"reward must be 'paper', 'v0' or 'dense', not {reward!r}")
+            raise ConfigError(f"obs must be 'pixels' or 'state', not {obs!r}")
+        if reward not in spec.rewards:
+            raise ConfigError(f"reward {reward!r} is not one of {spec.name}'s rewards {list(spec.rewards)}")
         if max_episode_steps is not None and max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        self.task, self.obs_mode, self.reward_mode = task, obs, reward
-        self.horizon = max_episode_steps or self.spec_task.horizon
-        cls = _camera_env_class(self.spec_task.base_env)
+            raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        if camera is not None and cameras:
+            raise ConfigError("give camera= or cameras=, not both")
+        self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
+        self.horizon = max_episode_steps or spec.horizon
+        cls = _camera_env_class(_sim_class(spec.sim.env_class))
         self.sim = cls(
-            extra_cameras=self.spec_task.cameras + tuple(extra_cameras),
+            extra_cameras=spec.extra_cameras + tuple(extra_cameras),
             reward_type="dense",
             width=width,
             height=height,
         )
         self.model, self.data = self.sim.model, self.sim.data
-        camera = camera or self.spec_task.default_camera
+        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras[:1])
         self.render_config = RenderConfig(
             width=width,
             height=height,
-            camera=camera,
+            cameras=self.cameras,
             quality=resolve_quality(quality),
             gl_backend=gl.backend_in_use(),
         )
         apply_quality(self.model, self.render_config.quality)
-        self.renderer = CameraRenderer(self.model, camera, width, height)
+        self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
+        self.renderer = self.renderers[0]
         self.render_mode = render_mode
         self.action_space = self.sim.action_space
         state_space = self.sim.observation_space
         if obs == "state":
             self.observation_space = state_space
         else:
+            frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
             self.observation_space = spaces.Dict(
                 {
-                    "pixels": spaces.Box(0, 255, (height, width, 3), np.uint8),
-                    "proprio": spaces.Box(-np.inf, np.inf, (24,), np.float32),
+                    **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
+                    "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
                     "state": state_space,
                 }
             )
@@ -116,32 +147,33 @@ class AdroitEnv(gym.Env):
 
     def step(self, action):
         state, dense, _, _, inner = self.sim.step(action)
-        goal = bool(self.spec_task.goal(self.sim))
+        goal = bool(self.task_spec.goal(self.sim))
         self._goal_steps += goal
         self._t += 1
-        if self.reward_mode == "paper":
-            reward = self.spec_task.paper_reward(self.sim)
-        elif self.reward_mode == "v0":
-            reward = self.spec_task.v0_reward(self.sim)
-        else:
-            reward = dense
-        fell = self.spec_task.fell
+        reward_fn = self.task_spec.rewards[self.reward_mode]
+        reward = dense if reward_fn is None else reward_fn(self.sim)
+        fell = self.task_spec.fell
         terminated = bool(fell(self.sim)) if fell is not None else False
         truncated = self._t >= self.horizon and not terminated
         info = {
             "success": bool(inner["success"]),  # gymnasium-robotics' own per-step flag
             "goal_achieved": goal,
             "goal_steps": self._goal_steps,
-            "episode_success": episode_success(self._goal_steps, self.spec_task),
+            "episode_success": self.task_spec.episode_success(self._goal_steps),
         }
         return self._observe(state), float(reward), terminated, truncated, info
 
     def render(self) -> np.ndarray:
-        """The task camera's current frame, uint8 (H, W, 3)."""
+        """The first camera's current frame, uint8 (H, W, 3)."""
         return self.renderer.render(self.data)
 
+    def render_all(self) -> dict[str, np.ndarray]:
+        """Every camera's current frame, keyed as in the observation."""
+        return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
+
     def close(self) -> None:
-        self.renderer.close()
+        for r in self.renderers:
+            r.close()
         self.sim.close()
 
     # --- state access (demos, replay) ------------------------------------------------------
@@ -149,7 +181,7 @@ class AdroitEnv(gym.Env):
     @property
     def proprio(self) -> np.ndarray:
         """The 24 hand-joint positions the policy sees (float32)."""
-        return self.data.qpos[self.spec_task.proprio].astype(np.float32)
+        return self.data.qpos[self.task_spec.sim.proprio].astype(np.float32)
 
     def get_env_state(self) -> dict[str, np.ndarray]:
         return self.sim.get_env_state()
@@ -171,15 +203,4 @@ class AdroitEnv(gym.Env):
     def _observe(self, state: np.ndarray):
         if self.obs_mode == "state":
             return state
-        return {"pixels": self.render(), "proprio": self.proprio, "state": state}
-
-
-def make(task: str, obs: ObsMode = "pixels", **kwargs: Any) -> AdroitEnv:
-    """An Adroit task (``"door" | "hammer" | "pen" | "relocate"``) as the paper ran it.
-
-    Keyword arguments: ``camera``, ``width``/``height`` (default 256), ``reward``
-    (``"paper"``: H-InDex's; ``"v0"``: mj_envs v0 dense, the DAPG paper's; ``"dense"``:
-    gymnasium-robotics' own), ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``),
-    ``max_episode_steps`` (default: the paper's horizon), ``extra_cameras``.
-    """
-    return AdroitEnv(task, obs, **kwargs)
+        return {**self.render_all(), "proprio": self.proprio, "state": state}

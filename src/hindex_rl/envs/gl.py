@@ -41,7 +41,21 @@ def configure() -> str:
     os.environ["MUJOCO_GL"] = backend
     if backend in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+    if backend == "osmesa":
+        _load_triton_first()
     return backend
+
+
+def _load_triton_first() -> None:
+    """Load triton's LLVM before OSMesa's llvmpipe: the other order segfaults.
+
+    ``import mujoco`` with OSMesa followed by ``import triton`` (which torchvision and timm pull
+    in through ``torch._dynamo``) kills the interpreter; triton first, then mujoco, is fine.
+    """
+    import importlib.util
+
+    if "triton" not in sys.modules and "mujoco" not in sys.modules and importlib.util.find_spec("triton"):
+        import triton  # noqa: F401
 
 
 def backend_in_use() -> str:
@@ -55,16 +69,18 @@ def is_software_gl() -> bool:
 
 
 def missing_backend_error(exc: BaseException) -> RuntimeError:
-    """A RuntimeError that names the system package to install for the active backend."""
+    """An error (a ``HindexError``) that names the system package to install for the active backend."""
+    from hindex_repr.errors import RenderBackendError
+
     backend = backend_in_use()
     if backend not in _SYSTEM_PACKAGE:
-        return RuntimeError(
+        return RenderBackendError(
             f"MuJoCo could not create an OpenGL context with the {backend!r} backend ({exc}). "
             "Headless machines need MUJOCO_GL=egl (GPU) or MUJOCO_GL=osmesa (CPU), set before "
             "mujoco is first imported: import hindex_rl.envs before mujoco, or export MUJOCO_GL."
         )
     pkg = _SYSTEM_PACKAGE[backend]
-    return RuntimeError(
+    return RenderBackendError(
         f"MuJoCo could not create an OpenGL context with MUJOCO_GL={backend} ({exc}). "
         f"Install {pkg} (e.g. `apt-get install -y {pkg.split()[0]}`), or set MUJOCO_GL=egl on a "
         "machine with a GPU / MUJOCO_GL=osmesa on a CPU-only machine."

@@ -14,6 +14,8 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from hindex_repr.errors import ConfigError
+
 from . import gl
 
 Quality = Literal["auto", "fast", "full"]
@@ -25,17 +27,19 @@ class RenderConfig:
 
     width: int
     height: int
-    camera: str
+    cameras: tuple[str, ...]
     quality: Literal["fast", "full"]
     gl_backend: str
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["cameras"] = list(self.cameras)
+        return d
 
 
 def resolve_quality(quality: Quality) -> Literal["fast", "full"]:
     if quality not in ("auto", "fast", "full"):
-        raise ValueError(f"render quality must be 'auto', 'fast' or 'full', not {quality!r}")
+        raise ConfigError(f"render quality must be 'auto', 'fast' or 'full', not {quality!r}")
     if quality == "auto":
         return "fast" if gl.is_software_gl() else "full"
     return quality
@@ -54,9 +58,9 @@ class CameraRenderer:
     def __init__(self, model: mujoco.MjModel, camera: str, width: int, height: int) -> None:
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             names = [model.camera(i).name for i in range(model.ncam)]
-            raise ValueError(f"unknown camera {camera!r}; this model has cameras {names}")
+            raise ConfigError(f"unknown camera {camera!r}; this model has cameras {names}")
         if width < 1 or height < 1:
-            raise ValueError(f"render size must be positive, got {width}x{height}")
+            raise ConfigError(f"render size must be positive, got {width}x{height}")
         self.model, self.camera, self.width, self.height = model, camera, width, height
         self._renderer: mujoco.Renderer | None = None
 

@@ -13,7 +13,10 @@ from typing import Any
 
 import gymnasium as gym
 
-from .adroit import ObsMode, make
+from hindex_repr.errors import ConfigError
+
+from ..tasks.spec import TaskSpec
+from .factory import make
 
 
 def default_context() -> str:
@@ -21,9 +24,9 @@ def default_context() -> str:
 
 
 def make_vector(
-    task: str,
+    task: str | TaskSpec,
     num_envs: int,
-    obs: ObsMode = "pixels",
+    obs: str = "pixels",
     *,
     context: str | None = None,
     asynchronous: bool = True,
@@ -31,12 +34,12 @@ def make_vector(
 ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``make(task, obs, **kwargs)``; async workers unless told not to."""
     if num_envs < 1:
-        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
     context = context or default_context()
     if context == "fork":
-        raise ValueError("the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'")
+        raise ConfigError("the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'")
     if context not in mp.get_all_start_methods():
-        raise ValueError(f"start method {context!r} is not available here: {mp.get_all_start_methods()}")
+        raise ConfigError(f"start method {context!r} is not available here: {mp.get_all_start_methods()}")
     fns = [functools.partial(make, task, obs, **kwargs) for _ in range(num_envs)]
     if not asynchronous or num_envs == 1:
         return gym.vector.SyncVectorEnv(fns)

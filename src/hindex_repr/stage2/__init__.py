@@ -1,9 +1,10 @@
-"""Stage 2: self-supervised keypoint adaptation of BN-affine parameters."""
+"""Stage 2: self-supervised keypoint adaptation of a trunk's BatchNorm affine parameters."""
 
+from .config import AdaptConfig
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss, load_vgg16_features
 from .model import KeypointModel, expected_coordinates, gaussian_maps
-from .train import AdaptConfig, Stage2Trainer, bn_shift_report, draw_keypoints
+from .trainer import Stage2Trainer, adapt, bn_shift_report, draw_keypoints
 
 __all__ = [
     "AdaptConfig",
@@ -11,6 +12,7 @@ __all__ = [
     "KeypointModel",
     "PerceptualLoss",
     "Stage2Trainer",
+    "adapt",
     "bn_shift_report",
     "draw_keypoints",
     "expected_coordinates",

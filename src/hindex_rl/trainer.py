@@ -1,8 +1,13 @@
-"""The training loop: BC -> (sample -> advantages -> DAPG step -> value fit -> eval -> log -> checkpoint)."""
+"""The training loop: BC -> (sample -> advantages -> DAPG step -> value fit -> eval -> log -> checkpoint).
+
+A run writes a run folder of the house contract (``hindex_repr.rundir``): ``config.json``
+(resolved config, env and feature fingerprints, library version and commit),
+``metrics.csv`` (``hindex_rl.metrics.COLUMNS``), ``checkpoint.safetensors`` every iteration,
+``learning_curve.png`` and, last, ``DONE.json``.
+"""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -12,32 +17,29 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from hindex_repr.serialization import flatten_optimizer, unflatten_optimizer
+from hindex_repr.errors import HindexError
+from hindex_repr.io import flatten_optimizer, hindex_home, unflatten_optimizer
+from hindex_repr.rundir import RunDir, StartMode
 
-from . import checkpoint
-from .algos import (
-    GaussianMLPPolicy,
-    ValueBaseline,
-    behaviour_clone,
-    dapg_update,
-    demo_weight,
-    discount_cumsum,
-    gae,
-)
-from .config import TrainConfig
-from .envs import make
-from .envs.tasks import get_task
-from .features import FeatureExtractor, cached_features, make_features
-from .metrics import MetricsLog, plot_learning_curve
-from .sampler import Sampler
+from .agent import build_features, build_policy, load_agent_state, policy_state
+from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
+from .config import RESUMABLE, TrainConfig
+from .features import cached_features
+from .metrics import COLUMNS, TensorBoardLog, plot_learning_curve
+from .sampler import Sampler, evaluate_policy
+
+KIND = "rl"
+"""The run kind RL runs record in ``config.json`` and their checkpoint format."""
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDiverged(HindexError, RuntimeError):
     """A NaN/inf appeared in a loss or in the parameters."""
 
 
 @dataclass
 class DemoData:
+    """Demo policy inputs (features of the replayed observations) and actions."""
+
     obs: np.ndarray
     act: np.ndarray
 
@@ -47,88 +49,86 @@ def _seeds(cfg: TrainConfig, iteration: int, n: int) -> list[int]:
 
 
 class Trainer:
-    """One DAPG run writing into ``out``: config.json, metrics.csv, checkpoint, plots."""
+    """One DAPG run writing into the run folder ``out``.
 
-    def __init__(self, cfg: TrainConfig, out: str | Path, *, progress: bool = True, load_demos: bool = True) -> None:
-        self.cfg = cfg.resolved()
+    ``mode``: ``"new"`` refuses a folder that holds a run; ``"resume"`` continues from its
+    checkpoint (the stored config must match; only ``iterations``, ``workers`` and ``device``
+    may change); ``"overwrite"`` replaces it. The folder is locked while the trainer lives.
+    """
+
+    def __init__(
+        self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True
+    ) -> None:
+        self.cfg, self.spec = cfg.resolve()
         self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
         self.progress = progress
-        self.spec = get_task(self.cfg.task)
-        torch.manual_seed(self.cfg.seed)
-        device = self.cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
-        weights = None if self.cfg.weights == "random" else self.cfg.weights
-        self.features: FeatureExtractor = make_features(
-            self.cfg.obs,
-            state_dim=self.spec.state_dim,
-            weights=weights,
-            adapter=self.cfg.adapter,
-            momentum=self.cfg.momentum or 0.0,
-            device=device,
-            dtype=torch.bfloat16 if self.cfg.bf16 else torch.float32,
-            task=self.cfg.task,
+        self.rundir = RunDir.start(
+            self.out, KIND, self.cfg.to_json(), mode=mode, resumable=RESUMABLE, hint="--resume or --overwrite"
         )
-        self.obs_mode = "state" if self.cfg.obs == "state" else "pixels"
-        self.env_kwargs = {
-            "width": self.cfg.size,
-            "height": self.cfg.size,
-            "quality": self.cfg.render_quality,
-            "camera": self.cfg.camera,
-            "max_episode_steps": self.cfg.horizon,
-            "reward": self.cfg.reward,
-        }
-        self.sampler = Sampler(
-            self.cfg.task,
-            self.features,
-            obs_mode=self.obs_mode,
-            workers=self.cfg.workers,
-            env_kwargs=self.env_kwargs,
-        )
-        # Without demos (evaluating a checkpoint) the transforms and log-std come from the checkpoint.
-        self.demos = self._demo_data() if load_demos else None
-        init_log_std = (
-            np.maximum(np.log(self.demos.act.std(0) + 1e-8), self.cfg.min_log_std) if self.demos is not None else 0.0
-        )
-        self.policy = GaussianMLPPolicy(
-            self.features.dim,
-            self.spec.act_dim,
-            self.cfg.policy_hidden,
-            init_log_std=init_log_std,
-            min_log_std=self.cfg.min_log_std,
-        )
-        if self.demos is not None:
-            self.policy.set_transforms(self.demos.obs, self.demos.act)
+        self.sampler: Sampler | None = None
+        try:
+            self._build()
+        except BaseException:
+            self.close(discard=True)
+            raise
+
+    def _build(self) -> None:
+        cfg = self.cfg
+        torch.manual_seed(cfg.seed)
+        self.features = build_features(cfg, self.spec)
+        self.env_kwargs = env_kwargs(cfg)
+        self.sampler = Sampler(self.spec, self.features, workers=cfg.workers, env_kwargs=self.env_kwargs)
+        self.demos = self._demo_data()
+        self.policy = build_policy(cfg, self.spec, self.features.features_dim, demo_actions=self.demos.act)
+        self.policy.set_transforms(self.demos.obs, self.demos.act)
         self.baseline = ValueBaseline(
-            self.features.dim,
-            self.cfg.vf_hidden,
-            lr=self.cfg.vf_lr,
-            weight_decay=self.cfg.vf_weight_decay,
-            batch_size=self.cfg.vf_batch_size,
-            epochs=self.cfg.vf_epochs,
+            self.features.features_dim,
+            cfg.vf_hidden,
+            lr=cfg.vf_lr,
+            weight_decay=cfg.vf_weight_decay,
+            batch_size=cfg.vf_batch_size,
+            epochs=cfg.vf_epochs,
         )
-        self.noise = torch.Generator().manual_seed(self.cfg.seed + 1)
+        self.noise = torch.Generator().manual_seed(cfg.seed + 1)
         self.iteration = -1  # -1: nothing done; 0: BC done
         self.env_steps = 0
         self.wall = 0.0
-        self._write_config()
+        self.rundir.write_config(
+            cfg.to_json(),
+            task=self.spec.summary(),
+            env=self.sampler.env_config(),
+            features=self.features.fingerprint(),
+            demo_samples=len(self.demos.obs),
+        )
+
+    def close(self, *, discard: bool = False) -> None:
+        """Stop the env workers and release the run folder (``discard``: see ``RunDir.close``)."""
+        if self.sampler is not None:
+            self.sampler.close()
+            self.sampler = None
+        self.rundir.close(discard=discard)
 
     # --- setup -----------------------------------------------------------------------------
 
     def _demo_data(self) -> DemoData:
-        from hindex_repr import hindex_home
-
         from . import demos as demo_lib
+        from .envs import make
         from .envs.gl import backend_in_use
 
-        ds = demo_lib.load(self.cfg.task, self.cfg.demos)
-        chosen = ds.demos[: self.cfg.num_demos] if self.cfg.num_demos else ds.demos
-        if self.obs_mode == "state":
+        cfg = self.cfg
+        ds = demo_lib.load(self.spec, cfg.demos)
+        chosen = ds.demos[: cfg.num_demos]
+        if not chosen or any(len(d) == 0 for d in chosen):
+            from hindex_repr.errors import DataError
+
+            raise DataError(f"demo file {ds.path} has no usable demos ({len(chosen)} demos, some may be empty)")
+        if self.features.obs_mode == "state":
             # As the released code does: observations come from replaying each demo in this
             # env, not from the stored ones (the human door demos' stored first states do not
             # match their initial-state dicts).
-            env = make(self.cfg.task, obs="state", max_episode_steps=max(len(d) for d in chosen))
+            env = make(self.spec, obs="state", max_episode_steps=max(len(d) for d in chosen))
             try:
-                eps = [demo_lib.replay(self.cfg.task, d, render=False, env=env) for d in chosen]
+                eps = [demo_lib.replay(self.spec, d, render=False, env=env) for d in chosen]
             finally:
                 env.close()
             return DemoData(
@@ -139,56 +139,33 @@ class Trainer:
         def produce():
             subset = demo_lib.DemoSet(ds.task, ds.source, list(chosen), ds.path, ds.sha256)
             eps = demo_lib.render_demos(
-                subset,
-                camera=self.cfg.camera,
-                size=self.cfg.size,
-                quality=self.cfg.render_quality,
-                progress=self.progress,
+                subset, cameras=cfg.cameras, size=cfg.size, quality=cfg.render_quality, progress=self.progress
             )
-            n = [len(e.actions) for e in eps]  # frame t is the observation before action t
-            return (
-                [e.frames[:k] for e, k in zip(eps, n, strict=True)],
-                [e.proprio[:k] for e, k in zip(eps, n, strict=True)],
-                [e.actions for e in eps],
-            )
+            obs = []
+            for e in eps:
+                k = len(e.actions)  # frame t is the observation before action t
+                obs.append({**{key: v[:k] for key, v in e.views().items()}, "proprio": e.proprio[:k]})
+            return obs, [e.actions for e in eps]
 
         key = {
-            "task": self.cfg.task,
+            "task": self.spec.name,
             "demo_sha256": ds.sha256,
             "num_demos": len(chosen),
-            "camera": self.cfg.camera,
-            "size": self.cfg.size,
-            "quality": self.cfg.render_quality,
+            "cameras": list(cfg.cameras),
+            "size": cfg.size,
+            "quality": cfg.render_quality,
             "gl": backend_in_use(),
         }
         feats, acts = cached_features(self.features, key, hindex_home() / "features", produce)
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))
 
-    def _write_config(self) -> None:
-        from hindex_repr import __version__
-        from hindex_repr.serialization import atomic_write_json
-
-        probe = self.sampler.envs.call("config")[0] if hasattr(self.sampler.envs, "call") else {}
-        atomic_write_json(
-            self.out / "config.json",
-            {
-                "train": self.cfg.to_json(),
-                "env": probe,
-                "features": self.features.identity(),
-                "hindex_version": __version__,
-                "demo_samples": len(self.demos.obs) if self.demos is not None else None,
-            },
-        )
-
     # --- evaluation ------------------------------------------------------------------------
 
     def evaluate(self, episodes: int | None = None) -> tuple[float, float]:
+        """(mean return, success rate) of the mean action on the fixed evaluation seeds."""
         n = self.cfg.eval_episodes if episodes is None else episodes
-        if n == 0:
-            return float("nan"), float("nan")
-        with self.features.paused():
-            trajs, _ = self.sampler.sample(self.policy, [self.cfg.eval_seed + i for i in range(n)], noise=None)
-        return float(np.mean([t.rewards.sum() for t in trajs])), float(np.mean([t.success for t in trajs]))
+        ret, succ, _ = evaluate_policy(self.sampler, self.policy, [self.cfg.eval_seed + i for i in range(n)])
+        return ret, succ
 
     # --- phases ----------------------------------------------------------------------------
 
@@ -281,20 +258,23 @@ class Trainer:
             if not torch.isfinite(p).all()
         ]
         if bad_val or bad_par:
+            kept = (
+                f"the last good checkpoint (iteration {self.iteration}) is {self.out / 'checkpoint.safetensors'}"
+                if self.rundir.has_checkpoint
+                else "no checkpoint was written yet"
+            )
             raise TrainingDiverged(
                 f"non-finite values after {where} at iteration {self.iteration + 1}: losses/stats "
-                f"{bad_val}, parameters {bad_par[:5]}. The last good checkpoint is kept at "
-                f"{self.out / 'checkpoint.safetensors'}; lower --step-size or check the inputs."
+                f"{bad_val}, parameters {bad_par[:5]}; {kept}. Lower --step-size or check the inputs."
             )
 
     # --- checkpoints -----------------------------------------------------------------------
 
     def save(self) -> Path:
-        tensors = {f"policy.{k}": v for k, v in self.policy.state_dict().items()}
+        tensors = policy_state(self.policy, self.features)
         tensors |= {f"baseline.{k}": v for k, v in self.baseline.net.state_dict().items()}
         opt_t, opt_meta = flatten_optimizer(self.baseline.optimizer, "vf_opt")
         tensors |= opt_t
-        tensors |= {f"features.{k}": v for k, v in self.features.state_dict().items()}
         tensors["rng.torch"] = torch.get_rng_state()
         tensors["rng.noise"] = self.noise.get_state()
         state = {
@@ -304,34 +284,31 @@ class Trainer:
             "vf_opt": opt_meta,
             "config": self.cfg.to_json(),
         }
-        return checkpoint.save(self.out / "checkpoint.safetensors", tensors, state)
+        return self.rundir.save_checkpoint(tensors, state)
 
-    def restore(self, path: Path | None = None) -> None:
-        tensors, state = checkpoint.load(path or self.out / "checkpoint.safetensors")
-        if state["config"]["task"] != self.cfg.task or state["config"]["obs"] != self.cfg.obs:
-            raise ValueError(
-                f"checkpoint is for task {state['config']['task']!r} / obs "
-                f"{state['config']['obs']!r}, not {self.cfg.task!r} / {self.cfg.obs!r}"
-            )
-
-        def part(prefix: str) -> dict[str, torch.Tensor]:
-            return {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
-
-        self.policy.load_state_dict(part("policy"))
-        self.baseline.net.load_state_dict(part("baseline"))
+    def restore(self) -> None:
+        tensors, state = self.rundir.load_checkpoint()
+        load_agent_state(self.policy, self.features, tensors)
+        self.baseline.net.load_state_dict({k[9:]: v for k, v in tensors.items() if k.startswith("baseline.")})
         unflatten_optimizer(self.baseline.optimizer, tensors, state["vf_opt"], "vf_opt")
-        self.features.load_state_dict(part("features"))
         torch.set_rng_state(tensors["rng.torch"])
         self.noise.set_state(tensors["rng.noise"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_s"]
 
     # --- the whole run ---------------------------------------------------------------------
 
-    def run(self, *, resume: bool = False, bc_only: bool = False) -> Path:
-        ckpt = self.out / "checkpoint.safetensors"
-        if resume and ckpt.is_file():
-            self.restore(ckpt)
-        log = MetricsLog(self.out, resume_iteration=self.iteration if resume and self.iteration >= 0 else None)
+    def run(self, *, bc_only: bool = False) -> Path:
+        """BC (unless resumed past it), then DAPG to ``cfg.iterations``; returns metrics.csv."""
+        try:
+            return self._run(bc_only)
+        finally:
+            self.close()
+
+    def _run(self, bc_only: bool) -> Path:
+        if self.rundir.resumed:
+            self.restore()
+        log = self.rundir.metrics(COLUMNS, resume_iteration=self.iteration if self.rundir.resumed else None)
+        tb = TensorBoardLog(self.out / "tb")
         total = 0 if bc_only else self.cfg.iterations
         bar = tqdm(
             total=total,
@@ -340,15 +317,18 @@ class Trainer:
             unit="it",
             disable=not self.progress,
         )
+        row: dict = {}
         try:
             if self.iteration < 0:
                 row = self.behaviour_cloning()
                 log.log(row)
+                tb.log(row)
                 self.save()
                 bar.set_postfix(bc_success=f"{row['eval_success']:.2f}")
             while not bc_only and self.iteration < self.cfg.iterations:
                 row = self.rl_iteration()
                 log.log(row)
+                tb.log(row)
                 self.save()
                 bar.update(1)
                 bar.set_postfix(
@@ -358,17 +338,38 @@ class Trainer:
                 )
         finally:
             bar.close()
-            log.close()
-            self.sampler.close()
-        plot_learning_curve(
-            self.out / "metrics.csv", self.out / "learning_curve.png", f"{self.cfg.task} ({self.cfg.obs})"
+            tb.close()
+        metrics = self.out / "metrics.csv"
+        plot_learning_curve(metrics, self.out / "learning_curve.png", f"{self.cfg.task} ({self.cfg.obs})")
+        from hindex_repr.rundir import read_metrics
+
+        last = read_metrics(metrics)[-1]
+        self.rundir.finish(
+            {
+                "iteration": self.iteration,
+                "env_steps": self.env_steps,
+                "eval_return": last.get("eval_return"),
+                "eval_success": last.get("eval_success"),
+                "bc_only": bc_only,
+            }
         )
-        (self.out / "DONE.json").write_text(json.dumps({"iteration": self.iteration}))
-        return self.out / "metrics.csv"
+        return metrics
+
+
+def env_kwargs(cfg: TrainConfig) -> dict:
+    """The env settings a run's config implies (rendering, horizon, reward)."""
+    return {
+        "width": cfg.size,
+        "height": cfg.size,
+        "quality": cfg.render_quality,
+        "cameras": tuple(cfg.cameras),
+        "max_episode_steps": cfg.horizon,
+        "reward": cfg.reward,
+    }
 
 
 def train(
-    cfg: TrainConfig, out: str | Path, *, resume: bool = False, bc_only: bool = False, progress: bool = True
+    cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", bc_only: bool = False, progress: bool = True
 ) -> Path:
-    """Run (or resume) DAPG as configured; returns the path of ``metrics.csv``."""
-    return Trainer(cfg, out, progress=progress).run(resume=resume, bc_only=bc_only)
+    """Run (or resume, or overwrite) DAPG as configured; returns the path of ``metrics.csv``."""
+    return Trainer(cfg, out, mode=mode, progress=progress).run(bc_only=bc_only)

@@ -2,20 +2,17 @@
 
 Trainable: the trunk's BatchNorm weight/bias only (running statistics and convolutions
 frozen) plus the whole keypoint head, encoders and decoder. Adam lr 1e-4, batch 8, 100k
-iterations by default (the paper's). Writes OUT/adapter.safetensors, a resumable checkpoint,
-loss.csv, loss.png and keypoint grids.
+iterations by default (the paper's). OUT is a run folder of the house contract
+(``hindex_repr.rundir``): config.json, metrics.csv (iteration, loss, raw_loss, wall_s), a
+resumable checkpoint, DONE.json; plus adapter.safetensors, base_bn.safetensors (the BN affine
+tensors before training, for the shift report), loss.png and keypoint grids.
 """
 
 from __future__ import annotations
 
 import colorsys
-import csv
-import dataclasses
-import json
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -23,87 +20,69 @@ from tqdm.auto import tqdm
 
 from ..adapters import bn_layers, freeze_all_but_bn_affine, save_adapter
 from ..encoder import ResNetEncoder
-from ..serialization import (
-    atomic_write_json,
-    flatten_optimizer,
-    read_safetensors,
-    save_safetensors_atomic,
-    unflatten_optimizer,
-)
+from ..errors import ConfigError
+from ..io import flatten_optimizer, read_safetensors, save_safetensors_atomic, unflatten_optimizer
+from ..rundir import RunDir, StartMode, read_metrics_rows
+from .config import RESUMABLE, AdaptConfig
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss
 from .model import KeypointModel
 
-
-@dataclass
-class AdaptConfig:
-    """Stage-2 run settings (written to OUT/config.json)."""
-
-    videos: str
-    """Demo-video .npz, mp4, or a folder of frame folders."""
-    encoder: str = "frankmocap_hand"
-    """Trunk to adapt (a ResNet zoo encoder)."""
-    weights: str = "official"
-    """'official', 'random' (random init, flagged) or a file path."""
-    task: str | None = None
-    iters: int = 100_000
-    batch_size: int = 8
-    lr: float = 1e-4
-    num_keypoints: int = 30
-    sigma: float = 2.0
-    perceptual: str = "vgg16"
-    """'vgg16' (the paper's perceptual loss) or 'pixel' (no VGG weights needed)."""
-    vgg_weights: str = "official"
-    checkpoint_every: int = 1000
-    """Iterations between checkpoints and keypoint images."""
-    seed: int = 0
-    device: str | None = None
-    channels_last: bool = False
-    bf16: bool = False
-    """bfloat16 autocast (where supported); an option, not the default."""
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def validate(self) -> None:
-        errs = []
-        if self.iters < 1:
-            errs.append(f"iters={self.iters}: must be >= 1")
-        if self.batch_size < 1:
-            errs.append(f"batch_size={self.batch_size}: must be >= 1")
-        if self.perceptual not in ("vgg16", "pixel"):
-            errs.append(f"perceptual={self.perceptual!r}: use 'vgg16' or 'pixel'")
-        if self.checkpoint_every < 1:
-            errs.append(f"checkpoint_every={self.checkpoint_every}: must be >= 1")
-        if errs:
-            raise ValueError("invalid stage-2 config: " + "; ".join(errs))
+KIND = "stage2"
+METRIC_COLUMNS = ("iteration", "loss", "raw_loss", "wall_s")
 
 
 class Stage2Trainer:
+    """One stage-2 run writing into the run folder ``out``.
+
+    ``mode``: ``"new"`` (refuses a folder holding a run), ``"resume"`` (continues from the
+    checkpoint with the same config; only ``iters``, ``checkpoint_every`` and ``device`` may
+    change) or ``"overwrite"``. ``encoder`` replaces the zoo trunk (tests, user trunks).
+    """
+
     def __init__(
         self,
         cfg: AdaptConfig,
         out: str | Path,
         *,
+        mode: StartMode = "new",
         encoder: ResNetEncoder | None = None,
         trunk_channels: int = 2048,
         trunk_stride: int = 32,
         base_channels: int = 32,
         progress: bool = True,
     ) -> None:
-        from ..load import load_encoder
 
         cfg.validate()
         self.cfg, self.out, self.progress = cfg, Path(out), progress
-        self.out.mkdir(parents=True, exist_ok=True)
+        self.rundir = RunDir.start(
+            self.out, KIND, cfg.to_json(), mode=mode, resumable=RESUMABLE, hint="--resume or --overwrite"
+        )
+        try:
+            self._build(encoder, trunk_channels, trunk_stride, base_channels)
+        except BaseException:
+            self.rundir.close(discard=True)
+            raise
+
+    def _build(self, encoder: ResNetEncoder | None, trunk_channels: int, trunk_stride: int, base_channels: int) -> None:
+        from ..load import load_encoder
+
+        cfg = self.cfg
+        self.pairs = FramePairs(load_videos(cfg.videos), seed=cfg.seed)  # cheap input checks first
         torch.manual_seed(cfg.seed)
         self.device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
         if encoder is None:
             encoder = load_encoder(cfg.encoder, weights=None if cfg.weights == "random" else cfg.weights)
             if not isinstance(encoder, ResNetEncoder):
-                raise ValueError(f"stage 2 adapts BatchNorm trunks; {cfg.encoder!r} has no BN layer4 map")
+                raise ConfigError(f"stage 2 adapts BatchNorm trunks; {cfg.encoder!r} has no BN layer4 map")
         self.encoder = encoder
         self.encoder.requires_grad_(False)
         self.stats = freeze_all_but_bn_affine(self.encoder)
-        save_safetensors_atomic(self.out / "base_bn.safetensors", {k: v.detach() for k, v in self._bn_affine().items()})
+        if not self.rundir.resumed:
+            save_safetensors_atomic(
+                self.out / "base_bn.safetensors", {k: v.detach() for k, v in self._bn_affine().items()}
+            )
+        (self.out / "adapter.safetensors").unlink(missing_ok=True)  # stale until this run ends
         self.model = KeypointModel(
             self.encoder,
             trunk_channels=trunk_channels,
@@ -119,21 +98,19 @@ class Stage2Trainer:
         ).to(self.device)
         params = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr)
-        self.pairs = FramePairs(load_videos(cfg.videos), seed=cfg.seed)
         self.iteration = 0
         self.pipeline_params = sum(p.numel() for p in self.model.parameters())
-        atomic_write_json(
-            self.out / "config.json",
-            {
-                "adapt": dataclasses.asdict(cfg),
-                "encoder": {
-                    "name": self.encoder.name,
-                    "pretrained": self.encoder.pretrained,
-                    "weights_sha256": self.encoder.weights_sha256,
-                },
+        self.rundir.write_config(
+            cfg.to_json(),
+            encoder={
+                "name": self.encoder.name,
+                "pretrained": self.encoder.pretrained,
+                "weights_sha256": self.encoder.weights_sha256,
+            },
+            parameters={
                 "trainable_bn_affine": self.stats.trainable,
-                "trunk_parameters": self.stats.total,
-                "pipeline_parameters": self.pipeline_params,
+                "trunk": self.stats.total,
+                "pipeline": self.pipeline_params,
                 "bn_fraction_of_trunk": self.stats.fraction,
                 "bn_fraction_of_pipeline": self.stats.trainable / self.pipeline_params,
             },
@@ -187,15 +164,10 @@ class Stage2Trainer:
         tensors |= opt_tensors
         tensors["rng.torch"] = torch.get_rng_state()
         state = {"iteration": self.iteration, "opt": opt_meta, "pairs_rng": self.pairs.get_state()}
-        return save_safetensors_atomic(
-            self.out / "checkpoint.safetensors",
-            tensors,
-            {"hindex.format": "stage2-checkpoint", "state": json.dumps(state)},
-        )
+        return self.rundir.save_checkpoint(tensors, state)
 
     def load_checkpoint(self) -> None:
-        tensors, meta = read_safetensors(self.out / "checkpoint.safetensors")
-        state = json.loads(meta["state"])
+        tensors, state = self.rundir.load_checkpoint()
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
         self.loss.running.copy_(tensors["loss.running"])
         unflatten_optimizer(self.optimizer, tensors, state["opt"], "opt")
@@ -205,32 +177,36 @@ class Stage2Trainer:
 
     # --- the run ---------------------------------------------------------------------------
 
-    def run(self, *, resume: bool = False) -> Path:
-        log_path = self.out / "loss.csv"
-        if resume and (self.out / "checkpoint.safetensors").is_file():
+    def run(self) -> Path:
+        """Train to ``cfg.iters`` (continuing a resumed run); returns the adapter's path."""
+        try:
+            return self._run()
+        finally:
+            self.rundir.close()
+
+    def _run(self) -> Path:
+        rows: list[dict[str, str]] = []
+        if self.rundir.resumed:
             self.load_checkpoint()
-            rows = _read_csv(log_path) if log_path.is_file() else []
-            rows = [r for r in rows if int(r["iteration"]) <= self.iteration]
-        else:
-            rows = []
-        with open(log_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=["iteration", "loss", "raw_loss", "wall_s"])
-            w.writeheader()
-            w.writerows(rows)
+            rows = [r for r in read_metrics_rows(self.out / "metrics.csv") if int(r["iteration"]) <= self.iteration]
+        log = self.rundir.metrics(METRIC_COLUMNS, resume_iteration=self.iteration if self.rundir.resumed else None)
         t0 = time.perf_counter() - (float(rows[-1]["wall_s"]) if rows else 0.0)
         bar = tqdm(total=self.cfg.iters, initial=self.iteration, desc="stage 2", unit="it", disable=not self.progress)
-        loss = float("nan")
+        loss = float(rows[-1]["loss"]) if rows else float("nan")
         try:
             while self.iteration < self.cfg.iters:
                 loss, out, tgt = self.step()
-                with open(log_path, "a", newline="") as f:
-                    csv.writer(f).writerow(
-                        [self.iteration, f"{loss:.6g}", f"{self.loss.last_raw:.6g}", f"{time.perf_counter() - t0:.3f}"]
-                    )
+                log.log(
+                    {
+                        "iteration": self.iteration,
+                        "loss": float(f"{loss:.6g}"),
+                        "raw_loss": float(f"{self.loss.last_raw:.6g}"),
+                        "wall_s": round(time.perf_counter() - t0, 3),
+                    }
+                )
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss:.4f}", raw=f"{self.loss.last_raw:.4g}")
                 if self.iteration % self.cfg.checkpoint_every == 0 or self.iteration == self.cfg.iters:
-                    self.save_checkpoint()
                     draw_keypoints(
                         _to_unit(tgt, self.encoder),
                         out["y"],
@@ -238,6 +214,7 @@ class Stage2Trainer:
                         4,
                         self.out / f"keypoints_{self.iteration:06d}.png",
                     )
+                    self.save_checkpoint()
         finally:
             bar.close()
         adapter = save_adapter(
@@ -252,13 +229,14 @@ class Stage2Trainer:
                 "num_keypoints": self.cfg.num_keypoints,
             },
         )
-        plot_loss(log_path, self.out / "loss.png")
+        plot_loss(self.out / "metrics.csv", self.out / "loss.png")
+        self.rundir.finish({"iteration": self.iteration, "final_loss": loss, "adapter": adapter.name})
         return adapter
 
 
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+def adapt(cfg: AdaptConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True) -> Path:
+    """Run (or resume) stage 2 as configured; returns the path of the adapter it wrote."""
+    return Stage2Trainer(cfg, out, mode=mode, progress=progress).run()
 
 
 def _to_unit(x: torch.Tensor, encoder) -> torch.Tensor:
@@ -299,7 +277,7 @@ def plot_loss(csv_path: Path, png: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = _read_csv(csv_path)
+    rows = read_metrics_rows(csv_path)
     it = [int(r["iteration"]) for r in rows]
     loss = [float(r["raw_loss"]) for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -320,8 +298,14 @@ def plot_loss(csv_path: Path, png: Path) -> Path:
 def bn_shift_report(run: str | Path) -> tuple[list[dict], Path]:
     """How far each BN layer's gamma/beta moved from the base (the paper's layer-wise figure)."""
     from ..adapters import read_adapter
+    from ..errors import RunDirError
 
     run = Path(run)
+    if not (run / "adapter.safetensors").is_file() or not (run / "base_bn.safetensors").is_file():
+        raise RunDirError(
+            f"{run} is not a finished stage-2 run folder (needs adapter.safetensors and base_bn.safetensors); "
+            "finish it with `hindex-repr adapt ... --resume`"
+        )
     tensors, _ = read_adapter(run / "adapter.safetensors")
     base_sd, _ = read_safetensors(run / "base_bn.safetensors")
     rows = []

@@ -11,14 +11,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DataError
+from ..io import read_video_dataset
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
 def load_videos(path: str | os.PathLike[str]) -> list[np.ndarray]:
-    """A list of uint8 (T, H, W, 3) videos from a file or folder; bad input raises ValueError."""
+    """A list of uint8 (T, H, W, 3) videos from a file or folder; bad input raises ``DataError``."""
     p = Path(path)
     if not p.exists():
-        raise ValueError(f"videos path {p} does not exist")
+        raise DataError(f"videos path {p} does not exist")
     if p.is_file():
         videos = _from_file(p)
     else:
@@ -33,29 +36,27 @@ def load_videos(path: str | os.PathLike[str]) -> list[np.ndarray]:
         if any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir()):
             videos.append(_from_frames(p))
         if not videos:
-            raise ValueError(
+            raise DataError(
                 f"no videos in {p}: expected .npz demo videos, .mp4 files, or folders of "
                 f"{'/'.join(IMAGE_SUFFIXES)} frames"
             )
     for i, v in enumerate(videos):
         if v.ndim != 4 or v.shape[-1] != 3 or v.dtype != np.uint8:
-            raise ValueError(f"video {i} of {p} has shape {v.shape} / dtype {v.dtype}; expected uint8 (T, H, W, 3)")
+            raise DataError(f"video {i} of {p} has shape {v.shape} / dtype {v.dtype}; expected uint8 (T, H, W, 3)")
         if len(v) < 2:
-            raise ValueError(f"video {i} of {p} has {len(v)} frame(s); frame pairs need at least 2")
+            raise DataError(f"video {i} of {p} has {len(v)} frame(s); frame pairs need at least 2")
     return videos
 
 
 def _from_file(f: Path) -> list[np.ndarray]:
     if f.suffix == ".npz":
-        with np.load(f, allow_pickle=False) as z:
-            if "num_episodes" not in z.files:
-                raise ValueError(f"{f} is not a hindex demo-video file (make one with `hindex-rl demos render`)")
-            return [z[f"frames_{i}"] for i in range(int(z["num_episodes"]))]
+        episodes, _ = read_video_dataset(f, keys=["frames"])
+        return [e["frames"] for e in episodes]
     if f.suffix == ".mp4":
         import imageio.v2 as imageio
 
         return [np.stack([np.asarray(fr)[..., :3] for fr in imageio.get_reader(str(f))]).astype(np.uint8)]
-    raise ValueError(f"unsupported video file {f}: expected .npz or .mp4")
+    raise DataError(f"unsupported video file {f}: expected .npz or .mp4")
 
 
 def _from_frames(folder: Path) -> np.ndarray:
@@ -65,7 +66,7 @@ def _from_frames(folder: Path) -> np.ndarray:
     frames = [np.asarray(Image.open(f).convert("RGB")) for f in files]
     sizes = {fr.shape for fr in frames}
     if len(sizes) > 1:
-        raise ValueError(f"frames in {folder} have different sizes {sorted(sizes)}; resize them to one size")
+        raise DataError(f"frames in {folder} have different sizes {sorted(sizes)}; resize them to one size")
     return np.stack(frames)
 
 
@@ -74,7 +75,7 @@ class FramePairs:
 
     def __init__(self, videos: list[np.ndarray], seed: int = 0) -> None:
         if not videos:
-            raise ValueError("no videos to sample frame pairs from")
+            raise DataError("no videos to sample frame pairs from")
         self.videos = videos
         self.rng = np.random.default_rng(seed)
 

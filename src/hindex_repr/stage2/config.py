@@ -1,0 +1,93 @@
+"""``AdaptConfig``: every setting of a stage-2 run, one docstring per field (the CLI is made from it)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
+
+import tyro
+
+from ..errors import ConfigError
+
+
+def _encoder_choices() -> Any:
+    from ..registry import registry_view
+
+    return Literal[tuple(n for n, e in registry_view().items() if e.cfg.spatial)]  # type: ignore[valid-type]
+
+
+@dataclass
+class AdaptConfig:
+    """Stage 2: keypoint adaptation of a trunk's BatchNorm affine parameters on task videos."""
+
+    videos: str
+    """Demo-video .npz (from `hindex-rl demos render`), an .mp4, or a folder of frame folders."""
+    encoder: Annotated[str, tyro.conf.arg(constructor_factory=_encoder_choices)] = "frankmocap_hand"
+    """Trunk to adapt (a ResNet zoo encoder with BatchNorm)."""
+    weights: str = "official"
+    """Trunk weights: 'official', 'random' (random init, flagged everywhere) or a file path."""
+    task: str | None = None
+    """Task the videos show; recorded in the adapter's metadata."""
+    iters: int = 100_000
+    """Optimiser steps (the paper's 100k)."""
+    batch_size: int = 8
+    """Frame pairs per step."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    num_keypoints: int = 30
+    """Keypoints the model detects."""
+    sigma: float = 2.0
+    """Width of the Gaussian keypoint maps, in heatmap cells."""
+    perceptual: Literal["vgg16", "pixel"] = "vgg16"
+    """'vgg16' (the paper's perceptual loss) or 'pixel' (MSE on pixels; no VGG weights needed)."""
+    vgg_weights: str = "official"
+    """VGG16 weights for the perceptual loss: 'official', 'random' or a file path."""
+    checkpoint_every: int = 1000
+    """Steps between checkpoints and keypoint images."""
+    seed: int = 0
+    """Seeds the model init and the frame-pair draws."""
+    device: str | None = None
+    """Torch device (default: cuda if available, else cpu)."""
+    channels_last: bool = False
+    """Run the model in channels-last memory format (faster on some CPUs)."""
+    bf16: bool = False
+    """bfloat16 autocast (where supported); an option, not the default."""
+    extra: dict[str, str] = field(default_factory=dict)
+    """Free-form notes recorded with the run (key value pairs)."""
+
+    def validate(self) -> None:
+        """Raise ``ConfigError`` naming every bad value and what is accepted."""
+        errs = []
+        if self.iters < 1:
+            errs.append(f"iters={self.iters}: must be >= 1")
+        if self.batch_size < 1:
+            errs.append(f"batch_size={self.batch_size}: must be >= 1")
+        if self.lr <= 0:
+            errs.append(f"lr={self.lr}: must be > 0")
+        if self.num_keypoints < 1:
+            errs.append(f"num_keypoints={self.num_keypoints}: must be >= 1")
+        if self.sigma <= 0:
+            errs.append(f"sigma={self.sigma}: must be > 0")
+        if self.perceptual not in ("vgg16", "pixel"):
+            errs.append(f"perceptual={self.perceptual!r}: use 'vgg16' or 'pixel'")
+        if self.checkpoint_every < 1:
+            errs.append(f"checkpoint_every={self.checkpoint_every}: must be >= 1")
+        if errs:
+            raise ConfigError("invalid stage-2 config: " + "; ".join(errs))
+
+    def to_json(self) -> dict[str, Any]:
+        """The config as a JSON-able dict (what ``config.json`` stores)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> AdaptConfig:
+        """Rebuild from ``to_json()``; unknown keys are an error."""
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ConfigError(f"unknown stage-2 config keys {sorted(unknown)}")
+        return cls(**d)
+
+
+RESUMABLE = frozenset({"iters", "checkpoint_every", "device"})
+"""Settings a resumed stage-2 run may change (more steps, another device)."""

@@ -1,0 +1,59 @@
+"""A run's acting parts built from its config: the feature extractor and the policy.
+
+Shared by the trainer (which also has a value baseline and optimisers) and ``load_run``
+(which only acts), so a loaded policy is exactly the one that was trained.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import torch
+
+from .algos import GaussianMLPPolicy
+from .config import TrainConfig
+from .features import CombinedFeatures, make_features
+from .tasks.spec import TaskSpec
+
+
+def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = None) -> CombinedFeatures:
+    """The extractor a (resolved) config asks for, with its EMA-BN momentum."""
+    dev = device or cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    return make_features(
+        cfg.obs,
+        spec,
+        cameras=cfg.cameras,
+        weights=None if cfg.weights == "random" else cfg.weights,
+        adapter=cfg.adapter,
+        momentum=cfg.momentum or 0.0,
+        device=dev,
+        dtype=torch.bfloat16 if cfg.bf16 else torch.float32,
+    )
+
+
+def build_policy(
+    cfg: TrainConfig, spec: TaskSpec, features_dim: int, *, demo_actions: np.ndarray | None = None
+) -> GaussianMLPPolicy:
+    """The Gaussian MLP policy; its log-std starts at log(std of the demo actions) when given."""
+    init_log_std = (
+        np.maximum(np.log(demo_actions.std(0) + 1e-8), cfg.min_log_std) if demo_actions is not None else 0.0
+    )
+    return GaussianMLPPolicy(
+        features_dim, spec.act_dim, cfg.policy_hidden, init_log_std=init_log_std, min_log_std=cfg.min_log_std
+    )
+
+
+def policy_state(policy: GaussianMLPPolicy, features: CombinedFeatures) -> dict[str, torch.Tensor]:
+    """Checkpoint tensors of the acting parts: ``policy.*`` and ``features.*`` (EMA-BN statistics)."""
+    tensors = {f"policy.{k}": v for k, v in policy.state_dict().items()}
+    tensors |= {f"features.{k}": v for k, v in features.adaptive_state_dict().items()}
+    return tensors
+
+
+def load_agent_state(
+    policy: GaussianMLPPolicy, features: CombinedFeatures, tensors: Mapping[str, torch.Tensor]
+) -> None:
+    """Restore what ``policy_state`` saved (strictly: every name must match)."""
+    policy.load_state_dict({k[7:]: v for k, v in tensors.items() if k.startswith("policy.")})
+    features.load_adaptive_state_dict({k[9:]: v for k, v in tensors.items() if k.startswith("features.")})

@@ -1,0 +1,107 @@
+"""The commands shown in README.md and docs/ are the CLI's contract: each one parses, and each one
+that needs no downloaded weights runs end to end in a tiny setting."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hindex_repr.cli import APP as REPR_APP
+from hindex_rl.cli import APP as RL_APP
+
+REPO = Path(__file__).resolve().parents[1]
+APPS = {"hindex-rl": RL_APP, "hindex-repr": REPR_APP}
+
+
+def documented_commands() -> list[tuple[str, list[str]]]:
+    """(where, argv with the program first) for every hindex command in a bash block of the docs."""
+    out = []
+    for md in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        blocks = re.findall(r"```bash\n(.*?)```", md.read_text(), flags=re.S)
+        for block in blocks:
+            for line in block.splitlines():
+                for part in line.split("&&"):
+                    words = shlex.split(part.split(" #")[0], comments=False)
+                    words = [w.removeprefix(".venv/bin/") for w in words]
+                    if words and words[0] in APPS:
+                        out.append((f"{md.name}: {part.strip()}", words))
+    return out
+
+
+COMMANDS = documented_commands()
+
+
+def test_the_docs_show_commands_of_both_clis() -> None:
+    progs = {argv[0] for _, argv in COMMANDS}
+    assert progs == {"hindex-rl", "hindex-repr"} and len(COMMANDS) >= 20
+
+
+@pytest.mark.parametrize(("where", "argv"), COMMANDS, ids=[w for w, _ in COMMANDS])
+def test_documented_command_parses(where, argv) -> None:
+    verb, args = APPS[argv[0]].parse(argv[1:])  # raises SystemExit on any unknown flag or value
+    assert verb.name and args is not None
+
+
+# Tiny overrides per verb (later flags win), and which documented commands can run here: those
+# that need no official weights.
+TINY = {
+    "train": ["--iterations", "1", "--trajectories", "2", "--horizon", "6", "--eval-episodes", "1", "--num-demos", "1"],
+    "bc": ["--horizon", "6", "--eval-episodes", "1", "--num-demos", "1"],
+    "demos render": ["--episodes", "1", "--size", "32"],
+    "demos generate": ["--episodes", "1"],
+    "eval": ["--episodes", "1"],
+    "adapt": ["--iters", "1", "--batch-size", "1", "--perceptual", "pixel", "--weights", "random"],
+}
+
+
+def _runnable(verb: str, argv: list[str]) -> str | None:
+    """None if the command can run offline here, else why not."""
+    joined = " ".join(argv)
+    if verb in ("convert", "adapter from-checkpoint", "adapter push"):
+        return "needs upstream checkpoint files or the network"
+    if "encoder:" in joined and "--weights random" not in joined:
+        return "needs the encoder's official weights"
+    if verb == "embed" and "--weights random" not in joined:
+        return "needs the encoder's official weights"
+    return None
+
+
+def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_path, monkeypatch) -> None:
+    """Run, in documentation order, every command that needs no downloaded weights."""
+    from PIL import Image
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "frames").mkdir()
+    for i in range(2):
+        Image.fromarray(np.full((40, 40, 3), 60 * i, np.uint8)).save(tmp_path / "frames" / f"{i}.png")
+    ran, skipped = [], []
+    for where, argv in COMMANDS:
+        app = APPS[argv[0]]
+        verb, rest = app.find(argv[1:])
+        words = [str(p) for w in rest for p in (sorted(tmp_path.glob(w)) if "*" in w else [w])]
+        if verb.name == "eval" and not (tmp_path / words[words.index("--ckpt") + 1]).is_dir():
+            skipped.append((where, "its run comes from a command that needs weights"))
+            continue
+        why = _runnable(verb.name, argv)
+        if why:
+            skipped.append((where, why))
+            continue
+        extra = TINY.get(verb.name, [])
+        if verb.name in ("train", "bc", "adapt") and "--resume" not in words:
+            extra = [*extra, "--overwrite"]
+        rc = app.main([*verb.name.split(), *words, *extra])
+        assert rc == 0, where
+        ran.append(where)
+    assert len(ran) >= 8, (ran, skipped)
+
+
+def test_the_docs_task_table_is_the_registry(capsys) -> None:
+    text = (REPO / "docs" / "envs.md").read_text()
+    documented = re.search(r"<!-- tasks-table -->\n```text\n(.*?)```", text, flags=re.S)
+    assert documented, "docs/envs.md lost its task table"
+    assert RL_APP.main(["tasks"]) == 0
+    assert documented.group(1) == capsys.readouterr().out
