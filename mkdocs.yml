@@ -11,6 +11,7 @@ nav:
   - Stage 2 adaptation: stage2.md
   - DAPG: rl.md
   - Benchmarks: benchmarks.md
+  - When things go wrong: reliability.md
 markdown_extensions:
   - admonition
   - tables

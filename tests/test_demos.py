@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from hindex_repr.errors import UnsafeCheckpointError
 from hindex_rl import demos
 from hindex_rl.cli import main
 from hindex_rl.demos.restricted_pickle import load_demo_pickle
@@ -67,7 +68,7 @@ def test_restricted_pickle_reads_arrays_and_refuses_code(tmp_path) -> None:
     marker = tmp_path / "pwned"
     evil = tmp_path / "evil.pickle"
     evil.write_bytes(pickle.dumps([{"observations": _Evil(marker)}]))
-    with pytest.raises(pickle.UnpicklingError, match="refusing to unpickle"):
+    with pytest.raises(UnsafeCheckpointError, match="refusing to unpickle"):
         load_demo_pickle(evil)
     assert not marker.exists()
 

@@ -17,6 +17,7 @@ import torch
 from hindex_repr import (
     CheckpointLayoutError,
     ChecksumError,
+    DataError,
     Source,
     UnsafeCheckpointError,
     WeightsNotFoundError,
@@ -181,7 +182,7 @@ def test_truncated_checkpoint_is_an_error(tmp_path, upstream_files) -> None:
     path, _ = upstream_files["rrl"]
     cut = tmp_path / "cut.pth"
     cut.write_bytes(path.read_bytes()[: 1 << 20])
-    with pytest.raises(UnsafeCheckpointError, match="truncated"):
+    with pytest.raises(DataError, match="truncated"):
         load_encoder("rrl", weights=cut)
 
 

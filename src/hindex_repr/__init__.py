@@ -11,10 +11,14 @@ format), ``rundir`` (the run-folder contract), ``adapters``, ``stage2``, ``error
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import encoders  # registers every zoo encoder (timm-style: no lazy registry import)
-from .cfg import EncoderCfg, PreprocessCfg, Source
-from .encoder import Encoder, ResNetEncoder
-from .errors import (
+from .import_guard import check_import_order
+
+check_import_order()  # before torchvision/timm: see import_guard
+
+from . import encoders  # noqa: E402  # registers every zoo encoder (timm-style: no lazy registry import)
+from .cfg import EncoderCfg, PreprocessCfg, Source  # noqa: E402
+from .encoder import Encoder, ResNetEncoder  # noqa: E402
+from .errors import (  # noqa: E402
     AdapterMismatchError,
     CheckpointLayoutError,
     ChecksumError,
@@ -26,9 +30,9 @@ from .errors import (
     UnsafeCheckpointError,
     WeightsNotFoundError,
 )
-from .io import hindex_home, is_offline
-from .load import load_encoder
-from .registry import get_entry, list_encoders
+from .io import hindex_home, is_offline  # noqa: E402
+from .load import load_encoder  # noqa: E402
+from .registry import get_entry, list_encoders  # noqa: E402
 
 DISTRIBUTION = "hindex-dex"
 """The name on the package index (``pip install hindex-dex``); ``hindex`` there is another project."""

@@ -101,9 +101,10 @@ def load_torch_checkpoint(path: str | os.PathLike[str]) -> Any:
             "hindex never unpickles arbitrary objects; if you trust the file, re-save its "
             "state dict with torch.save(state_dict, path) and load that instead."
         ) from exc
-    except (RuntimeError, EOFError, OSError) as exc:
-        raise UnsafeCheckpointError(
-            f"{path} could not be read as a torch checkpoint (truncated or not a checkpoint?): {exc}"
+    except (RuntimeError, EOFError, OSError, KeyError, ValueError, IndexError, TypeError) as exc:
+        raise DataError(
+            f"{path} could not be read as a torch checkpoint (truncated or not a checkpoint?): "
+            f"{type(exc).__name__}: {exc}"
         ) from exc
 
 
@@ -174,6 +175,24 @@ def save_safetensors_atomic(
     meta = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True) for k, v in (metadata or {}).items()}
     blob = safetensors_save({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, metadata=meta)
     return atomic_write_bytes(path, canonical_safetensors(blob))
+
+
+def atomic_savefig(fig: Any, path: str | os.PathLike[str], **kwargs: Any) -> Path:
+    """Save a matplotlib figure as PNG atomically (a killed write leaves no 0-byte image)."""
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png", **kwargs)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def atomic_save_image(image: Any, path: str | os.PathLike[str]) -> Path:
+    """Save a PIL image (or a uint8 HxWx3 array) as PNG atomically."""
+    if isinstance(image, np.ndarray):
+        from PIL import Image
+
+        image = Image.fromarray(image)
+    buf = _io.BytesIO()
+    image.save(buf, format="png")
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
@@ -261,6 +280,37 @@ def download_url(url: str, dst: Path, source: Source | None = None, timeout: flo
     finally:
         tmp.unlink(missing_ok=True)
     return hashers["sha256"].hexdigest()
+
+
+_REACHABLE: dict[tuple[str, int], bool] = {}
+
+
+def host_reachable(url: str, timeout: float = 3.0) -> bool:
+    """Whether a TCP connection to ``url``'s host and port opens within ``timeout`` s (cached
+    per process). Downloads ask first, so a machine without network fails in seconds instead
+    of after a client's retries."""
+    from urllib.parse import urlparse
+
+    u = urlparse(url)
+    if not u.hostname:
+        return False
+    key = (u.hostname, u.port or (443 if u.scheme == "https" else 80))
+    if key not in _REACHABLE:
+        import socket
+
+        try:
+            socket.create_connection(key, timeout=timeout).close()
+            _REACHABLE[key] = True
+        except OSError:
+            _REACHABLE[key] = False
+    return _REACHABLE[key]
+
+
+def url_host(url: str) -> str | None:
+    """The host name of a URL."""
+    from urllib.parse import urlparse
+
+    return urlparse(url).hostname
 
 
 DownloadError = (urllib.error.URLError, OSError, TimeoutError)

@@ -191,13 +191,17 @@ class RunDir:
         if path.exists() and not path.is_dir():
             raise RunDirError(f"run folder {path} is a file; give a folder path")
         check_writable(path)
-        path.mkdir(parents=True, exist_ok=True)
-        run = cls(path, kind)
+        created = not path.exists()
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunDirError(f"cannot create the run folder {path} ({exc.strerror}); choose another --out") from None
+        run = cls(path, kind, created=created)
         run._acquire()
         try:
             run._prepare(config, mode, set(resumable), hint)
         except BaseException:
-            run.close()
+            run.close(discard=True)
             raise
         return run
 
@@ -328,12 +332,18 @@ def check_writable(path: str | os.PathLike[str]) -> None:
 
     Commands call it before any expensive work, so an unwritable ``--out`` fails in seconds.
     """
+    import tempfile
+
     path = Path(path)
     probe = path
     while not probe.exists():
         probe = probe.parent
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise RunDirError(f"cannot write {path}: {probe} is not writable; choose another --out")
+    try:  # a real write: file modes alone do not tell (root, read-only mounts, /proc)
+        with tempfile.TemporaryFile(dir=probe if probe.is_dir() else probe.parent):
+            pass
+    except OSError as exc:
+        why = exc.strerror
+        raise RunDirError(f"cannot write {path}: {probe} is not writable ({why}); choose another --out") from None
 
 
 # --- reading ------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ is fetched at import time, and offline runs get an error naming the file and whe
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,19 +16,23 @@ import torch
 from torch import nn
 
 from .cfg import EncoderCfg, Source
-from .errors import CheckpointLayoutError, ChecksumError, WeightsNotFoundError
+from .errors import CheckpointLayoutError, ChecksumError, DataError, WeightsNotFoundError
 from .io import (
     FORMAT_KEY,
     DownloadError,
+    atomic_write_json,
     digest_matches,
     download_url,
     file_digest,
     hindex_home,
+    host_reachable,
     is_offline,
     is_safetensors,
     load_torch_checkpoint,
+    read_json,
     read_safetensors,
     save_safetensors_atomic,
+    url_host,
 )
 from .registry import EncoderEntry
 
@@ -94,6 +99,8 @@ def strict_load(trunk: nn.Module, state_dict: dict[str, torch.Tensor], *, what: 
 def weights_from_file(entry: EncoderEntry, path: str | os.PathLike[str]) -> Weights:
     """Read a local checkpoint in the upstream layout or in our safetensors layout (detected)."""
     path = Path(path).expanduser()
+    if path.is_dir():
+        raise WeightsNotFoundError(f"weights path {path} is a folder; pass the checkpoint file inside it")
     if not path.is_file():
         raise WeightsNotFoundError(f"weights file {path} does not exist")
     cfg = entry.cfg
@@ -136,7 +143,7 @@ def save_converted(
     """Write a trunk state dict in our layout, recording which upstream file it came from."""
     from . import __version__
 
-    return save_safetensors_atomic(
+    path = save_safetensors_atomic(
         dst,
         state_dict,
         {
@@ -148,6 +155,11 @@ def save_converted(
             "hindex.version": __version__,
         },
     )
+    atomic_write_json(
+        path.with_suffix(".json"),
+        {"encoder": cfg.name, "sha256": file_digest(path), "source_file": source_name, "source_sha256": sha256},
+    )
+    return path
 
 
 # --- resolving the official checkpoint --------------------------------------------------------
@@ -161,12 +173,34 @@ def resolve_official(entry: EncoderEntry) -> Weights:
     cfg = entry.cfg
     cached = converted_path(cfg)
     if cached.is_file():
-        tensors, meta = read_safetensors(cached)
-        if meta.get("hindex.encoder") == cfg.name and meta.get("hindex.source_sha256"):
-            return Weights(tensors, meta["hindex.source_sha256"], f"cache {cached}")
+        why = _converted_cache_problem(cached, cfg)
+        if why is None:
+            tensors, meta = read_safetensors(cached)
+            return Weights(tensors, meta["hindex.source_sha256"], f"cache {cached} (sha256 verified)")
+        warnings.warn(
+            f"ignoring the converted weights {cached}: {why}; converting again from the upstream file", stacklevel=2
+        )
 
     raw, sha = fetch_file(cfg.name, cfg.sources)
     return convert_and_cache(entry, raw, sha)
+
+
+def _converted_cache_problem(path: Path, cfg: EncoderCfg) -> str | None:
+    """Why a converted-cache file cannot be trusted, or None: its bytes must match the digest
+    recorded beside it when the library converted it."""
+    record = path.with_suffix(".json")
+    if not record.is_file():
+        return f"it has no {record.name} (it was not converted by hindex)"
+    try:
+        doc = read_json(record, what="conversion record")
+    except DataError as exc:
+        return str(exc)
+    if doc.get("encoder") != cfg.name:
+        return f"it was converted for {doc.get('encoder')!r}, not {cfg.name!r}"
+    actual = file_digest(path)
+    if actual != doc.get("sha256"):
+        return f"its sha256 {actual[:12]}... differs from the {str(doc.get('sha256'))[:12]}... recorded at conversion"
+    return None
 
 
 def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
@@ -181,12 +215,20 @@ def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
         if raw.is_file():
             return raw, verify_file(raw, source)
         if source.kind == "hub":
-            path = _try_hub(source, tried)
+            endpoint = os.environ.get("HF_ENDPOINT", "https://huggingface.co")
+            host = url_host(endpoint)
+            no_net = not is_offline() and not host_reachable(endpoint)
+            path = _try_hub(source, tried, local_only=is_offline() or no_net)
             if path is not None:
                 return path, verify_file(path, source)
+            if no_net:
+                tried[-1] += f" (no network: {host} unreachable)"
         elif source.kind == "url":
             if is_offline():
                 tried.append(f"{source.describe()}: skipped (offline)")
+                continue
+            if not host_reachable(source.location):
+                tried.append(f"{source.describe()}: no network ({url_host(source.location)} unreachable)")
                 continue
             try:
                 return raw, download_url(source.location, raw, source)
@@ -197,7 +239,7 @@ def fetch_file(name: str, sources: tuple[Source, ...]) -> tuple[Path, str]:
     raise WeightsNotFoundError(_not_found_message(name, sources, tried))
 
 
-def _try_hub(source: Source, tried: list[str]) -> Path | None:
+def _try_hub(source: Source, tried: list[str], *, local_only: bool) -> Path | None:
     from huggingface_hub import hf_hub_download
 
     try:
@@ -206,7 +248,7 @@ def _try_hub(source: Source, tried: list[str]) -> Path | None:
                 repo_id=source.location,
                 filename=source.filename or "pytorch_model.bin",
                 revision=source.revision,
-                local_files_only=is_offline(),
+                local_files_only=local_only,
             )
         )
     except Exception as exc:  # network, auth, offline mode: fall through to the next source

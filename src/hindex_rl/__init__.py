@@ -13,8 +13,21 @@ a name that needs them is first used (``make``, ``train``, ``load_run``...).
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import os
+import sys
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
+
+if (
+    os.environ.get("MUJOCO_GL", "").strip().lower() == "osmesa"
+    and "mujoco" not in sys.modules
+    and "triton" not in sys.modules
+    and importlib.util.find_spec("triton") is not None
+):
+    # triton's LLVM must load before OSMesa's (see hindex_repr.import_guard): then a notebook
+    # may `import mujoco` right after `import hindex_rl`. triton does not import torch.
+    import triton  # noqa: F401
 
 from .config import TrainConfig
 from .tasks import CameraSpec, TaskSpec, get_task, list_suites, list_tasks, register_task

@@ -317,9 +317,14 @@ def cached_features(
     digest = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode()).hexdigest()[:20]
     path = cache_dir / f"{digest}.safetensors"
     if path.is_file():
-        tensors, _ = read_safetensors(path)
-        n = len(tensors) // 2
-        return [tensors[f"feat{i}"].numpy() for i in range(n)], [tensors[f"act{i}"].numpy() for i in range(n)]
+        try:
+            tensors, _ = read_safetensors(path)
+            n = len(tensors) // 2
+            return [tensors[f"feat{i}"].numpy() for i in range(n)], [tensors[f"act{i}"].numpy() for i in range(n)]
+        except (DataError, KeyError) as exc:
+            import warnings
+
+            warnings.warn(f"demo-feature cache entry {path} is corrupt ({exc}); rebuilding it", stacklevel=2)
     observations, actions = produce()
     with extractor.paused():
         feats = [extractor.extract(o) for o in observations]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from hindex_repr.io import atomic_savefig
 from hindex_repr.rundir import read_metrics
 
 COLUMNS = (
@@ -71,6 +72,6 @@ def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str) -> Path:
     for a in ax:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out_png, dpi=110)
+    atomic_savefig(fig, out_png, dpi=110)
     plt.close(fig)
     return out_png

@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 
 from hindex_repr.errors import HindexError
 from hindex_repr.io import flatten_optimizer, hindex_home, unflatten_optimizer
-from hindex_repr.rundir import RunDir, StartMode
+from hindex_repr.rundir import RunDir, StartMode, check_writable
 
 from .agent import build_features, build_policy, load_agent_state, policy_state
 from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
@@ -74,6 +74,8 @@ class Trainer:
 
     def _build(self) -> None:
         cfg = self.cfg
+        if cfg.obs != "state":  # demo features are cached there: fail before any rendering
+            check_writable(hindex_home() / "features")
         torch.manual_seed(cfg.seed)
         self.features = build_features(cfg, self.spec)
         self.env_kwargs = env_kwargs(cfg)

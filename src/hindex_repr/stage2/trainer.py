@@ -21,7 +21,14 @@ from tqdm.auto import tqdm
 from ..adapters import bn_layers, freeze_all_but_bn_affine, save_adapter
 from ..encoder import ResNetEncoder
 from ..errors import ConfigError
-from ..io import flatten_optimizer, read_safetensors, save_safetensors_atomic, unflatten_optimizer
+from ..io import (
+    atomic_save_image,
+    atomic_savefig,
+    flatten_optimizer,
+    read_safetensors,
+    save_safetensors_atomic,
+    unflatten_optimizer,
+)
 from ..rundir import RunDir, StartMode, read_metrics_rows
 from .config import RESUMABLE, AdaptConfig
 from .data import FramePairs, load_videos
@@ -267,8 +274,7 @@ def draw_keypoints(
         for k, (py, px) in enumerate(zip(yy, xx, strict=True)):
             d.ellipse((px - 3, py - 3, px + 3, py + 3), outline=palette[k], width=2)
         tiles.append(np.asarray(im))
-    Image.fromarray(np.concatenate(tiles, axis=1)).save(path)
-    return path
+    return atomic_save_image(np.concatenate(tiles, axis=1), path)
 
 
 def plot_loss(csv_path: Path, png: Path) -> Path:
@@ -290,7 +296,7 @@ def plot_loss(csv_path: Path, png: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(png, dpi=110)
+    atomic_savefig(fig, png, dpi=110)
     plt.close(fig)
     return png
 
@@ -334,6 +340,6 @@ def bn_shift_report(run: str | Path) -> tuple[list[dict], Path]:
     ax.legend()
     fig.tight_layout()
     png = run / "bn_shift.png"
-    fig.savefig(png, dpi=110)
+    atomic_savefig(fig, png, dpi=110)
     plt.close(fig)
     return rows, png

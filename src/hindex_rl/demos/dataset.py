@@ -126,36 +126,78 @@ def load(
 
 def _read(path: Path, spec: TaskSpec) -> tuple[list[Demo], dict[str, np.ndarray]]:
     if path.suffix == ".npz":
-        return _read_npz(path, spec)
-    if path.suffix in (".pickle", ".pkl"):
-        return _read_pickle(path, spec), {}
-    raise DataError(f"demo file {path}: expected a .npz or hand_dapg .pickle file")
+        demos, extra = _read_npz(path, spec)
+    elif path.suffix in (".pickle", ".pkl"):
+        demos, extra = _read_pickle(path, spec), {}
+    else:
+        raise DataError(f"demo file {path}: expected a .npz or hand_dapg .pickle file, got {path.suffix!r}")
+    _validate(demos, extra, spec, path)
+    return demos, extra
+
+
+def _validate(demos: list[Demo], extra: dict[str, np.ndarray], spec: TaskSpec, path: Path) -> None:
+    """One clear error for demos that cannot drive this task (checked before any replay)."""
+    gym_id = getattr(spec.sim, "gym_id", None)
+    if "env_id" in extra and gym_id and str(extra["env_id"]) != gym_id:
+        raise DataError(f"demo file {path} holds {extra['env_id']} demos, not {spec.name}'s ({gym_id})")
+    if not demos:
+        raise DataError(f"demo file {path} holds no demos")
+    for i, d in enumerate(demos):
+        acts = np.asarray(d.actions)
+        if acts.ndim != 2 or len(acts) == 0:
+            raise DataError(f"demo {i} of {path} is empty or malformed (actions of shape {acts.shape})")
+        if acts.shape[1] != spec.act_dim:
+            raise DataError(
+                f"demo {i} of {path} has {acts.shape[1]}-d actions; {spec.name} takes {spec.act_dim} "
+                "(demos of another task?)"
+            )
+        if not np.isfinite(acts).all():
+            raise DataError(f"demo {i} of {path} has non-finite actions")
+        missing = [k for k in spec.demos.init_keys if k not in d.init_state]
+        if missing:
+            raise DataError(f"demo {i} of {path} has no initial state {missing} ({spec.name} needs them)")
 
 
 def _read_npz(path: Path, spec: TaskSpec) -> tuple[list[Demo], dict[str, np.ndarray]]:
-    with np.load(path, allow_pickle=False) as z:
-        if "num_demos" not in z.files:
-            raise DataError(f"{path} is not a hindex/hand_dapg demo archive (no 'num_demos')")
-        keys = [str(k) for k in z["init_keys"]] if "init_keys" in z.files else list(spec.demos.init_keys)
-        demos = [
-            Demo(
-                init_state={k: z[f"{k}_{i}"] for k in keys},
-                observations=z[f"obs_{i}"],
-                actions=z[f"act_{i}"],
-                rewards=z[f"rew_{i}"],
-            )
-            for i in range(int(z["num_demos"]))
-        ]
-        extra = {k: z[k] for k in z.files if not k[-1].isdigit() or "_" not in k}
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        raise DataError(f"demo file {path} is not a readable .npz (not a zip archive): truncated or another file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "num_demos" not in z.files:
+                raise DataError(f"{path} is not a hindex/hand_dapg demo archive (no 'num_demos')")
+            keys = [str(k) for k in z["init_keys"]] if "init_keys" in z.files else list(spec.demos.init_keys)
+            demos = [
+                Demo(
+                    init_state={k: z[f"{k}_{i}"] for k in keys if f"{k}_{i}" in z.files},
+                    observations=z[f"obs_{i}"],
+                    actions=z[f"act_{i}"],
+                    rewards=z[f"rew_{i}"],
+                )
+                for i in range(int(z["num_demos"]))
+            ]
+            extra = {k: z[k] for k in z.files if not k[-1].isdigit() or "_" not in k}
+    except DataError:
+        raise
+    except KeyError as exc:
+        raise DataError(f"demo file {path} lacks the array {exc.args[0]!r} (truncated or not a demo file)") from None
+    except ValueError as exc:  # object arrays need pickle, which is never allowed here
+        raise DataError(f"demo file {path} needs unpickling to read ({exc}); re-save it as plain arrays") from exc
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise DataError(f"demo file {path} is not a readable .npz ({exc}): truncated or another kind of file") from exc
     return demos, extra
 
 
 def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
     raw = load_demo_pickle(path)
-    if not isinstance(raw, list) or not raw or not isinstance(raw[0], dict):
+    if not isinstance(raw, list) or not all(isinstance(d, dict) for d in raw):
         raise DataError(f"{path}: expected a list of demo dicts, got {type(raw).__name__}")
     out = []
-    for d in raw:
+    for i, d in enumerate(raw):
+        missing = [k for k in ("init_state_dict", "observations", "actions", "rewards") if k not in d]
+        if missing:
+            raise DataError(f"demo {i} of {path} has no {missing}")
         isd = d["init_state_dict"]
         out.append(
             Demo(

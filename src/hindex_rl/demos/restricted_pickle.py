@@ -44,6 +44,19 @@ class _NumpyOnlyUnpickler(pickle.Unpickler):
 
 
 def load_demo_pickle(path: str | Path) -> Any:
-    """Unpickle a hand_dapg demo file, allowing only numpy arrays, dicts, lists and scalars."""
+    """Unpickle a hand_dapg demo file, allowing only numpy arrays, dicts, lists and scalars.
+
+    A file that asks for anything else raises ``UnsafeCheckpointError``; a truncated or
+    non-pickle file raises ``DataError``; both name the file.
+    """
+    from hindex_repr.errors import DataError, UnsafeCheckpointError
+
     data = Path(path).read_bytes()
-    return _NumpyOnlyUnpickler(io.BytesIO(data)).load()
+    try:
+        return _NumpyOnlyUnpickler(io.BytesIO(data)).load()
+    except pickle.UnpicklingError as exc:
+        if "refusing" in str(exc):
+            raise UnsafeCheckpointError(f"{path}: {exc}") from None
+        raise DataError(f"{path} is not a readable pickle ({exc}): truncated or another kind of file") from None
+    except (EOFError, ValueError, TypeError, AttributeError, IndexError) as exc:
+        raise DataError(f"{path} is not a readable hand_dapg pickle ({type(exc).__name__}: {exc})") from None

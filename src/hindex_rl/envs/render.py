@@ -8,6 +8,7 @@ order of magnitude faster on CPU. ``"auto"`` is fast on software GL, full elsewh
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -71,10 +72,14 @@ class CameraRenderer:
                 self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
             except Exception as exc:  # GL context creation: mujoco raises several types
                 raise gl.missing_backend_error(exc) from exc
+            # Close the GL context while the interpreter is still whole: left to
+            # ``Renderer.__del__`` at exit, it runs after OpenGL's globals are gone and prints
+            # a ctypes.ArgumentError traceback (scripts that never call ``env.close()``).
+            self._finalizer = weakref.finalize(self, self._renderer.close)
         self._renderer.update_scene(data, camera=self.camera)
         return self._renderer.render()
 
     def close(self) -> None:
         if self._renderer is not None:
-            self._renderer.close()
+            self._finalizer()  # closes the renderer once; a later finalize is a no-op
             self._renderer = None

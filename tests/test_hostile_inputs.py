@@ -1,0 +1,283 @@
+"""Tried as a hostile user would: each bad input gets one clear line (exit 2, no traceback, the file
+named) before any work, nothing in the run folder changes, and run folders defend themselves
+against reuse, concurrent writers and kills."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hindex_rl import demos
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cli(*argv: str, env: dict | None = None, timeout: float = 180) -> subprocess.CompletedProcess:
+    """Run a CLI in a fresh process (as a user would), with the test's offline HINDEX_HOME."""
+    prog = {"hindex-rl": "hindex_rl.cli", "hindex-repr": "hindex_repr.cli"}[argv[0]]
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", prog, *argv[1:]], capture_output=True, text=True, timeout=timeout, env=full_env
+    )
+
+
+def one_clear_line(proc: subprocess.CompletedProcess, *must: str) -> str:
+    err = proc.stderr.strip().splitlines()
+    errors = [line for line in err if line.startswith("error: ")]
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    assert len(errors) == 1, err
+    for m in must:
+        assert m in errors[0], errors[0]
+    return errors[0]
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+# --- demo files ------------------------------------------------------------------------------
+
+
+def _good_demos(path: Path, task: str = "door", act_dim: int = 28, n: int = 2, steps: int = 5) -> Path:
+    rng = np.random.default_rng(0)
+    init = {"door_body_pos": np.array([-0.25, 0.3, 0.3]), "qpos": np.zeros(30), "qvel": np.zeros(30)}
+    ds = demos.DemoSet(
+        task,
+        "expert",
+        [
+            demos.Demo(init, rng.normal(size=(steps, 39)), rng.normal(size=(steps, act_dim)), np.zeros(steps))
+            for _ in range(n)
+        ],
+    )
+    return demos.save_demos(ds, path)
+
+
+def _bad_demo_files(tmp: Path) -> dict[str, tuple[Path, str]]:
+    """case -> (file, a phrase the one-line error must contain)."""
+    good = _good_demos(tmp / "good.npz")
+    truncated = tmp / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+    no_actions = tmp / "no_actions.npz"
+    with np.load(good) as z:
+        np.savez(no_actions, **{k: z[k] for k in z.files if not k.startswith("act_")})
+    other_task = demos.save_demos(
+        demos.DemoSet("hammer", "expert", demos.load("door", good).demos), tmp / "hammer_labelled.npz"
+    )
+    wrong_act = _good_demos(tmp / "wrong_act.npz", act_dim=26)
+    zero = tmp / "zero.npz"
+    np.savez(zero, num_demos=np.array(0))
+    empty = _good_demos(tmp / "empty.npz", steps=0)
+    pickled = tmp / "pickled.npz"
+    np.savez(pickled, num_demos=np.array(1), obs_0=np.array([{"x": 1}], dtype=object))
+    evil = tmp / "evil.pickle"
+    evil.write_bytes(pickle.dumps([{"observations": np.zeros(3), "init_state_dict": print}]))
+    text = tmp / "notes.pickle"
+    text.write_text("not a pickle at all")
+    return {
+        "truncated": (truncated, "truncated"),
+        "missing keys": (no_actions, "act_0"),
+        "another task's demos": (other_task, "AdroitHandHammer-v1"),
+        "wrong action size": (wrong_act, "26-d actions"),
+        "zero demos": (zero, "no demos"),
+        "an empty demo": (empty, "empty"),
+        "pickled content": (pickled, "unpickling"),
+        "code-running pickle": (evil, "refusing"),
+        "a text file": (text, "not a readable"),
+    }
+
+
+def test_bad_demo_files_get_one_line_before_any_work(tmp_path, capsys) -> None:
+    from hindex_rl.cli import main
+
+    cases = _bad_demo_files(tmp_path)
+    for case, (path, phrase) in cases.items():
+        out = tmp_path / f"run_{case.replace(' ', '_')}"
+        argv = ["train", "--task", "door", "--demos", str(path), "--out", str(out)]
+        assert main(argv) == 2, case
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1, (case, err)
+        assert path.name in err and phrase in err, (case, err)
+        assert not out.exists(), f"{case}: a refused run left {out} behind"
+    # and as a user sees it, in a fresh process: one line, no traceback
+    path, phrase = cases["truncated"]
+    proc = cli("hindex-rl", "train", "--task", "door", "--demos", str(path), "--out", str(tmp_path / "r"))
+    one_clear_line(proc, phrase)
+
+
+# --- weights and caches ----------------------------------------------------------------------
+
+
+def test_bad_weight_files_are_named(tmp_path, upstream_files) -> None:
+    from hindex_repr import HindexError, load_encoder
+
+    good = tmp_path / "w.safetensors"
+    from hindex_repr.io import save_safetensors_atomic
+
+    save_safetensors_atomic(good, {"x": torch.zeros(100)})
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(good.read_bytes()[:-40])
+    text = tmp_path / "weights.pth"
+    text.write_text("hello")
+    for bad, phrase in ((truncated, "truncated"), (text, "could not be read"), (tmp_path, "is a folder")):
+        with pytest.raises(HindexError, match=phrase) as err:
+            load_encoder("rrl", weights=bad)
+        assert str(bad) in str(err.value)
+    proc = cli("hindex-repr", "embed", "rrl", str(text), "--out", str(tmp_path / "f.npy"), "--weights", "random")
+    one_clear_line(proc, "weights.pth", "not a readable image")
+
+
+def test_a_tampered_converted_cache_is_not_pretrained(upstream_files) -> None:
+    from hindex_repr import WeightsNotFoundError, load_encoder
+    from hindex_repr.io import read_safetensors, save_safetensors_atomic
+    from hindex_repr.weights import converted_path, save_converted
+
+    src, _ = upstream_files["rrl"]
+    enc = load_encoder("rrl", weights=src)
+    cached = converted_path(enc.cfg)
+    save_converted(enc.cfg, enc.trunk.state_dict(), cached, enc.weights_sha256, src.name)
+    again = load_encoder("rrl")  # from the converted cache, checked against its conversion record
+    assert again.pretrained and "verified" in again.weights_origin
+    tensors, meta = read_safetensors(cached)
+    tensors["conv1.weight"] = tensors["conv1.weight"] + 1.0  # same layout, other bytes
+    save_safetensors_atomic(cached, tensors, meta)
+    with pytest.warns(UserWarning, match="differs"), pytest.raises(WeightsNotFoundError):
+        load_encoder("rrl")  # offline, no upstream file: nothing trustworthy to load
+    cached.with_suffix(".json").unlink()
+    with pytest.warns(UserWarning, match="not converted by hindex"), pytest.raises(WeightsNotFoundError):
+        load_encoder("rrl")
+
+
+def test_a_corrupt_feature_cache_entry_is_rebuilt(tmp_path) -> None:
+    from hindex_rl.features import CombinedFeatures, StateFeatures, cached_features
+
+    ext = CombinedFeatures({"state": StateFeatures(3)})
+    calls = []
+
+    def produce():
+        calls.append(1)
+        return [{"state": np.ones((4, 3))}], [np.zeros((4, 2))]
+
+    feats, _ = cached_features(ext, {"k": 1}, tmp_path, produce)
+    entry = next(tmp_path.glob("*.safetensors"))
+    entry.write_bytes(entry.read_bytes()[:50])
+    with pytest.warns(UserWarning, match="corrupt"):
+        again, _ = cached_features(ext, {"k": 1}, tmp_path, produce)
+    assert len(calls) == 2 and np.array_equal(feats[0], again[0])
+
+
+def test_adapters_are_byte_identical_across_processes(tmp_path) -> None:
+    code = (
+        "import sys, torch; from hindex_repr import load_encoder; from hindex_repr.adapters import save_adapter\n"
+        "torch.manual_seed(0); e = load_encoder('frankmocap_hand', weights=None)\n"
+        "save_adapter(e, sys.argv[1], task='door', metadata={'b': 1, 'a': [1, 2], 'c': 'x'})"
+    )
+    digests = set()
+    for i in range(3):
+        out = tmp_path / f"a{i}.safetensors"
+        subprocess.run([sys.executable, "-c", code, str(out)], check=True, env={**os.environ, "PYTHONHASHSEED": str(i)})
+        import hashlib
+
+        digests.add(hashlib.sha256(out.read_bytes()).hexdigest())
+    assert len(digests) == 1
+
+
+# --- run folders -----------------------------------------------------------------------------
+
+
+def test_unwritable_out_fails_before_any_work(tmp_path, shared_data) -> None:
+    if os.geteuid() == 0:
+        ro = Path("/proc/hindex-cannot-write")  # root ignores file modes; /proc refuses everyone
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+    t0 = time.perf_counter()
+    proc = cli("hindex-rl", "train", "--task", "door", "--out", str(ro / "run"))
+    one_clear_line(proc, "not writable")
+    proc = cli("hindex-rl", "demos", "render", "--task", "door", "--source", "human", "--out", str(ro / "v.npz"))
+    one_clear_line(proc, "not writable")
+    assert time.perf_counter() - t0 < 120  # (generous) no rendering happened
+
+
+def _train_argv(out: Path, demos_file: Path, iterations: int = 2) -> list[str]:
+    return [
+        "hindex-rl", "train", "--task", "door", "--demos", str(demos_file), "--out", str(out),
+        "--iterations", str(iterations), "--trajectories", "2", "--horizon", "6", "--eval-episodes", "1",
+    ]  # fmt: skip
+
+
+def test_sigkill_then_restart_is_refused_and_resume_continues(tmp_path, shared_data) -> None:
+    demos_file = _good_demos(tmp_path / "d.npz")
+    out = tmp_path / "run"
+    argv = _train_argv(out, demos_file, iterations=500)
+    prog = subprocess.Popen([sys.executable, "-m", "hindex_rl.cli", *argv[1:]], stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not (out / "checkpoint.json").is_file() or json.loads((out / "checkpoint.json").read_text())[
+            "iteration"
+        ] < 2:
+            assert time.time() < deadline and prog.poll() is None
+            time.sleep(0.2)
+        # a second writer while the first runs: refused by the folder's lock
+        one_clear_line(cli(*argv, "--resume"), "in use")
+        prog.send_signal(signal.SIGKILL)
+        prog.wait(30)
+    finally:
+        if prog.poll() is None:
+            prog.kill()
+    killed_at = json.loads((out / "checkpoint.json").read_text())["iteration"]
+    before = snapshot(out)
+    one_clear_line(cli(*argv), "unfinished run")  # without --resume: refused, nothing written
+    assert snapshot(out) == before
+    done = cli(*_train_argv(out, demos_file, iterations=killed_at + 1), "--resume")
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = (out / "metrics.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(killed_at + 2))
+    assert json.loads((out / "DONE.json").read_text())["iteration"] == killed_at + 1
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_leftover_temp_files_go_at_the_next_start(tmp_path, shared_data) -> None:
+    from hindex_repr.rundir import RunDir
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".checkpoint.safetensors.abc.tmp").write_bytes(b"x" * 100)
+    with RunDir.start(out, "rl", {"a": 1}, mode="resume") as rd:
+        assert not (out / ".checkpoint.safetensors.abc.tmp").exists() and not rd.resumed
+
+
+def test_the_notebook_import_order_is_refused_clearly_or_works() -> None:
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    crash = subprocess.run(
+        [sys.executable, "-c", "import mujoco; import hindex_repr"], capture_output=True, text=True, env=env
+    )
+    import importlib.util
+
+    if importlib.util.find_spec("triton") is None:
+        pytest.skip("triton is not installed: the crashing order cannot happen here")
+    assert crash.returncode == 1 and "ImportError" in crash.stderr and "before `import mujoco`" in crash.stderr
+    works = subprocess.run(
+        [sys.executable, "-c", "import hindex_rl; import mujoco; import hindex_repr; print('ok')"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert works.returncode == 0 and works.stdout.strip() == "ok", works.stderr[-1000:]
+
+
+def test_a_script_that_never_closes_its_env_exits_quietly(rendering) -> None:
+    code = "import hindex_rl; e = hindex_rl.make('door', width=32, height=32); e.reset(seed=0)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr and "ArgumentError" not in proc.stderr
+    assert "v1.2.1" not in proc.stderr  # gymnasium-robotics' reward notice is accounted for
