@@ -10,6 +10,7 @@ nav:
   - Adroit environments: envs.md
   - Stage 2 adaptation: stage2.md
   - DAPG: rl.md
+  - Benchmarking encoders: sweeps.md
   - Benchmarks: benchmarks.md
   - When things go wrong: reliability.md
 markdown_extensions:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 import shlex
+import time
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,7 @@ TINY = {
     "demos generate": ["--episodes", "1"],
     "eval": ["--episodes", "1"],
     "adapt": ["--iters", "1", "--batch-size", "1", "--perceptual", "pixel", "--weights", "random"],
+    "sweep": "--seeds 0 --demos expert --num-demos 1 --horizon 6 --eval-episodes 1 --iterations 1 --trajectories 2".split(),
 }
 
 
@@ -67,6 +69,8 @@ def _runnable(verb: str, argv: list[str]) -> str | None:
         return "needs the encoder's official weights"
     if verb == "embed" and "--weights random" not in joined:
         return "needs the encoder's official weights"
+    if verb == "sweep" and ("--backend ray" in joined or "mypkg" in joined):
+        return "needs a Ray cluster's shared storage or the user's own package"
     return None
 
 
@@ -86,6 +90,9 @@ def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_p
         if verb.name == "eval" and not (tmp_path / words[words.index("--ckpt") + 1]).is_dir():
             skipped.append((where, "its run comes from a command that needs weights"))
             continue
+        if verb.name == "report" and not (tmp_path / words[0]).is_dir():
+            skipped.append((where, "its sweep comes from a command that did not run here"))
+            continue
         why = _runnable(verb.name, argv)
         if why:
             skipped.append((where, why))
@@ -93,9 +100,10 @@ def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_p
         extra = TINY.get(verb.name, [])
         if verb.name in ("train", "bc", "adapt") and "--resume" not in words:
             extra = [*extra, "--overwrite"]
+        t0 = time.perf_counter()
         rc = app.main([*verb.name.split(), *words, *extra])
         assert rc == 0, where
-        ran.append(where)
+        ran.append((where, round(time.perf_counter() - t0, 1)))
     assert len(ran) >= 8, (ran, skipped)
 
 

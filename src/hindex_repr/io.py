@@ -177,6 +177,14 @@ def save_safetensors_atomic(
     return atomic_write_bytes(path, canonical_safetensors(blob))
 
 
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], **kwargs: Any) -> tuple[Any, Any]:
+    """(figure, axes) without pyplot, so writing plots never changes a notebook's backend."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
 def atomic_savefig(fig: Any, path: str | os.PathLike[str], **kwargs: Any) -> Path:
     """Save a matplotlib figure as PNG atomically (a killed write leaves no 0-byte image)."""
     buf = _io.BytesIO()

@@ -27,7 +27,9 @@ def load_encoder(
     """Build a zoo encoder and load its weights.
 
     Args:
-        name: one of ``list_encoders()`` (case-insensitive; a few aliases are accepted).
+        name: one of ``list_encoders()`` (case-insensitive; a few aliases are accepted), or an
+            encoder from outside the zoo: ``timm:<model>`` or ``package.module:factory``
+            (``hindex_repr.external``).
         weights: ``"official"`` resolves the upstream checkpoint (local cache, then the
             Hugging Face hub, then the official URL), verifies its checksum and caches a
             converted safetensors copy under ``$HINDEX_HOME``. A path loads a local file in
@@ -45,6 +47,16 @@ def load_encoder(
     Returns:
         The encoder in ``eval()`` mode with gradients disabled.
     """
+    from .external import is_external, load_external
+
+    if is_external(name):  # timm:<model> or package.module:factory
+        enc = load_external(name, weights, device=device)
+        if adapter is not None:
+            from .adapters.files import load_adapter
+
+            load_adapter(enc, Path(str(adapter)).expanduser())
+            enc.adapter = str(adapter)
+        return enc
     entry = get_entry(name)
     cfg = entry.cfg
     if task is not None and adapter is None:

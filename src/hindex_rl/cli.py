@@ -18,6 +18,7 @@ import tyro
 from hindex_repr.cli_app import App, RunFolderArgs, Verb
 from hindex_repr.errors import ConfigError
 
+from .bench.sweep import SweepConfig
 from .config import TrainConfig, _task_choices
 
 TaskName = Annotated[str, tyro.conf.arg(constructor_factory=_task_choices)]
@@ -234,6 +235,65 @@ def cmd_demos_generate(args: DemosGenerateArgs) -> int:
     return 0 if len(ds) == args.episodes else 1
 
 
+@dataclass
+class SweepArgs:
+    """Benchmark encoders: encoders x tasks x seeds, each trial a run folder under OUT."""
+
+    config: Annotated[SweepConfig, tyro.conf.arg(name="")]
+    out: Path
+    """Sweep folder: sweep.json and one run folder per trial ({task}__{encoder}__s{seed})."""
+    report: bool = True
+    """Write the report (OUT/report/REPORT.md) when the sweep ends."""
+    dry_run: bool = False
+    """Print the trials the sweep would run (JSON) and stop; nothing is written."""
+
+
+def cmd_sweep(args: SweepArgs) -> int:
+    import logging
+
+    from .bench import build_report, enumerate_trials, run_sweep
+
+    if args.dry_run:
+        print(
+            json.dumps(
+                [{"name": t.name, "config": t.config.to_json()} for t in enumerate_trials(args.config)], indent=2
+            )
+        )
+        return 0
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", datefmt="%H:%M:%S"))
+    logger = logging.getLogger("hindex_rl")
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    sweep = run_sweep(args.config, args.out)
+    doc = json.loads(sweep.read_text())
+    status = [t["status"] for t in doc["trials"].values()]
+    print(f"wrote {sweep}: {status.count('done')} of {len(status)} trials done", end="")
+    print(f"; skipped {', '.join(doc['skipped_encoders'])}" if doc["skipped_encoders"] else "")
+    for enc, why in doc["skipped_encoders"].items():
+        print(f"  skipped {enc}: {why}")
+    if args.report and "done" in status:
+        print(f"wrote {build_report(args.out)}")
+    return 0 if status.count("done") == len(status) else 1
+
+
+@dataclass
+class ReportArgs:
+    """Figures, success table and aggregate statistics of a sweep, from its run folders alone."""
+
+    sweep: tyro.conf.Positional[Path]
+    """Sweep folder (or any folder of RL run folders)."""
+    out: Path | None = None
+    """Where to write the report (default: SWEEP/report)."""
+
+
+def cmd_report(args: ReportArgs) -> int:
+    from .bench import build_report
+
+    print(f"wrote {build_report(args.sweep, args.out)}")
+    return 0
+
+
 APP = App(
     "hindex-rl",
     "Dexterous-hand tasks from pixels, demonstrations, and DAPG on any hindex_repr encoder.",
@@ -242,6 +302,8 @@ APP = App(
         Verb("train", TrainArgs, cmd_train, "BC then DAPG on state or encoder features"),
         Verb("bc", TrainArgs, cmd_bc, "behaviour cloning + evaluation only"),
         Verb("eval", EvalArgs, cmd_eval, "evaluate a run's policy (optionally write an mp4)"),
+        Verb("sweep", SweepArgs, cmd_sweep, "benchmark encoders x tasks x seeds (local pool or Ray)"),
+        Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
         Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
     ],

@@ -41,7 +41,7 @@ class TrainConfig:
     """Task (any of `hindex-rl tasks`)."""
     obs: str = "state"
     """Policy input: 'state' (privileged simulator state) or 'encoder:<name>' (features of the
-    camera frames + proprioception), e.g. encoder:hindex."""
+    camera frames + proprioception), e.g. encoder:hindex, encoder:timm:resnet18, encoder:pkg.mod:factory."""
     seed: int = 0
     """Seeds policy init, action noise, minibatch order and environment resets."""
     iterations: int | None = None
@@ -155,11 +155,16 @@ class TrainConfig:
             f"obs={self.obs!r}: use 'state' or 'encoder:<name>'",
         )
         if self.obs.startswith("encoder:") and len(self.obs) > len("encoder:"):
+            import re
+
             from hindex_repr import list_encoders
 
+            name = self.obs.split(":", 1)[1]
+            external = re.fullmatch(r"timm:\S+|[A-Za-z_][\w.]*:[A-Za-z_]\w*", name) is not None
             need(
-                self.obs.split(":", 1)[1].lower() in list_encoders(),
-                f"obs={self.obs!r}: unknown encoder; use one of encoder:{', encoder:'.join(list_encoders())}",
+                name.lower() in list_encoders() or external,
+                f"obs={self.obs!r}: unknown encoder; use one of encoder:{', encoder:'.join(list_encoders())}, "
+                "encoder:timm:<model> or encoder:package.module:factory",
             )
         if self.obs == "state":
             need(self.adapter is None, f"adapter={self.adapter!r} needs an encoder: pass --obs encoder:<name>")

@@ -103,7 +103,9 @@ class EncoderFeatures(FeaturesExtractor):
         self.keys = tuple(keys)
         self.momentum = float(momentum)
         if self.momentum > 0:
-            convert_to_ema_bn(self.encoder, self.momentum)
+            # Encoders without BatchNorm (the ViTs) have nothing to adapt: momentum is then moot,
+            # and the fingerprint says so (ema_bn_layers = 0).
+            convert_to_ema_bn(self.encoder, self.momentum, allow_empty=True)
         self.dtype, self.batch_size = dtype, batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.encoder.to(dtype=dtype, memory_format=self.memory_format)
@@ -166,6 +168,7 @@ class EncoderFeatures(FeaturesExtractor):
             "pretrained": getattr(enc, "pretrained", None),
             "adapter_sha256": getattr(enc, "adapter_sha256", None),
             "momentum": self.momentum,
+            "ema_bn_layers": len(self.ema_layers()),
             "dtype": str(self.dtype).replace("torch.", ""),
         }
 

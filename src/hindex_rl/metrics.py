@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from hindex_repr.io import atomic_savefig
+from hindex_repr.io import atomic_savefig, new_figure
 from hindex_repr.rundir import read_metrics
 
 COLUMNS = (
@@ -57,14 +57,10 @@ class TensorBoardLog:
 
 def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str) -> Path:
     """Eval success and return against environment steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     rows = read_metrics(metrics_csv)
     steps = [r["env_steps"] / 1e3 for r in rows]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig, ax = new_figure(1, 2, figsize=(10, 3.5))
     ax[0].plot(steps, [100 * r.get("eval_success", float("nan")) for r in rows], marker=".")
     ax[0].set(xlabel="env steps (k)", ylabel="eval success (%)", ylim=(-2, 102), title=title)
     ax[1].plot(steps, [r.get("eval_return", float("nan")) for r in rows], marker=".", color="tab:orange")
@@ -73,5 +69,4 @@ def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str) -> Path:
         a.grid(alpha=0.3)
     fig.tight_layout()
     atomic_savefig(fig, out_png, dpi=110)
-    plt.close(fig)
     return out_png

@@ -25,6 +25,7 @@ from ..io import (
     atomic_save_image,
     atomic_savefig,
     flatten_optimizer,
+    new_figure,
     read_safetensors,
     save_safetensors_atomic,
     unflatten_optimizer,
@@ -278,15 +279,11 @@ def draw_keypoints(
 
 
 def plot_loss(csv_path: Path, png: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     rows = read_metrics_rows(csv_path)
     it = [int(r["iteration"]) for r in rows]
     loss = [float(r["raw_loss"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = new_figure(figsize=(6, 3.5))
     ax.plot(it, loss, lw=0.8, alpha=0.5, label="loss")
     if len(loss) > 20:
         k = max(len(loss) // 50, 5)
@@ -297,7 +294,6 @@ def plot_loss(csv_path: Path, png: Path) -> Path:
     ax.legend()
     fig.tight_layout()
     atomic_savefig(fig, png, dpi=110)
-    plt.close(fig)
     return png
 
 
@@ -327,12 +323,8 @@ def bn_shift_report(run: str | Path) -> tuple[list[dict], Path]:
                 "gamma_rel": float((g1 - g0).norm() / (g0.norm() + 1e-12)),
             }
         )
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(12, 3.5))
+    fig, ax = new_figure(figsize=(12, 3.5))
     idx = np.arange(len(rows))
     ax.bar(idx - 0.2, [r["gamma_shift"] for r in rows], 0.4, label="mean |Δγ|")
     ax.bar(idx + 0.2, [r["beta_shift"] for r in rows], 0.4, label="mean |Δβ|")
@@ -341,5 +333,4 @@ def bn_shift_report(run: str | Path) -> tuple[list[dict], Path]:
     fig.tight_layout()
     png = run / "bn_shift.png"
     atomic_savefig(fig, png, dpi=110)
-    plt.close(fig)
     return rows, png

@@ -1,0 +1,409 @@
+"""Reports from run folders alone (no mujoco, no GPU): the paper's figures and the field's statistics.
+
+``build_report(sweep_dir)`` (``hindex-rl report``) reads every RL run folder under the sweep
+and writes, into ``--out`` (default ``SWEEP/report``):
+
+- ``learning_curves.png``: eval success against env steps per task, mean over seeds with a
+  95% bootstrap band (the paper's main figure);
+- ``normalized_scores.png``: per task, each run's final return over the best final return of
+  any run in that task, averaged over tasks per encoder (the paper's Figure 1);
+- ``success_table.csv`` / ``.md``: ``task, encoder, n_seeds, success_mean, success_std``, a
+  seed's score being its mean ``eval_success`` over its last 3 logged evaluations;
+- ``aggregates.csv``, ``aggregates.png``, ``performance_profiles.png``: IQM and optimality gap
+  with stratified-bootstrap 95% CIs, and performance profiles (``rliable``, Agarwal et al. 2021);
+- ``REPORT.md`` linking all of it, with machine, versions, commit, and a title that says so
+  when any encoder ran with random weights.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LAST_K = 3
+"""A seed's score: the mean eval_success over its last this-many logged evaluations."""
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a report needs of one run folder."""
+
+    path: Path
+    task: str
+    encoder: str
+    seed: int
+    random_weights: bool
+    done: bool
+    steps: np.ndarray
+    success: np.ndarray
+    returns: np.ndarray
+
+    @property
+    def score(self) -> float:
+        """Mean eval success over the last ``LAST_K`` logged evaluations (fewer if fewer)."""
+        return float(np.mean(self.success[-LAST_K:]))
+
+    @property
+    def final_return(self) -> float:
+        return float(self.returns[-1])
+
+
+def collect_runs(root: str | Path) -> tuple[list[RunRecord], list[str]]:
+    """Every valid RL run folder below ``root`` (and notes on the folders left out)."""
+    from hindex_repr.errors import RunDirError
+    from hindex_repr.rundir import read_metrics, validate_run_dir
+
+    runs, notes = [], []
+    for cfg_path in sorted(Path(root).glob("*/config.json")):
+        folder = cfg_path.parent
+        try:
+            summary = validate_run_dir(folder, "rl")
+        except RunDirError as exc:
+            notes.append(f"left out {folder.name}: {exc}")
+            continue
+        rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
+        if not rows:
+            notes.append(f"left out {folder.name}: no evaluations logged yet")
+            continue
+        c = summary.config
+        pix = summary.document.get("features", {}).get("extractors", {}).get("pixels", {})
+        runs.append(
+            RunRecord(
+                path=folder,
+                task=c["task"],
+                encoder="state" if c["obs"] == "state" else c["obs"].split(":", 1)[1],
+                seed=int(c["seed"]),
+                random_weights=pix.get("pretrained") is False,
+                done=summary.done is not None,
+                steps=np.array([r["env_steps"] for r in rows]),
+                success=np.array([r["eval_success"] for r in rows]),
+                returns=np.array([r["eval_return"] for r in rows]),
+            )
+        )
+        if summary.done is None:
+            notes.append(f"{folder.name} is unfinished (iteration {summary.last_iteration}); its latest rows are used")
+    return runs, notes
+
+
+def _order(runs: list[RunRecord]) -> tuple[list[str], list[str]]:
+    tasks = list(dict.fromkeys(r.task for r in runs))
+    encoders = list(dict.fromkeys(r.encoder for r in runs))
+    return tasks, encoders
+
+
+def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
+    """Rows ``task, encoder, n_seeds, success_mean, success_std`` (std over seeds, population)."""
+    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for r in runs:
+        groups[(r.task, r.encoder)].append(r.score)
+    tasks, encoders = _order(runs)
+    rows = []
+    for t in tasks:
+        for e in encoders:
+            s = groups.get((t, e))
+            if s:
+                rows.append(
+                    {
+                        "task": t,
+                        "encoder": e,
+                        "n_seeds": len(s),
+                        "success_mean": float(np.mean(s)),
+                        "success_std": float(np.std(s)),
+                    }
+                )
+    return rows
+
+
+def normalized_scores(runs: list[RunRecord]) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
+    """encoder -> task -> per-seed final return / the best final return of any run in the task
+    (the paper's normalisation), and the tasks where that was not possible.
+
+    A ratio to the best return only means something when the best is positive; in a task whose
+    best final return is <= 0 (e.g. the door's hinge penalty when no run opens it) the scores
+    are min-max normalised instead, (R - min) / (max - min), and the task is named in the notes.
+    """
+    finals: dict[str, list[float]] = defaultdict(list)
+    for r in runs:
+        finals[r.task].append(r.final_return)
+    out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    minmax = []
+    for t, values in finals.items():
+        if max(values) <= 0:
+            minmax.append(t)
+    for r in runs:
+        best, worst = max(finals[r.task]), min(finals[r.task])
+        if r.task not in minmax:
+            out[r.encoder][r.task].append(r.final_return / best)
+        else:
+            out[r.encoder][r.task].append((r.final_return - worst) / (best - worst) if best > worst else 1.0)
+    notes = [f"{t}: best final return <= 0, scores min-max normalised instead of divided by the best" for t in minmax]
+    return out, notes
+
+
+def bootstrap_ci(values: np.ndarray, *, reps: int = 2000, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean over the first axis (seeds)."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return values.mean(0), values.mean(0)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(values), (reps, len(values)))
+    means = values[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2], axis=0)
+    return lo, hi
+
+
+def score_matrices(runs: list[RunRecord]) -> tuple[dict[str, np.ndarray], list[str], list[str]]:
+    """encoder -> (n_seeds, n_tasks) matrix of seed scores, for encoders complete on every task
+    with one seed count (what rliable's stratified bootstrap needs), and notes on the others."""
+    tasks, encoders = _order(runs)
+    by = defaultdict(dict)
+    for r in runs:
+        by[r.encoder].setdefault(r.task, {})[r.seed] = r.score
+    mats, notes = {}, []
+    for e in encoders:
+        per_task = [by[e].get(t, {}) for t in tasks]
+        counts = {len(p) for p in per_task}
+        if 0 in counts or len(counts) != 1:
+            notes.append(f"{e}: not in the aggregate statistics (seeds per task {[len(p) for p in per_task]})")
+            continue
+        mats[e] = np.array([[p[s] for s in sorted(p)] for p in per_task]).T
+    return mats, tasks, notes
+
+
+def aggregate_statistics(mats: dict[str, np.ndarray], *, reps: int = 2000, seed: int = 0) -> list[dict[str, Any]]:
+    """IQM and optimality gap (gamma = 1) with stratified-bootstrap 95% CIs (rliable)."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    if not mats:
+        return []
+
+    def agg(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_optimality_gap(x)])
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch: random_state -> generator
+        points, cis = rly.get_interval_estimates(mats, agg, reps=reps, random_state=np.random.RandomState(seed))
+    return [
+        {
+            "encoder": e,
+            "n_seeds": mats[e].shape[0],
+            "n_tasks": mats[e].shape[1],
+            "iqm": float(points[e][0]),
+            "iqm_lo": float(cis[e][0, 0]),
+            "iqm_hi": float(cis[e][1, 0]),
+            "optimality_gap": float(points[e][1]),
+            "og_lo": float(cis[e][0, 1]),
+            "og_hi": float(cis[e][1, 1]),
+        }
+        for e in mats
+    ]
+
+
+# --- figures -------------------------------------------------------------------------------------
+
+
+def plot_learning_curves(runs: list[RunRecord], path: Path) -> Path | None:
+    from hindex_repr.io import atomic_savefig, new_figure
+
+    tasks, encoders = _order(runs)
+    if all(len(r.steps) < 2 for r in runs):
+        return None  # BC protocol: one evaluation per run, no curve
+    fig, axes = new_figure(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, t in zip(axes[0], tasks, strict=True):
+        for k, e in enumerate(encoders):
+            rs = [r for r in runs if r.task == t and r.encoder == e]
+            if not rs:
+                continue
+            n = min(len(r.steps) for r in rs)
+            x = rs[0].steps[:n] / 1e6
+            y = np.stack([100 * r.success[:n] for r in rs])
+            lo, hi = bootstrap_ci(y)
+            color = f"C{k}"
+            ax.plot(x, y.mean(0), color=color, label=f"{e} ({len(rs)})")
+            ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+        ax.set(title=t, xlabel="env steps (M)", ylabel="eval success (%)", ylim=(-3, 103))
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=8, title="encoder (seeds)", title_fontsize=8)
+    fig.suptitle("mean over seeds, shaded: 95% bootstrap CI", fontsize=9)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    return path
+
+
+def plot_normalized_scores(norm: dict[str, dict[str, list[float]]], path: Path) -> tuple[Path, list[dict]]:
+    from hindex_repr.io import atomic_savefig, new_figure
+
+    rows = []
+    for e, per_task in norm.items():
+        task_means = [float(np.nanmean(v)) for v in per_task.values()]
+        rows.append({"encoder": e, "normalized_score": float(np.nanmean(task_means)), "n_tasks": len(task_means)})
+    fig, ax = new_figure(figsize=(1.2 + 1.1 * len(rows), 3.4))
+    ax.bar(range(len(rows)), [r["normalized_score"] for r in rows], color=[f"C{i}" for i in range(len(rows))])
+    ax.set_xticks(range(len(rows)), [r["encoder"] for r in rows])
+    lowest = 0.0
+    for i, per_task in enumerate(norm.values()):
+        pts = [float(np.nanmean(v)) for v in per_task.values()]
+        ax.scatter([i] * len(pts), pts, color="k", s=10, zorder=3)
+        lowest = min([lowest, *[p for p in pts if np.isfinite(p)]])
+    ax.set(
+        ylabel="normalised score",
+        title="final return / best in task, mean over tasks (dots: tasks)",
+        ylim=(lowest - 0.05, 1.05),
+    )
+    ax.title.set_fontsize(9)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    return path, rows
+
+
+def plot_aggregates(stats: list[dict], mats: dict[str, np.ndarray], path: Path, profile_path: Path) -> list[Path]:
+    from rliable import library as rly
+
+    from hindex_repr.io import atomic_savefig, new_figure
+
+    if not stats:
+        return []
+    fig, axes = new_figure(1, 2, figsize=(8, 0.6 + 0.45 * len(stats)), squeeze=False)
+    for ax, (key, lo, hi, title) in zip(
+        axes[0],
+        (("iqm", "iqm_lo", "iqm_hi", "IQM"), ("optimality_gap", "og_lo", "og_hi", "optimality gap")),
+        strict=True,
+    ):
+        for i, s in enumerate(stats):
+            ax.plot([s[lo], s[hi]], [i, i], color=f"C{i}", lw=6, alpha=0.6, solid_capstyle="butt")
+            ax.plot([s[key]], [i], "k|", ms=14)
+        ax.set_yticks(range(len(stats)), [s["encoder"] for s in stats])
+        ax.set(title=f"{title} of success (95% stratified bootstrap CI)", xlim=(-0.02, 1.02))
+        ax.title.set_fontsize(9)
+        ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    taus = np.linspace(0.0, 1.0, 51)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        profiles, cis = rly.create_performance_profile(mats, taus, reps=500)
+    fig, ax = new_figure(figsize=(5, 3.4))
+    for i, e in enumerate(mats):
+        ax.plot(taus, profiles[e], color=f"C{i}", label=e)
+        ax.fill_between(taus, cis[e][0], cis[e][1], color=f"C{i}", alpha=0.2, lw=0)
+    ax.set(xlabel="success threshold tau", ylabel="fraction of runs with score > tau", title="performance profiles")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    atomic_savefig(fig, profile_path, dpi=110)
+    return [path, profile_path]
+
+
+# --- the report ----------------------------------------------------------------------------------
+
+
+def _write_csv(path: Path, rows: list[dict]) -> Path:
+    import io
+
+    from hindex_repr.io import atomic_write_bytes
+
+    buf = io.StringIO()
+    if rows:
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def success_markdown(rows: list[dict]) -> str:
+    """The success table as markdown: mean +- std per task and encoder, best per task in bold."""
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    encoders = list(dict.fromkeys(r["encoder"] for r in rows))
+    cell = {(r["task"], r["encoder"]): r for r in rows}
+    lines = ["| task | " + " | ".join(encoders) + " |", "|---|" + "---|" * len(encoders)]
+    for t in tasks:
+        best = max((cell[(t, e)]["success_mean"] for e in encoders if (t, e) in cell), default=None)
+        cells = []
+        for e in encoders:
+            r = cell.get((t, e))
+            if r is None:
+                cells.append("–")
+                continue
+            text = f"{r['success_mean']:.2f} ± {r['success_std']:.2f} ({r['n_seeds']})"
+            cells.append(f"**{text}**" if r["success_mean"] == best else text)
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Write the report of every run folder under ``sweep_dir``; returns ``REPORT.md``'s path."""
+    from hindex_repr.errors import RunDirError
+    from hindex_repr.io import atomic_write_bytes, read_json
+
+    sweep_dir = Path(sweep_dir)
+    out = Path(out) if out is not None else sweep_dir / "report"
+    runs, notes = collect_runs(sweep_dir)
+    sweep = read_json(sweep_dir / "sweep.json", what="sweep file") if (sweep_dir / "sweep.json").is_file() else {}
+    if not runs:
+        raise RunDirError(
+            f"no finished RL run folders under {sweep_dir}; run `hindex-rl sweep ... --out {sweep_dir}` first"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    table = success_table(runs)
+    _write_csv(out / "success_table.csv", table)
+    atomic_write_bytes(out / "success_table.md", success_markdown(table).encode())
+    curves = plot_learning_curves(runs, out / "learning_curves.png")
+    norm, norm_notes = normalized_scores(runs)
+    notes += norm_notes
+    norm_png, norm_rows = plot_normalized_scores(norm, out / "normalized_scores.png")
+    _write_csv(out / "normalized_scores.csv", norm_rows)
+    mats, _, agg_notes = score_matrices(runs)
+    stats = aggregate_statistics(mats)
+    _write_csv(out / "aggregates.csv", stats)
+    agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png")
+
+    random_encoders = sorted(
+        {r.encoder for r in runs if r.random_weights} | set(sweep.get("random_weight_encoders", []))
+    )
+    lib = sweep.get("library") or json.loads((runs[0].path / "config.json").read_text()).get("library", {})
+    title = "# Benchmark report" + (" — RANDOM-WEIGHT ENCODERS, NOT A RESULT" if random_encoders else "")
+    md = [title, ""]
+    if random_encoders:
+        md += [f"**{', '.join(random_encoders)} ran with random weights (not pretrained).** Their rows "
+               "measure the pipeline, not the representation.", ""]  # fmt: skip
+    md += [
+        f"- sweep: `{sweep_dir}`; protocol: {sweep.get('protocol', '?')}; runs: {len(runs)} "
+        f"({sum(r.done for r in runs)} finished)",
+        f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
+        f"- hindex {lib.get('hindex_version')}, commit {lib.get('git_commit') or 'unknown (not a git checkout)'}, "
+        f"torch {lib.get('torch')}, python {lib.get('python')}",
+        f"- seed score: mean eval success over the last {LAST_K} logged evaluations",
+    ]
+    for enc, why in (sweep.get("skipped_encoders") or {}).items():
+        md.append(f"- skipped {enc}: {why}")
+    md += [f"- {n}" for n in notes + agg_notes]
+    md += ["", "## Success", "", success_markdown(table), "Table: [success_table.csv](success_table.csv)", ""]
+    if curves:
+        md += ["## Learning curves", "", "![learning curves](learning_curves.png)", ""]
+    md += ["## Normalised score (the paper's Figure 1)", "", f"![normalised scores]({norm_png.name})", ""]
+    md += ["| encoder | normalised score | tasks |", "|---|---|---|"]
+    md += [f"| {r['encoder']} | {r['normalized_score']:.3f} | {r['n_tasks']} |" for r in norm_rows]
+    if stats:
+        md += ["", "## Aggregate statistics (rliable)", ""]
+        md += ["| encoder | IQM [95% CI] | optimality gap [95% CI] | seeds x tasks |", "|---|---|---|---|"]
+        md += [
+            f"| {s['encoder']} | {s['iqm']:.3f} [{s['iqm_lo']:.3f}, {s['iqm_hi']:.3f}] | {s['optimality_gap']:.3f} "
+            f"[{s['og_lo']:.3f}, {s['og_hi']:.3f}] | {s['n_seeds']} x {s['n_tasks']} |"
+            for s in stats
+        ]
+        md += [""] + [f"![{p.stem}]({p.name})" for p in agg_pngs]
+    report = atomic_write_bytes(out / "REPORT.md", ("\n".join(md) + "\n").encode())
+    return report
