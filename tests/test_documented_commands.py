@@ -56,7 +56,22 @@ TINY = {
     "demos generate": ["--episodes", "1"],
     "eval": ["--episodes", "1"],
     "adapt": ["--iters", "1", "--batch-size", "1", "--perceptual", "pixel", "--weights", "random"],
-    "sweep": ["--seeds", "0", "--demos", "expert", "--num-demos", "1", "--horizon", "6", "--eval-episodes", "1", "--iterations", "1", "--trajectories", "2"],
+    "sweep": [
+        "--seeds",
+        "0",
+        "--demos",
+        "expert",
+        "--num-demos",
+        "1",
+        "--horizon",
+        "6",
+        "--eval-episodes",
+        "1",
+        "--iterations",
+        "1",
+        "--trajectories",
+        "2",
+    ],
 }
 
 
