@@ -1,0 +1,110 @@
+"""Every throughput benchmark in one run, and ``results/SUMMARY.md`` with their ratios side by side.
+
+Runs the encoder, env, stage-2, RL-sampling and import-time scripts (each writes its own CSV +
+markdown under ``results/``), then reads back the CSVs written by *this* run and puts the
+headline ratios, each measured within one script on one machine, in one table.
+
+    python benchmarks/run_all.py            # quick settings, ~10 min on 2 CPU cores
+    python benchmarks/run_all.py --full     # every encoder, batch and mode
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from common import RESULTS, machine  # noqa: E402
+
+QUICK = {
+    "encoder_throughput": [
+        "--encoders",
+        "rrl",
+        "mvp",
+        "vc1",
+        "--batches",
+        "16",
+        "--modes",
+        "fp32",
+        "bf16_cast",
+        "--min-time",
+        "0.5",
+    ],
+    "env_throughput": ["--tasks", "door", "--steps", "100"],
+    "stage2_throughput": ["--perceptual", "pixel", "--iters", "2"],
+    "rl_throughput": ["--steps", "30"],
+    "import_time": ["--repeats", "3"],
+}
+FULL: dict[str, list[str]] = {k: [] for k in QUICK}
+
+
+def rows(stem: str) -> list[dict[str, str]]:
+    with open(RESULTS / f"{stem}.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def summary(ran: dict[str, float]) -> list[tuple[str, str, str]]:
+    """(benchmark, ratio, value) rows read from the CSVs this run wrote."""
+    out: list[tuple[str, str, str]] = []
+
+    def add(bench: str, what: str, ratio: str | float) -> None:
+        out.append((bench, what, f"{float(ratio):.2f}x"))
+
+    if "encoder_throughput" in ran:
+        for r in rows("encoder_throughput"):
+            if r["mode"] == "bf16_cast":
+                add("encoder", f"{r['encoder']} batch {r['batch']}: bf16 / fp32 images/s", r["speedup_vs_fp32"])
+    if "env_throughput" in ran:
+        for r in rows("env_throughput"):
+            if r["vs_pixels256_fast"] not in ("nan", "1.0"):
+                add("env", f"{r['task']} {r['config']} / pixels 256 fast steps/s", r["vs_pixels256_fast"])
+    if "stage2_throughput" in ran:
+        for r in rows("stage2_throughput"):
+            if r["mode"] != "fp32":
+                add("stage 2", f"{r['mode']} / fp32 iterations/s (batch {r['batch']})", r["speedup_vs_fp32"])
+    if "rl_throughput" in ran:
+        for r in rows("rl_throughput"):
+            if float(r["speedup_vs_reference"]) != 1.0:
+                what = f"{r['pipeline']} {r['dtype']} x{r['workers']} / reference env-steps/s"
+                add("RL sampling", what, r["speedup_vs_reference"])
+    if "import_time" in ran:
+        t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time")}
+        add("import", "`import hindex_rl` / `import torch` wall time", t["import hindex_rl"] / t["import torch"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--full", action="store_true", help="each script's own defaults instead of the quick settings")
+    ap.add_argument("--only", nargs="+", choices=list(QUICK), default=list(QUICK))
+    args = ap.parse_args()
+    ran: dict[str, float] = {}
+    for stem in args.only:
+        extra = (FULL if args.full else QUICK)[stem]
+        print(f"== {stem} {' '.join(extra)}", flush=True)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, str(HERE / f"{stem}.py"), *extra], check=True)
+        ran[stem] = time.perf_counter() - t0
+    lines = [
+        "# Benchmark summary",
+        "",
+        f"Machine: {machine()}. Each ratio is measured within one script, in this run "
+        f"({'full' if args.full else 'quick'} settings; random-weight encoders: speed only).",
+        "",
+        "| benchmark | ratio | value |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {b} | {what} | {v} |" for b, what, v in summary(ran)]
+    lines += ["", "| script | wall time (s) | details |", "|---|---|---|"]
+    lines += [f"| {s}.py | {t:.0f} | [{s}.md]({s}.md) |" for s, t in ran.items()]
+    (RESULTS / "SUMMARY.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {RESULTS / 'SUMMARY.md'}")
+
+
+if __name__ == "__main__":
+    main()
