@@ -162,3 +162,13 @@ def test_iqm_and_its_ci_match_a_direct_bootstrap(synthetic) -> None:
             boots.append(stats.trim_mean(resampled.ravel(), 0.25))
         lo, hi = np.quantile(boots, [0.025, 0.975])
         assert got[enc]["iqm_lo"] == pytest.approx(lo, abs=0.03) and got[enc]["iqm_hi"] == pytest.approx(hi, abs=0.03)
+
+
+def test_background_evaluation_in_sweep_and_report(shared_data, rendering, tmp_path) -> None:
+    cfg = SweepConfig(encoders=("state",), tasks=("door",), protocol="bc", eval_backgrounds=2, train=TINY)
+    run_sweep(cfg, tmp_path / "s", progress=False)
+    scenes = json.loads((tmp_path / "s" / "door__state__s0" / "eval" / "backgrounds.json").read_text())["scenes"]
+    assert [s["scene"] for s in scenes] == ["train", "background 0", "background 1"]
+    # a state policy cannot see textures: every scene gives the same numbers
+    assert len({(s["mean_return"], s["success_rate"]) for s in scenes}) == 1
+    assert "## Visual generalisation" in build_report(tmp_path / "s").read_text()

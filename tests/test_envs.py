@@ -236,3 +236,18 @@ def test_several_cameras_render_different_frames(rendering) -> None:
             assert np.abs(frames[i] - frames[j]).mean() > 5
     assert env.config()["render"]["cameras"] == list(cams)
     env.close()
+
+
+def test_unseen_backgrounds_change_the_scene_not_the_task(rendering) -> None:
+    frames = {}
+    for b in (None, 0, 0, 1):
+        env = make("door", width=64, height=64, background=b)
+        obs, _ = env.reset(seed=3)
+        if b in frames:
+            np.testing.assert_array_equal(obs["pixels"], frames[b][0])  # seeded: the same scene again
+        frames[b] = (obs["pixels"], obs["state"])
+        assert env.config()["background"] == b
+        env.close()
+    assert np.abs(frames[0][0].astype(int) - frames[None][0]).mean() > 10
+    assert np.abs(frames[1][0].astype(int) - frames[0][0]).mean() > 10
+    np.testing.assert_array_equal(frames[0][1], frames[None][1])  # physics and state untouched

@@ -105,6 +105,9 @@ class EvalArgs:
     """Where to write eval.json (default: RUN/eval/); nothing else in the run folder changes."""
     mp4: Path | None = None
     """Also write one evaluation rollout (every camera side by side) as an mp4 here."""
+    backgrounds: int = 0
+    """Also evaluate in this many unseen scenes (seeded table and floor textures; the paper's
+    visual-generalisation test): a table per scene, eval/backgrounds.json and a PNG of the scenes."""
 
 
 def cmd_eval(args: EvalArgs) -> int:
@@ -114,7 +117,11 @@ def cmd_eval(args: EvalArgs) -> int:
 
     from .evaluate import load_run
 
+    if args.backgrounds < 0:
+        raise ConfigError(f"backgrounds={args.backgrounds}: must be >= 0")
     run = load_run(args.ckpt)
+    if args.backgrounds:
+        return _eval_backgrounds(run, args)
     res = run.evaluate(args.episodes, workers=args.workers)
     print(
         f"{run.config.task} ({run.config.obs}) iteration {run.iteration}: eval return {res.mean_return:.2f}, "
@@ -140,6 +147,34 @@ def cmd_eval(args: EvalArgs) -> int:
         frames = np.concatenate([roll.frames[k] for k in sorted(roll.frames, key=lambda k: k != "pixels")], axis=2)
         write_mp4(args.mp4, frames)
         print(f"wrote {args.mp4} (return {roll.episode_return:.2f}, success {roll.success})")
+    return 0
+
+
+def _eval_backgrounds(run, args: EvalArgs) -> int:
+    import numpy as np
+
+    from hindex_repr.io import atomic_write_json
+
+    from .envs import make
+    from .plots import contact_sheet
+    from .trainer import env_kwargs
+
+    rows = run.evaluate_backgrounds(args.backgrounds, args.episodes, workers=args.workers)
+    print(f"{'scene':<14} {'return':>9} {'success':>8}")
+    for r in rows:
+        print(f"{r['scene']:<14} {r['mean_return']:>9.2f} {r['success_rate']:>8.2f}")
+    out = args.out or run.path / "eval"
+    path = atomic_write_json(out / "backgrounds.json", {"iteration": run.iteration, "scenes": rows})
+    frames = []
+    for r in rows:
+        env = make(run.task, **(env_kwargs(run.config) | {"background": r["background"]}))
+        obs, _ = env.reset(seed=run.config.eval_seed)
+        frames.append(obs["pixels"])
+        env.close()
+    sheet = contact_sheet(
+        [np.stack(frames)], out / "backgrounds.png", columns=len(frames), labels=["train, then unseen"]
+    )
+    print(f"wrote {path} and {sheet}")
     return 0
 
 

@@ -82,28 +82,32 @@ class Run:
         single = np.asarray(obs["proprio"] if isinstance(obs, dict) else obs).ndim == 1
         return a[0] if single else a
 
-    def evaluate(self, episodes: int | None = None, *, workers: int = 1) -> EvalResult:
-        """Mean-action returns and success on the run's evaluation seeds (what training logged)."""
+    def evaluate(self, episodes: int | None = None, *, workers: int = 1, background: int | None = None) -> EvalResult:
+        """Mean-action returns and success on the run's evaluation seeds (what training logged);
+        ``background=k`` evaluates in the k-th unseen scene (``hindex_rl.envs.backgrounds``)."""
         from .sampler import Sampler, evaluate_policy
         from .trainer import env_kwargs
 
         n = self.config.eval_episodes if episodes is None else episodes
         if n < 1:
             raise ValueError(f"episodes must be >= 1, got {n}")
-        sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=env_kwargs(self.config))
+        kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
+        sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw)
         try:
             ret, succ, trajs = evaluate_policy(sampler, self.policy, [self.config.eval_seed + i for i in range(n)])
         finally:
             sampler.close()
         return EvalResult(n, ret, succ, [float(t.rewards.sum()) for t in trajs], [t.success for t in trajs])
 
-    def rollout(self, seed: int | None = None, *, record: bool = False, size: int | None = None) -> Rollout:
+    def rollout(
+        self, seed: int | None = None, *, record: bool = False, size: int | None = None, background: int | None = None
+    ) -> Rollout:
         """One mean-action episode (default seed: the first evaluation seed); ``record`` keeps
         every camera's frames (at ``size``, default the run's render size)."""
         from .envs import make
         from .trainer import env_kwargs
 
-        kw = env_kwargs(self.config)
+        kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
         if size is not None:
             kw["width"] = kw["height"] = size
         obs_mode = "pixels" if (record or self.features.obs_mode == "pixels") else "state"
@@ -134,6 +138,22 @@ class Run:
             goal_steps=goal_steps,
             frames={k: np.asarray(v, np.uint8) for k, v in frames.items()},
         )
+
+    def evaluate_backgrounds(self, k: int, episodes: int | None = None, *, workers: int = 1) -> list[dict[str, Any]]:
+        """The visual-generalisation table: the training scene, then ``k`` unseen backgrounds."""
+        out = []
+        for b in [None, *range(k)]:
+            res = self.evaluate(episodes, workers=workers, background=b)
+            out.append(
+                {
+                    "scene": "train" if b is None else f"background {b}",
+                    "background": b,
+                    "episodes": res.episodes,
+                    "mean_return": res.mean_return,
+                    "success_rate": res.success_rate,
+                }
+            )
+        return out
 
     def metrics(self) -> list[dict[str, float]]:
         """The run's ``metrics.csv`` rows."""

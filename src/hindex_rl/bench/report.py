@@ -98,6 +98,28 @@ def _order(runs: list[RunRecord]) -> tuple[list[str], list[str]]:
     return tasks, encoders
 
 
+def generalization_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
+    """Per (task, encoder, scene): seeds, mean success and return in the training scene and in
+    each unseen background, from the trials' ``eval/backgrounds.json``."""
+    groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
+    for r in runs:
+        path = r.path / "eval" / "backgrounds.json"
+        if path.is_file():
+            for s in json.loads(path.read_text())["scenes"]:
+                groups[(r.task, r.encoder, s["scene"])].append(s)
+    return [
+        {
+            "task": t,
+            "encoder": e,
+            "scene": scene,
+            "n_seeds": len(v),
+            "success_mean": float(np.mean([s["success_rate"] for s in v])),
+            "return_mean": float(np.mean([s["mean_return"] for s in v])),
+        }
+        for (t, e, scene), v in groups.items()
+    ]
+
+
 def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
     """Rows ``task, encoder, n_seeds, success_mean, success_std`` (std over seeds, population)."""
     groups: dict[tuple[str, str], list[float]] = defaultdict(list)
@@ -405,5 +427,15 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
             for s in stats
         ]
         md += [""] + [f"![{p.stem}]({p.name})" for p in agg_pngs]
+    gen = generalization_table(runs)
+    if gen:
+        _write_csv(out / "generalization.csv", gen)
+        md += ["", "## Visual generalisation (unseen table and floor textures)", ""]
+        md += ["| task | encoder | scene | success | return | seeds |", "|---|---|---|---|---|---|"]
+        md += [
+            f"| {g['task']} | {g['encoder']} | {g['scene']} | {g['success_mean']:.2f} | {g['return_mean']:.1f} | "
+            f"{g['n_seeds']} |"
+            for g in gen
+        ]
     report = atomic_write_bytes(out / "REPORT.md", ("\n".join(md) + "\n").encode())
     return report

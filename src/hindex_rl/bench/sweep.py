@@ -25,6 +25,8 @@ from ..config import TrainConfig
 log = logging.getLogger("hindex_rl.sweep")
 SWEEP_FORMAT = "hindex.sweep/1"
 SWEEP_FILE = "sweep.json"
+BACKGROUNDS = Path("eval") / "backgrounds.json"
+"""Where a trial's unseen-scene evaluation lands inside its run folder."""
 
 
 @dataclass
@@ -51,6 +53,9 @@ class SweepConfig:
     """CPUs each Ray trial asks for."""
     trial_gpus: float = 0.0
     """GPUs each Ray trial asks for."""
+    eval_backgrounds: int = 0
+    """After training, also evaluate every trial in this many unseen scenes (seeded table and
+    floor textures; the paper's visual-generalisation test); the report gets a table."""
     allow_random_weights: bool = False
     """Run encoders whose official weights are missing with random weights (smoke runs; every
     output says RANDOM WEIGHTS) instead of skipping them."""
@@ -82,6 +87,8 @@ class SweepConfig:
             raise ConfigError("a sweep needs at least one task, encoder and seed")
         if self.parallel < 1:
             raise ConfigError(f"parallel={self.parallel}: must be >= 1")
+        if self.eval_backgrounds < 0:
+            raise ConfigError(f"eval_backgrounds={self.eval_backgrounds}: must be >= 0")
         return list(dict.fromkeys(tasks)), list(dict.fromkeys(encoders)), list(dict.fromkeys(seeds))
 
 
@@ -157,12 +164,19 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
 
     out = Path(trial["out"])
     cfg = TrainConfig.from_json(trial["config"])
-    if (out / DONE).is_file():
-        return {"name": trial["name"], "status": "done", "skipped": True, **_final(out)}
-    mode = "resume" if (out / CHECKPOINT).is_file() else "overwrite" if out.exists() else "new"
     t0 = time.perf_counter()
+    skipped = (out / DONE).is_file()
+    mode = "resume" if (out / CHECKPOINT).is_file() else "overwrite" if out.exists() else "new"
     try:
-        train(cfg, out, mode=mode, bc_only=trial["protocol"] == "bc", progress=False)
+        if not skipped:
+            train(cfg, out, mode=mode, bc_only=trial["protocol"] == "bc", progress=False)
+        if trial.get("eval_backgrounds") and not (out / BACKGROUNDS).is_file():
+            from hindex_repr.io import atomic_write_json
+
+            from ..evaluate import load_run
+
+            scenes = load_run(out).evaluate_backgrounds(trial["eval_backgrounds"])
+            atomic_write_json(out / BACKGROUNDS, {"scenes": scenes})
     except HindexError as exc:
         from hindex_repr.cli_app import one_line
 
@@ -174,7 +188,7 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     return {
         "name": trial["name"],
         "status": "done",
-        "skipped": False,
+        "skipped": skipped,
         "wall_s": time.perf_counter() - t0,
         **_final(out, row),
     }
@@ -244,7 +258,13 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
         }
         atomic_write_json(out / SWEEP_FILE, doc)
         jobs = [
-            {"name": t.name, "out": str(out / t.name), "config": t.config.to_json(), "protocol": cfg.protocol}
+            {
+                "name": t.name,
+                "out": str(out / t.name),
+                "config": t.config.to_json(),
+                "protocol": cfg.protocol,
+                "eval_backgrounds": cfg.eval_backgrounds,
+            }
             for t in trials
         ]
         bar = tqdm(total=len(jobs), desc="sweep", unit="trial", disable=not progress)

@@ -48,12 +48,13 @@ def _camera_env_class(base: type) -> type:
     """``base`` (a gymnasium-robotics env) whose model is compiled with extra cameras."""
 
     class WithCameras(base):  # type: ignore[misc, valid-type]
-        def __init__(self, extra_cameras: tuple[CameraSpec, ...], **kwargs: Any) -> None:
+        def __init__(self, extra_cameras: tuple[CameraSpec, ...], background: int | None = None, **kwargs: Any) -> None:
             self._extra_cameras = extra_cameras
+            self._background = background
             super().__init__(**kwargs)
 
         def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
-            model = model_with_cameras(self.fullpath, self._extra_cameras)
+            model = model_with_cameras(self.fullpath, self._extra_cameras, background=self._background)
             model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
             model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
             return model, mujoco.MjData(model)
@@ -87,6 +88,7 @@ class AdroitEnv(gym.Env):
         quality: Quality = "auto",
         max_episode_steps: int | None = None,
         extra_cameras: tuple[CameraSpec, ...] = (),
+        background: int | None = None,
         render_mode: str | None = None,
     ) -> None:
         self.task_spec: TaskSpec = get_task(task)
@@ -102,8 +104,10 @@ class AdroitEnv(gym.Env):
         self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
         self.horizon = max_episode_steps or spec.horizon
         cls = _camera_env_class(_sim_class(spec.sim.env_class))
+        self.background = background
         self.sim = cls(
             extra_cameras=spec.extra_cameras + tuple(extra_cameras),
+            background=background,
             reward_type="dense",
             width=width,
             height=height,
@@ -197,6 +201,7 @@ class AdroitEnv(gym.Env):
             "reward": self.reward_mode,
             "horizon": self.horizon,
             "frame_skip": self.sim.frame_skip,
+            "background": self.background,
             "render": self.render_config.as_dict(),
         }
 

@@ -37,8 +37,14 @@ def add_cameras(spec: mujoco.MjSpec, cameras: tuple[CameraSpec, ...]) -> None:
         existing.add(cam.name)
 
 
-def model_with_cameras(xml_path: str, cameras: tuple[CameraSpec, ...]) -> mujoco.MjModel:
-    """Compile ``xml_path`` with extra cameras."""
+def model_with_cameras(
+    xml_path: str, cameras: tuple[CameraSpec, ...], *, background: int | None = None
+) -> mujoco.MjModel:
+    """Compile ``xml_path`` with extra cameras (and, given ``background``, an unseen scene)."""
     spec = mujoco.MjSpec.from_file(xml_path)
     add_cameras(spec, cameras)
+    if background is not None:
+        from .backgrounds import apply_background
+
+        apply_background(spec, background)
     return spec.compile()
