@@ -53,6 +53,12 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "lam0": (["0.02"], 0.02),
     "lam1": (["0.9"], 0.9),
     "eval_seed": (["77"], 77),
+    "preset": (["release"], "release"),
+    "ema_scope": (["stem"], "stem"),
+    "ema_updates": (["release"], "release"),
+    "minibatches": (["mjrl"], "mjrl"),
+    "time_limit": (["bootstrap"], "bootstrap"),
+    "cg_warm_start": ([], True),
     "extra": (["note", "hello"], {"note": "hello"}),
 }
 ADAPT_VALUES: dict[str, tuple[list[str], object]] = {

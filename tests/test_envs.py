@@ -42,7 +42,7 @@ def test_pixel_mode_observation(task, rendering) -> None:
     env.sim.set_state(qpos, env.data.qvel)
     moved = env.render()
     assert np.abs(moved.astype(int) - obs["pixels"]).mean() > 0.5
-    assert env.config()["render"]["cameras"] == [env.task_spec.cameras[0]]
+    assert env.config()["render"]["cameras"] == list(env.task_spec.cameras)
     env.close()
 
 

@@ -27,6 +27,7 @@ def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = Non
         weights=None if cfg.weights == "random" else cfg.weights,
         adapter=cfg.adapter,
         momentum=cfg.momentum or 0.0,
+        ema_scope=cfg.ema_scope or spec.defaults.ema_scope,
         device=dev,
         dtype=torch.bfloat16 if cfg.bf16 else torch.float32,
     )
@@ -36,9 +37,7 @@ def build_policy(
     cfg: TrainConfig, spec: TaskSpec, features_dim: int, *, demo_actions: np.ndarray | None = None
 ) -> GaussianMLPPolicy:
     """The Gaussian MLP policy; its log-std starts at log(std of the demo actions) when given."""
-    init_log_std = (
-        np.maximum(np.log(demo_actions.std(0) + 1e-8), cfg.min_log_std) if demo_actions is not None else 0.0
-    )
+    init_log_std = np.maximum(np.log(demo_actions.std(0) + 1e-8), cfg.min_log_std) if demo_actions is not None else 0.0
     return GaussianMLPPolicy(
         features_dim, spec.act_dim, cfg.policy_hidden, init_log_std=init_log_std, min_log_std=cfg.min_log_std
     )

@@ -27,6 +27,19 @@ def _task_choices() -> Any:
 
 Reward = Literal["paper", "v0", "dense"]
 RenderQuality = Literal["auto", "fast", "full"]
+Preset = Literal["paper", "release"]
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # The method as the paper describes it: EMA-BN on every BatchNorm layer, statistics updated
+    # on training frames only, the library's epoch-wise minibatches.
+    "paper": {"ema_scope": "all", "ema_updates": "train", "minibatches": "epochs"},
+    # What the released code ran (YanjieZe/H-InDex stage3_RL): its module swap converts only the
+    # stem bn1 (hindex_encoder.py ~52-62), EMA also updates while converting demos and in
+    # evaluation rollouts (train_adroit.py ~154-171, multicam.py ~181-184), and mjrl's
+    # with-replacement minibatches (optimize_model.py, behavior_cloning.py).
+    "release": {"ema_scope": "stem", "ema_updates": "release", "minibatches": "mjrl"},
+}
+"""Every choice a preset sets; a value given explicitly (not None) always wins."""
 
 RESUMABLE = frozenset({"iterations", "workers", "device"})
 """Settings a resumed run may change: more iterations, another worker count or device.
@@ -67,7 +80,8 @@ class TrainConfig:
     workers: int = 1
     """Parallel environment workers (the encoder stays in the main process)."""
     cameras: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--camera",))] = ()
-    """Camera(s) to render, features concatenated in this order (default: the task's first paper camera)."""
+    """Camera(s) to render, features concatenated in this order (default: the task's paper
+    cameras, e.g. relocate's vil_camera, cam2, cam3 as the release rendered them)."""
     size: int = 256
     """Render size; encoders then resize to 256 and centre-crop 224."""
     render_quality: Annotated[RenderQuality, tyro.conf.arg(aliases=("--quality",))] = "auto"
@@ -112,6 +126,26 @@ class TrainConfig:
     """DAPG demo-weight decay lambda1 (weight lambda0 * lambda1^k at iteration k)."""
     eval_seed: int = 10_000
     """Evaluation episode i resets with seed eval_seed + i, the same every iteration."""
+    preset: Preset = "paper"
+    """'paper' (the method as the paper describes it) or 'release' (what the released code ran);
+    fills every release-fidelity option below that is not given."""
+    ema_scope: Literal["all", "stem"] | None = None
+    """BatchNorm layers EMA-BN converts: 'all' (the paper's 53 in a ResNet-50) or 'stem' (the
+    release's swap, which only replaced the top-level bn1). Default: the preset's."""
+    ema_updates: Literal["train", "release"] | None = None
+    """When EMA-BN statistics update: 'train' (batched training frames only; paused for demo
+    features and evaluation) or 'release' (also while converting demos and in evaluation
+    rollouts, as the released code did). Default: the preset's."""
+    minibatches: Literal["epochs", "mjrl"] | None = None
+    """'epochs' (shuffled passes over the data) or 'mjrl' (value fit: int(N/64) - 1 random
+    minibatches per epoch; BC: int(N/32) minibatches drawn with replacement). Default: the preset's."""
+    time_limit: Literal["terminal", "bootstrap"] = "terminal"
+    """A path ended by the horizon: 'terminal' bootstraps it with 0, as every published DAPG
+    number was made (gym 0.13 set done at max_episode_steps; mjrl stored it as terminal), or
+    'bootstrap' with V(s_T) (the textbook-correct choice, Pardo et al. 2018)."""
+    cg_warm_start: bool = False
+    """Start conjugate gradient at g instead of 0. mjrl's cg_solve ignores its x_0 and starts at
+    0, which makes the step's KL exactly delta/2; off by default."""
     extra: dict[str, str] = field(default_factory=dict)
     """Free-form notes recorded with the run (key value pairs)."""
 
@@ -124,14 +158,18 @@ class TrainConfig:
 
         spec = get_task(self.task)
         d = spec.defaults
+        preset = dict(PRESETS[self.preset])
+        if self.preset == "paper":
+            preset["ema_scope"] = d.ema_scope  # the registry's per-task default
         cfg = dataclasses.replace(
             self,
+            **{k: v if getattr(self, k) is None else getattr(self, k) for k, v in preset.items()},
             iterations=d.iterations if self.iterations is None else self.iterations,
             trajectories=d.trajectories if self.trajectories is None else self.trajectories,
             momentum=d.ema_momentum if self.momentum is None else self.momentum,
             num_demos=d.num_demos if self.num_demos is None else self.num_demos,
             horizon=spec.horizon if self.horizon is None else self.horizon,
-            cameras=self.cameras or spec.cameras[:1],
+            cameras=self.cameras or spec.cameras,
         )
         cfg.validate(spec)
         return cfg, spec

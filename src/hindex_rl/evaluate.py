@@ -94,7 +94,9 @@ class Run:
         kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
         sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw)
         try:
-            ret, succ, trajs = evaluate_policy(sampler, self.policy, [self.config.eval_seed + i for i in range(n)])
+            seeds = [self.config.eval_seed + i for i in range(n)]
+            pause = self.config.ema_updates != "release"
+            ret, succ, trajs = evaluate_policy(sampler, self.policy, seeds, pause=pause)
         finally:
             sampler.close()
         return EvalResult(n, ret, succ, [float(t.rewards.sum()) for t in trajs], [t.success for t in trajs])

@@ -83,6 +83,7 @@ class EncoderFeatures(FeaturesExtractor):
         keys: Sequence[str] = ("pixels",),
         preprocess: Callable[[np.ndarray], torch.Tensor] | None = None,
         momentum: float = 0.0,
+        ema_scope: str = "all",
         dtype: torch.dtype = torch.float32,
         batch_size: int = 64,
         channels_last: bool = True,
@@ -105,7 +106,8 @@ class EncoderFeatures(FeaturesExtractor):
         if self.momentum > 0:
             # Encoders without BatchNorm (the ViTs) have nothing to adapt: momentum is then moot,
             # and the fingerprint says so (ema_bn_layers = 0).
-            convert_to_ema_bn(self.encoder, self.momentum, allow_empty=True)
+            convert_to_ema_bn(self.encoder, self.momentum, scope=ema_scope, allow_empty=True)
+        self.ema_scope = ema_scope
         self.dtype, self.batch_size = dtype, batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.encoder.to(dtype=dtype, memory_format=self.memory_format)
@@ -168,6 +170,7 @@ class EncoderFeatures(FeaturesExtractor):
             "pretrained": getattr(enc, "pretrained", None),
             "adapter_sha256": getattr(enc, "adapter_sha256", None),
             "momentum": self.momentum,
+            "ema_scope": self.ema_scope,
             "ema_bn_layers": len(self.ema_layers()),
             "dtype": str(self.dtype).replace("torch.", ""),
         }
@@ -268,12 +271,13 @@ def make_features(
     weights: str | None = "official",
     adapter: str | None = None,
     momentum: float = 0.0,
+    ema_scope: str = "all",
     device: str | None = None,
     dtype: torch.dtype = torch.float32,
 ) -> CombinedFeatures:
     """``"state"`` or ``"encoder:<name>"`` (any of ``hindex_repr.list_encoders()``) for ``task``.
 
-    ``cameras`` default to the task's first paper camera; with several, one encoder sees all.
+    ``cameras`` default to the task's paper cameras; with several, one encoder sees all.
     """
     from .tasks.spec import camera_key, get_task
 
@@ -291,11 +295,11 @@ def make_features(
     elif name == "hindex" and weights == "official":
         kwargs["task"] = spec.name
     enc = load_encoder(name, weights=weights, **kwargs)
-    cams = tuple(cameras) or spec.cameras[:1]
+    cams = tuple(cameras) or spec.cameras
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
     return CombinedFeatures(
         {
-            "pixels": EncoderFeatures(enc, keys=keys, momentum=momentum, dtype=dtype),
+            "pixels": EncoderFeatures(enc, keys=keys, momentum=momentum, ema_scope=ema_scope, dtype=dtype),
             "proprio": ProprioFeatures(spec.proprio_dim),
         }
     )
@@ -306,6 +310,8 @@ def cached_features(
     key: dict[str, Any],
     cache_dir: Path,
     produce: Callable[[], tuple[Sequence[Mapping[str, np.ndarray]], Sequence[np.ndarray]]],
+    *,
+    update_stats: bool = False,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Demo (features, actions) per episode, computed once per key, cached as safetensors + JSON.
 
@@ -313,12 +319,19 @@ def cached_features(
     actions) per episode, observations as a dict of arrays over the episode's steps. ``key``
     must hold every input that changes the result besides the extractor's fingerprint (task,
     demo file checksum, cameras, render size and quality...).
+
+    ``update_stats=True`` (the release's EMA timing) lets EMA-BN update while encoding the demos;
+    the result then depends on the statistics' history, so it is neither read from nor written
+    to the cache.
     """
     from hindex_repr.io import atomic_write_json, read_safetensors, save_safetensors_atomic
 
     full = {"extractor": extractor.fingerprint(), **key}
     digest = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode()).hexdigest()[:20]
     path = cache_dir / f"{digest}.safetensors"
+    if update_stats:
+        observations, actions = produce()
+        return [extractor.extract(o) for o in observations], [np.asarray(a, np.float32) for a in actions]
     if path.is_file():
         try:
             tensors, _ = read_safetensors(path)

@@ -7,6 +7,7 @@ Episode seeds are given explicitly, so a resumed run reproduces an uninterrupted
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -28,6 +29,8 @@ class Trajectory:
     goal_steps: int
     terminated: bool
     success: bool
+    truncated: bool = False
+    """Ended by the horizon (not by the task)."""
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -102,6 +105,7 @@ class Sampler:
         buf_r: list[list] = [[] for _ in range(n)]
         done = np.zeros(n, bool)
         terminated = np.zeros(n, bool)
+        truncated = np.zeros(n, bool)
         goal_steps = np.zeros(n, int)
         while not done.all():
             t0 = time.perf_counter()
@@ -122,7 +126,7 @@ class Sampler:
                 buf_r[i].append(rew[i])
                 times.steps += 1
                 if term[i] or trunc[i]:
-                    done[i], terminated[i] = True, bool(term[i])
+                    done[i], terminated[i], truncated[i] = True, bool(term[i]), bool(trunc[i]) and not term[i]
                     goal_steps[i] = int(info["goal_steps"][i])
         return [
             Trajectory(
@@ -131,19 +135,29 @@ class Sampler:
                 rewards=np.asarray(buf_r[i], np.float64),
                 goal_steps=int(goal_steps[i]),
                 terminated=bool(terminated[i]),
+                truncated=bool(truncated[i]),
                 success=self.spec.episode_success(int(goal_steps[i])),
             )
             for i in range(n)
         ]
 
 
+def ends_terminal(traj: Trajectory, time_limit: str) -> bool:
+    """Whether GAE bootstraps ``traj``'s end with 0: a task termination always, a horizon end
+    only with ``time_limit="terminal"`` (how mjrl stored gym 0.13's time-limit ``done``)."""
+    if time_limit not in ("terminal", "bootstrap"):
+        raise ValueError(f"time_limit must be 'terminal' or 'bootstrap', not {time_limit!r}")
+    return traj.terminated or (time_limit == "terminal" and traj.truncated)
+
+
 def evaluate_policy(
-    sampler: Sampler, policy: GaussianMLPPolicy, seeds: list[int]
+    sampler: Sampler, policy: GaussianMLPPolicy, seeds: list[int], *, pause: bool = True
 ) -> tuple[float, float, list[Trajectory]]:
     """(mean return, success rate, trajectories) of the mean action on episodes ``seeds``,
-    with adaptive feature state (EMA-BN) paused: what training logs and ``Run.evaluate`` report."""
+    with adaptive feature state (EMA-BN) paused unless ``pause=False`` (the release's timing):
+    what training logs and ``Run.evaluate`` report."""
     if not seeds:
         return float("nan"), float("nan"), []
-    with sampler.features.paused():
+    with sampler.features.paused() if pause else contextlib.nullcontext():
         trajs, _ = sampler.sample(policy, seeds, noise=None)
     return float(np.mean([t.rewards.sum() for t in trajs])), float(np.mean([t.success for t in trajs])), trajs

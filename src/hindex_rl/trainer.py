@@ -26,7 +26,7 @@ from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, dis
 from .config import RESUMABLE, TrainConfig
 from .features import cached_features
 from .metrics import COLUMNS, TensorBoardLog, plot_learning_curve
-from .sampler import Sampler, evaluate_policy
+from .sampler import Sampler, ends_terminal, evaluate_policy
 
 KIND = "rl"
 """The run kind RL runs record in ``config.json`` and their checkpoint format."""
@@ -56,9 +56,7 @@ class Trainer:
     may change); ``"overwrite"`` replaces it. The folder is locked while the trainer lives.
     """
 
-    def __init__(
-        self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True
-    ) -> None:
+    def __init__(self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True) -> None:
         self.cfg, self.spec = cfg.resolve()
         self.out = Path(out)
         self.progress = progress
@@ -158,7 +156,8 @@ class Trainer:
             "quality": cfg.render_quality,
             "gl": backend_in_use(),
         }
-        feats, acts = cached_features(self.features, key, hindex_home() / "features", produce)
+        release = cfg.ema_updates == "release"
+        feats, acts = cached_features(self.features, key, hindex_home() / "features", produce, update_stats=release)
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))
 
     # --- evaluation ------------------------------------------------------------------------
@@ -166,7 +165,8 @@ class Trainer:
     def evaluate(self, episodes: int | None = None) -> tuple[float, float]:
         """(mean return, success rate) of the mean action on the fixed evaluation seeds."""
         n = self.cfg.eval_episodes if episodes is None else episodes
-        ret, succ, _ = evaluate_policy(self.sampler, self.policy, [self.cfg.eval_seed + i for i in range(n)])
+        seeds = [self.cfg.eval_seed + i for i in range(n)]
+        ret, succ, _ = evaluate_policy(self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release")
         return ret, succ
 
     # --- phases ----------------------------------------------------------------------------
@@ -182,6 +182,7 @@ class Trainer:
             batch_size=self.cfg.bc_batch_size,
             lr=self.cfg.bc_lr,
             generator=g,
+            minibatches=self.cfg.minibatches,
         )
         self._check_finite("behaviour cloning", losses[-1] if losses else 0.0)
         t1 = time.perf_counter()
@@ -207,7 +208,8 @@ class Trainer:
         advs, rets = [], []
         for tr in trajs:
             values = self.baseline.predict(tr.obs)
-            advs.append(gae(tr.rewards, values, self.cfg.gamma, self.cfg.gae_lambda, tr.terminated))
+            terminal = ends_terminal(tr, self.cfg.time_limit)
+            advs.append(gae(tr.rewards, values, self.cfg.gamma, self.cfg.gae_lambda, terminal))
             rets.append(discount_cumsum(tr.rewards, self.cfg.gamma))
         stats = dapg_update(
             self.policy,
@@ -222,9 +224,10 @@ class Trainer:
             delta=self.cfg.step_size,
             cg_iters=self.cfg.cg_iters,
             damping=self.cfg.cg_damping,
+            cg_warm_start=self.cfg.cg_warm_start,
         )
         self._check_finite("the DAPG step", stats.kl, stats.alpha)
-        vf_loss = self.baseline.fit([t.obs for t in trajs], rets)
+        vf_loss = self.baseline.fit([t.obs for t in trajs], rets, minibatches=self.cfg.minibatches)
         self._check_finite("the value-function fit", vf_loss)
         t2 = time.perf_counter()
         ret, succ = self.evaluate()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from .batches import minibatch_indices
 from .policy import GaussianMLPPolicy
 
 
@@ -17,21 +18,28 @@ def behaviour_clone(
     batch_size: int = 32,
     lr: float = 1e-3,
     generator: torch.Generator | None = None,
+    minibatches: str = "epochs",
 ) -> list[float]:
-    """Train the policy mean on demo pairs; returns the mean loss of each epoch."""
+    """Train the policy mean on demo pairs; returns the mean loss of each epoch.
+
+    ``minibatches="mjrl"`` draws ``int(N / batch_size)`` minibatches with replacement per
+    epoch, as mjrl's ``behavior_cloning.py`` does; ``"epochs"`` makes shuffled passes.
+    """
     o, a = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     losses = []
     for _ in range(epochs):
-        perm = torch.randperm(len(o), generator=generator)
-        total = 0.0
-        for i in range(0, len(o), batch_size):
-            idx = perm[i : i + batch_size]
+        batches = minibatch_indices(
+            len(o), batch_size, minibatches, mjrl_count=len(o) // batch_size, generator=generator
+        )
+        total, count = 0.0, 0
+        for idx in batches:
             loss = torch.nn.functional.mse_loss(policy(o[idx]), a[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
-        losses.append(total / len(o))
+            count += len(idx)
+        losses.append(total / count)
     policy.clamp_log_std()
     return losses

@@ -62,10 +62,13 @@ def dapg_update(
     delta: float = 0.05,
     cg_iters: int = 10,
     damping: float = 1e-4,
+    cg_warm_start: bool = False,
 ) -> NPGStats:
     """One DAPG policy update from RL samples (and demos); returns the NPG statistics."""
     o, a = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32)
     grad, rl_adv = dapg_gradient(
         policy, o, a, adv, demo_obs=demo_obs, demo_act=demo_act, iteration=iteration, lam0=lam0, lam1=lam1
     )
-    return npg_step(policy, o, a, rl_adv, grad, delta=delta, cg_iters=cg_iters, damping=damping)
+    return npg_step(
+        policy, o, a, rl_adv, grad, delta=delta, cg_iters=cg_iters, damping=damping, cg_warm_start=cg_warm_start
+    )

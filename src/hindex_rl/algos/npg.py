@@ -61,14 +61,19 @@ def npg_step(
     delta: float,
     cg_iters: int = 10,
     damping: float = 1e-4,
+    cg_warm_start: bool = False,
 ) -> NPGStats:
-    """Apply one normalised natural-gradient step along ``grad`` (already computed)."""
+    """Apply one normalised natural-gradient step along ``grad`` (already computed).
+
+    CG starts at 0, as mjrl's ``cg_solve`` does (it ignores its ``x_0``): then the quadratic
+    model of the step's KL is exactly delta / 2. ``cg_warm_start`` starts at ``grad`` instead.
+    """
     with torch.no_grad():
         old_ll = policy.log_likelihood(rl_obs, rl_act)
         old_mean, old_log_std = policy(rl_obs), policy.log_std.clone()
         before = float(surrogate(policy, rl_obs, rl_act, rl_adv, old_ll))
     fvp = fisher_vector_product(policy, rl_obs, damping)
-    step_dir = conjugate_gradient(fvp, grad, x0=grad.clone(), iters=cg_iters)
+    step_dir = conjugate_gradient(fvp, grad, x0=grad.clone() if cg_warm_start else None, iters=cg_iters)
     gFg = float(grad @ step_dir)
     alpha = (abs(delta / (gFg + 1e-20))) ** 0.5
     policy.set_flat_params(policy.flat_params() + alpha * step_dir)

@@ -9,6 +9,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .batches import minibatch_indices
+
 
 def baseline_features(obs: np.ndarray) -> np.ndarray:
     """[clip(obs, -10, 10) / 10, t/1000, (t/1000)^2, (t/1000)^3, (t/1000)^4] for one path."""
@@ -45,16 +47,20 @@ class ValueBaseline(nn.Module):
         """Predicted returns for one path's observations."""
         return self.net(torch.from_numpy(baseline_features(obs))).squeeze(1).numpy().astype(np.float64)
 
-    def fit(self, paths_obs: list[np.ndarray], returns: list[np.ndarray]) -> float:
-        """Minibatch regression onto ``returns``; returns the mean loss of the last epoch."""
+    def fit(self, paths_obs: list[np.ndarray], returns: list[np.ndarray], *, minibatches: str = "epochs") -> float:
+        """Minibatch regression onto ``returns``; returns the mean loss of the last epoch.
+
+        ``minibatches="epochs"``: each epoch is a shuffled pass over the samples. ``"mjrl"``:
+        each epoch draws ``int(N / batch_size) - 1`` minibatches of random indices with
+        replacement, as mjrl's ``optimize_model`` does (so a few samples go unseen).
+        """
         x = torch.from_numpy(np.concatenate([baseline_features(o) for o in paths_obs]))
         y = torch.from_numpy(np.concatenate(returns).astype(np.float32))[:, None]
         last = 0.0
         for _ in range(self.epochs):
-            perm = torch.randperm(len(x))
+            batches = minibatch_indices(len(x), self.batch_size, minibatches, mjrl_count=len(x) // self.batch_size - 1)
             total, count = 0.0, 0
-            for i in range(0, len(x), self.batch_size):
-                idx = perm[i : i + self.batch_size]
+            for idx in batches:
                 loss = nn.functional.mse_loss(self.net(x[idx]), y[idx])
                 self.optimizer.zero_grad()
                 loss.backward()

@@ -113,7 +113,7 @@ class AdroitEnv(gym.Env):
             height=height,
         )
         self.model, self.data = self.sim.model, self.sim.data
-        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras[:1])
+        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
         self.render_config = RenderConfig(
             width=width,
             height=height,

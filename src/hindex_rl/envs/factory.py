@@ -10,11 +10,13 @@ from ..tasks.spec import TaskSpec, get_task
 def make(task: str | TaskSpec, obs: str = "pixels", **kwargs: Any) -> Any:
     """A registered task's environment as the paper ran it (``hindex_rl.tasks.list_tasks()``).
 
-    Keyword arguments (Adroit): ``camera`` or ``cameras`` (default: the task's first paper
-    camera), ``width``/``height`` (default 256), ``reward`` (one of the task's rewards:
-    ``"paper"``: H-InDex's; ``"v0"``: mj_envs v0 dense, the DAPG paper's; ``"dense"``:
-    gymnasium-robotics' own), ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``),
-    ``max_episode_steps`` (default: the paper's horizon), ``extra_cameras``.
+    Keyword arguments (Adroit): ``camera`` or ``cameras`` (default: the task's paper cameras;
+    the first is ``obs["pixels"]``, the others ``obs["pixels/<camera>"]``), ``width`` /
+    ``height`` (default 256), ``reward`` (one of the task's rewards: ``"paper"``: H-InDex's;
+    ``"v0"``: mj_envs v0 dense, the DAPG paper's; ``"dense"``: gymnasium-robotics' own),
+    ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``), ``max_episode_steps`` (default: the
+    paper's horizon), ``extra_cameras``, ``background`` (an unseen scene, see
+    ``hindex_rl.envs.backgrounds``).
     """
     spec = get_task(task)
     return spec.builder(spec, obs, **kwargs)

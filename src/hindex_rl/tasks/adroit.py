@@ -13,7 +13,8 @@ Run settings (H-InDex paper / released configs): hammer 100 trajectories x 100 i
 (2M steps at horizon 200), door 100 x 200 (4M), pen 200 x 400 (8M at horizon 100), relocate
 200 x 300; EMA-BN momentum hammer 0.1, door 0, pen 0, relocate 0.01; 25 demos each.
 Cameras (the RRL/H-InDex mj_envs fork): door and hammer ``top``, pen ``vil_camera_near``,
-relocate ``vil_camera`` (the release adds ``cam2`` and ``cam3``, which the model gets too).
+relocate ``vil_camera``, ``cam2`` and ``cam3`` (``relocate_dapg.yaml``; features of the three
+are concatenated: 3 x 2048 + 24 = 6,168 inputs for ResNets, ``rrl/utils.py`` ~63).
 """
 
 from __future__ import annotations
@@ -172,7 +173,6 @@ def relocate_goal(env) -> bool:
     return float(np.linalg.norm(obj - target)) < 0.1
 
 
-
 def _adroit(
     name: str,
     env_class: str,
@@ -279,7 +279,7 @@ RELOCATE = _adroit(
     "relocate",
     f"{_GR}.adroit_relocate:AdroitHandRelocateEnv",
     horizon=200,
-    cameras=("vil_camera",),
+    cameras=("vil_camera", "cam2", "cam3"),  # relocate_dapg.yaml; features concatenated in this order
     extra_cameras=(RELOCATE_CAM2, RELOCATE_CAM3),
     proprio=slice(6, -6),
     state_dim=39,

@@ -1,0 +1,151 @@
+"""Release-fidelity options: each changes exactly what it names, and the presets gather them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hindex_repr import load_encoder
+from hindex_rl.algos import GaussianMLPPolicy, behaviour_clone, conjugate_gradient, gae
+from hindex_rl.algos.npg import npg_step
+from hindex_rl.config import TrainConfig
+from hindex_rl.features import EncoderFeatures, make_features
+from hindex_rl.sampler import Trajectory, ends_terminal
+
+
+def _bn_stats(enc) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in enc.trunk.state_dict().items() if k.endswith("running_mean")}
+
+
+@pytest.mark.parametrize(("scope", "layers"), [("all", 53), ("stem", 1)])
+def test_ema_scope_converts_and_moves_only_its_layers(scope, layers) -> None:
+    enc = load_encoder("frankmocap_hand", weights=None)
+    feats = EncoderFeatures(enc, momentum=0.5, ema_scope=scope)
+    assert len(feats.ema_layers()) == layers and feats.fingerprint()["ema_bn_layers"] == layers
+    before = _bn_stats(enc)
+    feats({"pixels": np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)})
+    moved = {k for k, v in _bn_stats(enc).items() if not torch.equal(v, before[k])}
+    assert moved == ({"bn1.running_mean"} if scope == "stem" else set(before))
+
+
+def test_ema_updates_release_moves_statistics_during_evaluation(rendering) -> None:
+    from hindex_rl.sampler import Sampler, evaluate_policy
+
+    feats = make_features("encoder:rrl", "door", weights=None, momentum=0.3)
+    policy = GaussianMLPPolicy(feats.features_dim, 28)
+    sampler = Sampler("door", feats, env_kwargs={"width": 48, "height": 48, "max_episode_steps": 2})
+    layer = feats.pixels.ema_layers()[0][1]
+    try:
+        before = layer.running_mean.clone()
+        evaluate_policy(sampler, policy, [0], pause=True)  # the library's timing
+        assert torch.equal(layer.running_mean, before)
+        evaluate_policy(sampler, policy, [0], pause=False)  # the release's
+        assert not torch.equal(layer.running_mean, before)
+    finally:
+        sampler.close()
+
+
+def test_relocate_concatenates_its_three_cameras() -> None:
+    cfg, spec = TrainConfig(task="relocate", obs="encoder:rrl", weights="random").resolve()
+    assert cfg.cameras == ("vil_camera", "cam2", "cam3")
+    feats = make_features(cfg.obs, spec, cameras=cfg.cameras, weights=None)
+    assert feats.features_dim == 3 * 2048 + 24 == 6168
+    assert feats.pixels.keys == ("pixels", "pixels/cam2", "pixels/cam3")
+    # camera order is the concatenation order: swapping two cameras' frames swaps the blocks
+    rng = np.random.default_rng(0)
+    obs = {k: rng.integers(0, 256, (1, 64, 64, 3), dtype=np.uint8) for k in feats.pixels.keys}
+    obs["proprio"] = np.zeros((1, 24), np.float32)
+    a = feats.extract(obs)
+    b = feats.extract({**obs, "pixels": obs["pixels/cam2"], "pixels/cam2": obs["pixels"]})
+    np.testing.assert_allclose(a[:, :2048], b[:, 2048:4096], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a[:, 4096:], b[:, 4096:], rtol=1e-5, atol=1e-6)
+
+
+def test_cg_from_zero_solves_the_system() -> None:
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(12, 12))
+    a = m @ m.T + 12 * np.eye(12)
+    b = rng.normal(size=12)
+    at = torch.as_tensor(a)
+    x = conjugate_gradient(lambda v: at @ v, torch.as_tensor(b), iters=40)
+    np.testing.assert_allclose(x.numpy(), np.linalg.solve(a, b), rtol=1e-4, atol=1e-7)  # CG stops at |r|^2 < 1e-10
+
+
+def test_from_zero_the_steps_kl_is_half_delta() -> None:
+    torch.manual_seed(0)
+    policy = GaussianMLPPolicy(6, 3, (16,))
+    obs = torch.randn(2000, 6)
+    act = policy.act(obs, torch.randn(2000, 3))
+    adv = torch.randn(2000)
+    ll = policy.log_likelihood(obs, act)
+    grad = torch.autograd.grad((torch.exp(ll - ll.detach()) * adv).mean(), list(policy.parameters()))
+    flat = torch.cat([g.reshape(-1) for g in grad])
+    delta = 0.01
+    # the release's 10 CG iterations and damping: from 0, x^T F x = g^T x, so the KL is delta / 2
+    stats = npg_step(policy, obs, act, adv, flat, delta=delta, cg_iters=10, damping=1e-4)
+    assert stats.kl == pytest.approx(delta / 2, rel=0.05)
+
+
+def test_time_limit_terminal_bootstraps_horizon_ends_with_zero() -> None:
+    rewards = np.array([1.0, 0.5, 2.0])
+    values = np.array([3.0, 2.0, 4.0])
+    tr = Trajectory(np.zeros((3, 1)), np.zeros((3, 1)), rewards, 0, terminated=False, success=False, truncated=True)
+    assert ends_terminal(tr, "terminal") and not ends_terminal(tr, "bootstrap")
+    g, lam = 0.9, 0.8
+    # by hand: deltas with V(s_T) = 0 after the last step
+    d = [1.0 + g * 2.0 - 3.0, 0.5 + g * 4.0 - 2.0, 2.0 + g * 0.0 - 4.0]
+    hand = [d[0] + g * lam * (d[1] + g * lam * d[2]), d[1] + g * lam * d[2], d[2]]
+    np.testing.assert_allclose(gae(rewards, values, g, lam, ends_terminal(tr, "terminal")), hand)
+    bootstrapped = gae(rewards, values, g, lam, ends_terminal(tr, "bootstrap"))
+    assert bootstrapped[-1] == pytest.approx(2.0 + g * 4.0 - 4.0)  # V(s_T) stands in for the future
+
+
+def test_mjrl_minibatching_counts() -> None:
+    from hindex_rl.algos import ValueBaseline
+
+    steps = {"n": 0}
+
+    def count(opt):
+        orig = opt.step
+
+        def step(*a, **k):
+            steps["n"] += 1
+            return orig(*a, **k)
+
+        opt.step = step
+
+    vb = ValueBaseline(3, (8,), batch_size=64, epochs=2)
+    count(vb.optimizer)
+    paths = [np.random.default_rng(i).normal(size=(100, 3)).astype(np.float32) for i in range(3)]
+    vb.fit(paths, [np.ones(100)] * 3, minibatches="mjrl")
+    assert steps["n"] == 2 * (300 // 64 - 1)
+    steps["n"] = 0
+    vb.fit(paths, [np.ones(100)] * 3, minibatches="epochs")
+    assert steps["n"] == 2 * -(-300 // 64)
+
+    policy = GaussianMLPPolicy(3, 2, (8,))
+    orig_adam = torch.optim.Adam
+
+    class Counting(orig_adam):
+        def step(self, *a, **k):
+            steps["n"] += 1
+            return super().step(*a, **k)
+
+    steps["n"] = 0
+    torch.optim.Adam = Counting
+    try:
+        behaviour_clone(policy, np.zeros((100, 3)), np.zeros((100, 2)), epochs=3, batch_size=32, minibatches="mjrl")
+    finally:
+        torch.optim.Adam = orig_adam
+    assert steps["n"] == 3 * (100 // 32)
+
+
+def test_presets_set_every_choice_and_explicit_values_win() -> None:
+    paper, _ = TrainConfig(task="door").resolve()
+    assert (paper.ema_scope, paper.ema_updates, paper.minibatches) == ("all", "train", "epochs")
+    assert (paper.time_limit, paper.cg_warm_start) == ("terminal", False)
+    release, _ = TrainConfig(task="door", preset="release").resolve()
+    assert (release.ema_scope, release.ema_updates, release.minibatches) == ("stem", "release", "mjrl")
+    mixed, _ = TrainConfig(task="door", preset="release", ema_scope="all").resolve()
+    assert (mixed.ema_scope, mixed.ema_updates) == ("all", "release")
