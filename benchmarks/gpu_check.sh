@@ -28,4 +28,11 @@ run rl_w8 $PY benchmarks/rl_throughput.py --steps 60 --workers 8
 keep rl_throughput_w8 rl_throughput
 run stage2 $PY benchmarks/stage2_throughput.py --perceptual pixel --iters 5
 keep stage2_throughput stage2_throughput
+HOME_DIR=${HINDEX_HOME:-$HOME/.cache/hindex}
+if [ -f "$HOME_DIR/encoders/rrl.safetensors" ] || [ -f "$HOME_DIR/downloads/rrl/resnet50-0676ba61.pth" ]; then
+  run bc_iteration0 $PY benchmarks/bc_iteration0.py --bf16 --workers 8
+  keep bc_iteration0 bc_iteration0
+else
+  echo "skip bc_iteration0: no ImageNet ResNet-50 weights under $HOME_DIR (the machine cannot download them)" | tee -a "$OUT/log.txt"
+fi
 echo "wrote $OUT"
