@@ -77,6 +77,13 @@ ADAPT_VALUES: dict[str, tuple[list[str], object]] = {
     "seed": (["4"], 4),
     "device": (["cpu"], "cpu"),
     "channels_last": ([], True),
+    "preset": (["release"], "release"),
+    "bn_mode": (["eval"], "eval"),
+    "trainable": (["release"], "release"),
+    "vgg_input": (["raw"], "raw"),
+    "loss_init": (["release"], "release"),
+    "max_frames": (["150"], 150),
+    "distinct_videos": (["True"], True),
     "bf16": ([], True),
     "extra": (["k", "v"], {"k": "v"}),
 }

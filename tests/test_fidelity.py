@@ -149,3 +149,103 @@ def test_presets_set_every_choice_and_explicit_values_win() -> None:
     assert (release.ema_scope, release.ema_updates, release.minibatches) == ("stem", "release", "mjrl")
     mixed, _ = TrainConfig(task="door", preset="release", ema_scope="all").resolve()
     assert (mixed.ema_scope, mixed.ema_updates) == ("all", "release")
+
+
+# --- stage 2 ---------------------------------------------------------------------------------
+
+
+def _stage2(tmp_path, **kw):
+    from hindex_repr.io import write_video_dataset
+    from hindex_repr.stage2 import AdaptConfig, Stage2Trainer
+
+    from .test_stage2 import tiny_encoder
+
+    frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
+    write_video_dataset(tmp_path / "v.npz", [{"frames": frames}, {"frames": frames[::-1].copy()}], {})
+    cfg = AdaptConfig(videos=str(tmp_path / "v.npz"), iters=2, batch_size=2, perceptual="pixel", lr=1e-2, **kw)
+    return Stage2Trainer(
+        cfg, tmp_path / "run", encoder=tiny_encoder(), trunk_channels=32, trunk_stride=8, base_channels=8,
+        progress=False,
+    )  # fmt: skip
+
+
+def _state(module) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in module.state_dict().items()}
+
+
+def test_stage2_release_preset_freezes_what_the_release_froze(tmp_path) -> None:
+    tr = _stage2(tmp_path, preset="release")
+    assert (tr.cfg.bn_mode, tr.cfg.trainable, tr.cfg.vgg_input, tr.cfg.loss_init) == (
+        "eval",
+        "release",
+        "raw",
+        "release",
+    )
+    heat, deconv, head_bn = _state(tr.model.heatmap), _state(tr.model.deconv), _state(tr.model.keypoint_encoder)
+    tr.step()
+    tr.step()
+    tr.rundir.close()
+    assert all(torch.equal(v, tr.model.heatmap.state_dict()[k]) for k, v in heat.items())  # the 1x1 conv froze
+    moved = [k for k, v in deconv.items() if not torch.equal(v, tr.model.deconv.state_dict()[k])]
+    assert any(k.endswith("weight") for k in moved)  # ConvTranspose trains
+    stats = [k for k in head_bn if "running" in k]
+    assert all(torch.equal(head_bn[k], tr.model.keypoint_encoder.state_dict()[k]) for k in stats)  # eval-mode BN
+
+
+def test_stage2_paper_preset_trains_the_heatmap_conv_and_head_bn_stats(tmp_path) -> None:
+    tr = _stage2(tmp_path)
+    heat, head_bn = _state(tr.model.heatmap), _state(tr.model.keypoint_encoder)
+    tr.step()
+    tr.rundir.close()
+    assert not torch.equal(heat["weight"], tr.model.heatmap.weight)
+    assert any(
+        not torch.equal(head_bn[k], tr.model.keypoint_encoder.state_dict()[k]) for k in head_bn if "running" in k
+    )
+
+
+def test_release_loss_starts_from_its_fixed_means_and_feeds_vgg_raw_images() -> None:
+    from hindex_repr.stage2.loss import RELEASE_LOSS_MEAN, PerceptualLoss
+
+    loss = PerceptualLoss("vgg16", vgg_weights=None, vgg_input="raw", loss_init="release")
+    assert loss.running.tolist() == pytest.approx(list(RELEASE_LOSS_MEAN))
+    torch.manual_seed(0)
+    pred, tgt = torch.rand(2, 3, 32, 32), torch.rand(2, 3, 32, 32)
+    terms = loss.terms(pred, tgt)
+    # by hand: the first VGG term on the raw images, no normalisation
+    by_hand = torch.nn.functional.mse_loss(loss.vgg[:4](pred), loss.vgg[:4](tgt))
+    assert float(terms[1]) == pytest.approx(float(by_hand), rel=1e-5)
+    loss(pred, tgt)
+    expected = [m + 0.01 * (float(t) - m) for m, t in zip(RELEASE_LOSS_MEAN, terms, strict=True)]
+    assert loss.running.tolist() == pytest.approx(expected, rel=1e-5)
+
+
+def test_frame_pairs_max_frames_and_distinct_videos() -> None:
+    from hindex_repr.stage2 import FramePairs
+
+    videos = [np.full((10, 2, 2, 3), i, np.uint8) for i in range(8)]
+    for k in range(10):
+        videos[0][k] = 100 + k  # frame index readable in video 0
+    pairs = FramePairs(videos, seed=0, max_frames=3, distinct_videos=True)
+    for _ in range(20):
+        src, tgt = pairs.sample(8)
+        assert sorted(int(s[0, 0, 0]) for s in src if s[0, 0, 0] < 100) == sorted(set(range(1, 8)))  # all distinct
+        for s in (*src, *tgt):
+            assert s[0, 0, 0] < 8 or s[0, 0, 0] in (100, 101, 102)  # only the first 3 frames of video 0
+
+
+def test_both_presets_run_end_to_end(shared_data, rendering, tmp_path) -> None:
+    import json
+
+    from hindex_rl.trainer import train
+
+    for preset in ("paper", "release"):
+        cfg = TrainConfig(
+            task="door", obs="encoder:rrl", weights="random", preset=preset, demos="expert", num_demos=1,
+            iterations=1, trajectories=2, horizon=5, eval_episodes=1, size=48, momentum=0.1,
+        )  # fmt: skip
+        train(cfg, tmp_path / preset, progress=False)
+        recorded = json.loads((tmp_path / preset / "config.json").read_text())
+        assert recorded["config"]["preset"] == preset
+        pix = recorded["features"]["extractors"]["pixels"]
+        assert pix["ema_bn_layers"] == (1 if preset == "release" else 53)
+        assert (tmp_path / preset / "DONE.json").is_file()

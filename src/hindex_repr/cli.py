@@ -204,9 +204,9 @@ def cmd_adapt(args: AdaptArgs) -> int:
     from .stage2 import Stage2Trainer
 
     mode = args.run.mode
-    args.config.validate()
+    resolved = args.config.resolved()
     if args.run.dry_run:
-        print(json.dumps(args.config.to_json(), indent=2, sort_keys=True))
+        print(json.dumps(resolved.to_json(), indent=2, sort_keys=True))
         return 0
     trainer = Stage2Trainer(args.config, args.run.out, mode=mode)
     if not trainer.encoder.pretrained:

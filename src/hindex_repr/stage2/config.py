@@ -49,6 +49,23 @@ class AdaptConfig:
     """Seeds the model init and the frame-pair draws."""
     device: str | None = None
     """Torch device (default: cuda if available, else cpu)."""
+    preset: Literal["paper", "release"] = "paper"
+    """'paper' (the library's choices where the paper is silent) or 'release' (what the released
+    stage-2 code ran); fills every option below that is not given."""
+    bn_mode: Literal["train", "eval"] | None = None
+    """BatchNorm layers outside the trunk: 'train' (batch statistics) or 'eval' (the release runs
+    model.eval() throughout). The trunk's BN statistics stay frozen either way."""
+    trainable: Literal["head", "release"] | None = None
+    """'head': everything outside the trunk trains; 'release': every Conv2d of the pose net is
+    frozen too (the 1x1 heatmap conv), ConvTranspose deconvs train (test_time_training.py ~168-174)."""
+    vgg_input: Literal["imagenet", "raw"] | None = None
+    """VGG16 input: 'imagenet' (normalised, as VGG was trained) or 'raw' [0, 1] images (the release)."""
+    loss_init: Literal["first_batch", "release"] | None = None
+    """Running means of the loss terms start from the first batch, or from the release's fixed values."""
+    max_frames: int | None = None
+    """Use only each video's first N frames (the release: 150 for door and hammer, 100 for pen)."""
+    distinct_videos: bool | None = None
+    """Draw a batch's videos without replacement (the release: 8 distinct videos per batch)."""
     channels_last: bool = False
     """Run the model in channels-last memory format (faster on some CPUs)."""
     bf16: bool = False
@@ -56,9 +73,20 @@ class AdaptConfig:
     extra: dict[str, str] = field(default_factory=dict)
     """Free-form notes recorded with the run (key value pairs)."""
 
+    def resolved(self) -> AdaptConfig:
+        """The config with the preset's choices filled in (explicit values win), validated."""
+        preset = PRESETS[self.preset]
+        cfg = dataclasses.replace(
+            self, **{k: v if getattr(self, k) is None else getattr(self, k) for k, v in preset.items()}
+        )
+        cfg.validate()
+        return cfg
+
     def validate(self) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""
         errs = []
+        if self.max_frames is not None and self.max_frames < 2:
+            errs.append(f"max_frames={self.max_frames}: must be >= 2")
         if self.iters < 1:
             errs.append(f"iters={self.iters}: must be >= 1")
         if self.batch_size < 1:
@@ -88,6 +116,17 @@ class AdaptConfig:
             raise ConfigError(f"unknown stage-2 config keys {sorted(unknown)}")
         return cls(**d)
 
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"bn_mode": "train", "trainable": "head", "vgg_input": "imagenet", "loss_init": "first_batch",
+              "distinct_videos": False},
+    # YanjieZe/H-InDex stage2_adapt: model.eval() throughout; convs of the pose net frozen
+    # (tools/test_time_training.py ~168-174); VGG fed raw [0, 1] images with fixed starting
+    # means (lib/core/perceptual_loss.py ~59-63); 8 distinct videos per batch.
+    "release": {"bn_mode": "eval", "trainable": "release", "vgg_input": "raw", "loss_init": "release",
+                "distinct_videos": True},
+}  # fmt: skip
+"""Every choice a stage-2 preset sets."""
 
 RESUMABLE = frozenset({"iters", "checkpoint_every", "device"})
 """Settings a resumed stage-2 run may change (more steps, another device)."""

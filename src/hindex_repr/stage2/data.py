@@ -71,17 +71,33 @@ def _from_frames(folder: Path) -> np.ndarray:
 
 
 class FramePairs:
-    """Samples (source, target) batches: a uniform video, then two distinct uniform frames."""
+    """Samples (source, target) batches: a video, then two distinct uniform frames of it.
 
-    def __init__(self, videos: list[np.ndarray], seed: int = 0) -> None:
+    ``max_frames`` keeps only each video's first frames (the release used 150 for door and
+    hammer, 100 for pen). ``distinct_videos`` draws a batch's videos without replacement
+    (the release's 8 distinct videos per batch), with replacement only when there are fewer
+    videos than the batch; otherwise videos are drawn uniformly with replacement.
+    """
+
+    def __init__(
+        self, videos: list[np.ndarray], seed: int = 0, *, max_frames: int | None = None, distinct_videos: bool = False
+    ) -> None:
         if not videos:
             raise DataError("no videos to sample frame pairs from")
-        self.videos = videos
+        if max_frames is not None and max_frames < 2:
+            raise DataError(f"max_frames={max_frames}: frame pairs need at least 2 frames per video")
+        self.videos = [v[:max_frames] for v in videos] if max_frames else videos
+        self.distinct_videos = distinct_videos
         self.rng = np.random.default_rng(seed)
 
     def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
         src, tgt = [], []
-        for v in self.rng.integers(0, len(self.videos), batch_size):
+        n = len(self.videos)
+        if self.distinct_videos and batch_size <= n:
+            picks = self.rng.choice(n, size=batch_size, replace=False)
+        else:
+            picks = self.rng.integers(0, n, batch_size)
+        for v in picks:
             video = self.videos[v]
             i, j = self.rng.choice(len(video), size=2, replace=False)
             src.append(video[i])

@@ -21,6 +21,9 @@ VGG16_SOURCE = Source("url", "https://download.pytorch.org/models/vgg16-397923af
 # indices of relu1_2, relu2_2, relu3_2, relu4_2, relu5_2 in torchvision's vgg16().features
 VGG_LAYERS = (3, 8, 13, 20, 27)
 Perceptual = Literal["vgg16", "pixel"]
+RELEASE_LOSS_MEAN = (0.1966, 0.8725, 3.4260, 7.4396, 4.1430, 1.1304)
+"""The release's starting running means of its six terms (pixels, relu1_2 ... relu5_2):
+``stage2_adapt/lib/core/perceptual_loss.py``, ``PerceptualLoss.__init__`` (~line 59)."""
 
 
 def load_vgg16_features(weights: str | None = "official") -> nn.Module:
@@ -52,14 +55,24 @@ class PerceptualLoss(nn.Module):
     """Sum of running-mean-normalised MSE terms between reconstruction and target ([0, 1] RGB)."""
 
     def __init__(
-        self, perceptual: Perceptual = "vgg16", *, vgg_weights: str | None = "official", momentum: float = 0.01
+        self,
+        perceptual: Perceptual = "vgg16",
+        *,
+        vgg_weights: str | None = "official",
+        momentum: float = 0.01,
+        vgg_input: str = "imagenet",
+        loss_init: str = "first_batch",
     ) -> None:
         super().__init__()
         if perceptual not in ("vgg16", "pixel"):
             raise ValueError(f"perceptual must be 'vgg16' or 'pixel', not {perceptual!r}")
+        if vgg_input not in ("imagenet", "raw") or loss_init not in ("first_batch", "release"):
+            raise ValueError(f"vgg_input={vgg_input!r} / loss_init={loss_init!r}: see AdaptConfig")
         self.vgg = load_vgg16_features(vgg_weights) if perceptual == "vgg16" else None
         n_terms = 1 + (len(VGG_LAYERS) if self.vgg is not None else 0)
-        self.register_buffer("running", torch.zeros(n_terms))
+        self.vgg_input = vgg_input
+        init = torch.tensor(RELEASE_LOSS_MEAN[:n_terms]) if loss_init == "release" else torch.zeros(n_terms)
+        self.register_buffer("running", init)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
         self.momentum = momentum
@@ -74,7 +87,10 @@ class PerceptualLoss(nn.Module):
     def terms(self, pred: torch.Tensor, target: torch.Tensor) -> list[torch.Tensor]:
         out = [F.mse_loss(pred, target)]
         if self.vgg is not None:
-            a, b = (pred - self.mean) / self.std, (target - self.mean) / self.std
+            if self.vgg_input == "raw":  # the release feeds [0, 1] images to its VGG unnormalised
+                a, b = pred, target
+            else:
+                a, b = (pred - self.mean) / self.std, (target - self.mean) / self.std
             idx = 0
             for i, layer in enumerate(self.vgg):
                 a, b = layer(a), layer(b)

@@ -61,7 +61,7 @@ class Stage2Trainer:
         progress: bool = True,
     ) -> None:
 
-        cfg.validate()
+        cfg = cfg.resolved()
         self.cfg, self.out, self.progress = cfg, Path(out), progress
         self.rundir = RunDir.start(
             self.out, KIND, cfg.to_json(), mode=mode, resumable=RESUMABLE, hint="--resume or --overwrite"
@@ -76,7 +76,9 @@ class Stage2Trainer:
         from ..load import load_encoder
 
         cfg = self.cfg
-        self.pairs = FramePairs(load_videos(cfg.videos), seed=cfg.seed)  # cheap input checks first
+        self.pairs = FramePairs(  # cheap input checks first
+            load_videos(cfg.videos), seed=cfg.seed, max_frames=cfg.max_frames, distinct_videos=bool(cfg.distinct_videos)
+        )
         torch.manual_seed(cfg.seed)
         self.device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
         if encoder is None:
@@ -102,8 +104,15 @@ class Stage2Trainer:
         if cfg.channels_last:
             self.model.to(memory_format=torch.channels_last)
         self.loss = PerceptualLoss(
-            cfg.perceptual, vgg_weights=None if cfg.vgg_weights == "random" else cfg.vgg_weights
+            cfg.perceptual,
+            vgg_weights=None if cfg.vgg_weights == "random" else cfg.vgg_weights,
+            vgg_input=cfg.vgg_input,
+            loss_init=cfg.loss_init,
         ).to(self.device)
+        if cfg.trainable == "release":  # every Conv2d of the pose net (trunk + head) frozen
+            for m in [*self.model.deconv.modules(), self.model.heatmap]:
+                if isinstance(m, torch.nn.Conv2d):
+                    m.requires_grad_(False)
         params = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr)
         self.iteration = 0
@@ -141,7 +150,7 @@ class Stage2Trainer:
 
     def step(self) -> tuple[float, dict[str, torch.Tensor], torch.Tensor]:
         """One optimiser step; returns (loss, model outputs, targets)."""
-        self.model.train()
+        self.model.train(self.cfg.bn_mode != "eval")  # the trunk's BN stays in eval either way
         src, tgt = self._batch()
         ctx = (
             torch.autocast(self.device.type, dtype=torch.bfloat16)
