@@ -92,6 +92,9 @@ def test_pixel_smoke_run_with_random_encoder(tmp_path, tiny_demos, rendering) ->
 
     saved, _ = read_safetensors(out / "checkpoint.safetensors")
     assert all(torch.equal(saved[f"features.{k}"], v) for k, v in ema.items())
+    # the random-weight encoder is rebuilt identically: the loaded policy scores what was logged
+    assert run.features.fingerprint()["extractors"]["pixels"]["weights_digest"] == pix["weights_digest"]
+    assert run.evaluate().mean_return == pytest.approx(float(rows(out / "metrics.csv")[-1]["eval_return"]), abs=1e-6)
 
 
 def test_batched_encoding_equals_per_frame(rendering) -> None:

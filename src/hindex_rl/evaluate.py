@@ -162,6 +162,13 @@ class Run:
         return read_metrics(self.path / "metrics.csv")
 
 
+def _same_fingerprint(recorded: Any, now: Any) -> bool:
+    """Equal on every key both fingerprints have (a newer library may record more keys)."""
+    if isinstance(recorded, dict) and isinstance(now, dict):
+        return all(_same_fingerprint(recorded[k], now[k]) for k in recorded.keys() & now.keys())
+    return recorded == now
+
+
 def load_run(path: str | os.PathLike[str], *, device: str | None = None) -> Run:
     """A run folder (or its ``checkpoint.safetensors``) -> ``Run``, policy at the checkpoint.
 
@@ -176,10 +183,11 @@ def load_run(path: str | os.PathLike[str], *, device: str | None = None) -> Run:
     summary = validate_run_dir(folder, KIND)
     cfg = TrainConfig.from_json(summary.config)
     cfg, spec = cfg.resolve()
+    torch.manual_seed(cfg.seed)  # as the trainer does: a random-weight encoder is rebuilt identically
     features = build_features(cfg, spec, device=device)
     recorded = summary.document.get("features", {})
     now = json.loads(json.dumps(features.fingerprint()))
-    if recorded and recorded != now:
+    if recorded and not _same_fingerprint(recorded, now):
         raise RunDirError(
             f"{folder}'s features were {recorded.get('name')} with fingerprint {recorded}, but the encoder "
             f"loaded now gives {now}: the weights or adapter the run used are not the ones found here"

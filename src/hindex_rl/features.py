@@ -115,6 +115,14 @@ class EncoderFeatures(FeaturesExtractor):
         self.frame_dim = int(getattr(encoder, "feature_dim", 0)) or self._probe_dim()
         self.features_dim = self.frame_dim * len(self.keys)
         self.name = getattr(encoder, "name", type(encoder).__name__)
+        # weights from no file (random init, a user's module) are identified by their bytes
+        self.weights_digest = None
+        if getattr(encoder, "weights_sha256", None) is None:
+            from hindex_repr.io import tensors_digest
+
+            self.weights_digest = tensors_digest(
+                {k: v for k, v in self.encoder.state_dict().items() if "running_" not in k and "num_batches" not in k}
+            )
 
     def _probe_dim(self) -> int:
         with torch.inference_mode():
@@ -167,6 +175,7 @@ class EncoderFeatures(FeaturesExtractor):
             "features_dim": self.features_dim,
             "cameras": list(self.keys),
             "weights_sha256": getattr(enc, "weights_sha256", None),
+            "weights_digest": self.weights_digest,
             "pretrained": getattr(enc, "pretrained", None),
             "adapter_sha256": getattr(enc, "adapter_sha256", None),
             "momentum": self.momentum,
