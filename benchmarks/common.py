@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -10,7 +11,8 @@ from pathlib import Path
 
 import torch
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(os.environ.get("HINDEX_BENCH_RESULTS") or Path(__file__).resolve().parent / "results")
+"""Where results go: ``benchmarks/results/`` (``run_all.py --quick`` redirects to ``results/quick/``)."""
 
 
 def time_call(fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2, warmup: int = 1) -> float:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import subprocess
 import sys
 import time
@@ -19,7 +20,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from common import RESULTS, machine  # noqa: E402
+from common import machine  # noqa: E402
+
+TOP = HERE / "results"
+QUICK_DIR = TOP / "quick"
+"""Quick runs write here, so they never overwrite the full tables in ``results/``."""
 
 QUICK = {
     "encoder_throughput": [
@@ -43,12 +48,12 @@ QUICK = {
 FULL: dict[str, list[str]] = {k: [] for k in QUICK}
 
 
-def rows(stem: str) -> list[dict[str, str]]:
-    with open(RESULTS / f"{stem}.csv", newline="") as f:
+def rows(stem: str, folder: Path) -> list[dict[str, str]]:
+    with open(folder / f"{stem}.csv", newline="") as f:
         return list(csv.DictReader(f))
 
 
-def summary(ran: dict[str, float]) -> list[tuple[str, str, str]]:
+def summary(ran: dict[str, float], folder: Path) -> list[tuple[str, str, str]]:
     """(benchmark, ratio, value) rows read from the CSVs this run wrote."""
     out: list[tuple[str, str, str]] = []
 
@@ -56,24 +61,24 @@ def summary(ran: dict[str, float]) -> list[tuple[str, str, str]]:
         out.append((bench, what, f"{float(ratio):.2f}x"))
 
     if "encoder_throughput" in ran:
-        for r in rows("encoder_throughput"):
+        for r in rows("encoder_throughput", folder):
             if r["mode"] == "bf16_cast":
                 add("encoder", f"{r['encoder']} batch {r['batch']}: bf16 / fp32 images/s", r["speedup_vs_fp32"])
     if "env_throughput" in ran:
-        for r in rows("env_throughput"):
+        for r in rows("env_throughput", folder):
             if r["vs_pixels256_fast"] not in ("nan", "1.0"):
                 add("env", f"{r['task']} {r['config']} / pixels 256 fast steps/s", r["vs_pixels256_fast"])
     if "stage2_throughput" in ran:
-        for r in rows("stage2_throughput"):
+        for r in rows("stage2_throughput", folder):
             if r["mode"] != "fp32":
                 add("stage 2", f"{r['mode']} / fp32 iterations/s (batch {r['batch']})", r["speedup_vs_fp32"])
     if "rl_throughput" in ran:
-        for r in rows("rl_throughput"):
+        for r in rows("rl_throughput", folder):
             if float(r["speedup_vs_reference"]) != 1.0:
                 what = f"{r['pipeline']} {r['dtype']} x{r['workers']} / reference env-steps/s"
                 add("RL sampling", what, r["speedup_vs_reference"])
     if "import_time" in ran:
-        t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time")}
+        t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time", folder)}
         add("import", "`import hindex_rl` / `import torch` wall time", t["import hindex_rl"] / t["import torch"])
     return out
 
@@ -84,11 +89,14 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", choices=list(QUICK), default=list(QUICK))
     args = ap.parse_args()
     ran: dict[str, float] = {}
+    folder = TOP if args.full else QUICK_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "HINDEX_BENCH_RESULTS": str(folder)}
     for stem in args.only:
         extra = (FULL if args.full else QUICK)[stem]
         print(f"== {stem} {' '.join(extra)}", flush=True)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, str(HERE / f"{stem}.py"), *extra], check=True)
+        subprocess.run([sys.executable, str(HERE / f"{stem}.py"), *extra], check=True, env=env)
         ran[stem] = time.perf_counter() - t0
     lines = [
         "# Benchmark summary",
@@ -99,11 +107,12 @@ def main() -> None:
         "| benchmark | ratio | value |",
         "|---|---|---|",
     ]
-    lines += [f"| {b} | {what} | {v} |" for b, what, v in summary(ran)]
+    lines += [f"| {b} | {what} | {v} |" for b, what, v in summary(ran, folder)]
     lines += ["", "| script | wall time (s) | details |", "|---|---|---|"]
-    lines += [f"| {s}.py | {t:.0f} | [{s}.md]({s}.md) |" for s, t in ran.items()]
-    (RESULTS / "SUMMARY.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {RESULTS / 'SUMMARY.md'}")
+    rel = "" if folder == TOP else f"{folder.name}/"
+    lines += [f"| {s}.py | {t:.0f} | [{rel}{s}.md]({rel}{s}.md) |" for s, t in ran.items()]
+    (TOP / "SUMMARY.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {TOP / 'SUMMARY.md'}")
 
 
 if __name__ == "__main__":
