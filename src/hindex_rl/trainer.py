@@ -345,7 +345,10 @@ class Trainer:
             bar.close()
             tb.close()
         metrics = self.out / "metrics.csv"
-        plot_learning_curve(metrics, self.out / "learning_curve.png", f"{self.cfg.task} ({self.cfg.obs})")
+        pix = self.features.pixels
+        random = pix is not None and pix.fingerprint()["pretrained"] is False
+        title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (", RANDOM WEIGHTS" if random else "")
+        plot_learning_curve(metrics, self.out / "learning_curve.png", title)
         from hindex_repr.rundir import read_metrics
 
         last = read_metrics(metrics)[-1]

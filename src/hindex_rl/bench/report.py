@@ -234,7 +234,7 @@ def aggregate_statistics(mats: dict[str, np.ndarray], *, reps: int = 2000, seed:
 # --- figures -------------------------------------------------------------------------------------
 
 
-def plot_learning_curves(runs: list[RunRecord], path: Path) -> Path | None:
+def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> Path | None:
     from hindex_repr.io import atomic_savefig, new_figure
 
     tasks, encoders = _order(runs)
@@ -256,13 +256,15 @@ def plot_learning_curves(runs: list[RunRecord], path: Path) -> Path | None:
         ax.set(title=t, xlabel="env steps (M)", ylabel="eval success (%)", ylim=(-3, 103))
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=8, title="encoder (seeds)", title_fontsize=8)
-    fig.suptitle("mean over seeds, shaded: 95% bootstrap CI", fontsize=9)
+    fig.suptitle(f"eval success, mean over seeds, shaded: 95% bootstrap CI{note}", fontsize=9)
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=110)
     return path
 
 
-def plot_normalized_scores(norm: dict[str, dict[str, list[float]]], path: Path) -> tuple[Path, list[dict]]:
+def plot_normalized_scores(
+    norm: dict[str, dict[str, list[float]]], path: Path, note: str = ""
+) -> tuple[Path, list[dict]]:
     from hindex_repr.io import atomic_savefig, new_figure
 
     rows = []
@@ -279,7 +281,7 @@ def plot_normalized_scores(norm: dict[str, dict[str, list[float]]], path: Path) 
         lowest = min([lowest, *[p for p in pts if np.isfinite(p)]])
     ax.set(
         ylabel="normalised score",
-        title="final return / best in task, mean over tasks (dots: tasks)",
+        title=f"final return / best in task, mean over tasks (dots: tasks){note}",
         ylim=(lowest - 0.05, 1.05),
     )
     ax.title.set_fontsize(9)
@@ -289,7 +291,9 @@ def plot_normalized_scores(norm: dict[str, dict[str, list[float]]], path: Path) 
     return path, rows
 
 
-def plot_aggregates(stats: list[dict], mats: dict[str, np.ndarray], path: Path, profile_path: Path) -> list[Path]:
+def plot_aggregates(
+    stats: list[dict], mats: dict[str, np.ndarray], path: Path, profile_path: Path, note: str = ""
+) -> list[Path]:
     from rliable import library as rly
 
     from hindex_repr.io import atomic_savefig, new_figure
@@ -306,7 +310,7 @@ def plot_aggregates(stats: list[dict], mats: dict[str, np.ndarray], path: Path, 
             ax.plot([s[lo], s[hi]], [i, i], color=f"C{i}", lw=6, alpha=0.6, solid_capstyle="butt")
             ax.plot([s[key]], [i], "k|", ms=14)
         ax.set_yticks(range(len(stats)), [s["encoder"] for s in stats])
-        ax.set(title=f"{title} of success (95% stratified bootstrap CI)", xlim=(-0.02, 1.02))
+        ax.set(title=f"{title} of success (95% stratified bootstrap CI){note}", xlim=(-0.02, 1.02))
         ax.title.set_fontsize(9)
         ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
@@ -321,7 +325,11 @@ def plot_aggregates(stats: list[dict], mats: dict[str, np.ndarray], path: Path, 
     for i, e in enumerate(mats):
         ax.plot(taus, profiles[e], color=f"C{i}", label=e)
         ax.fill_between(taus, cis[e][0], cis[e][1], color=f"C{i}", alpha=0.2, lw=0)
-    ax.set(xlabel="success threshold tau", ylabel="fraction of runs with score > tau", title="performance profiles")
+    ax.set(
+        xlabel="success threshold tau",
+        ylabel="fraction of runs with score > tau",
+        title=f"performance profiles of seed success{note}",
+    )
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -382,19 +390,20 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     table = success_table(runs)
     _write_csv(out / "success_table.csv", table)
     atomic_write_bytes(out / "success_table.md", success_markdown(table).encode())
-    curves = plot_learning_curves(runs, out / "learning_curves.png")
+    random_encoders = sorted(
+        {r.encoder for r in runs if r.random_weights} | set(sweep.get("random_weight_encoders", []))
+    )
+    note = f"\nRANDOM WEIGHTS: {', '.join(random_encoders)}" if random_encoders else ""
+    curves = plot_learning_curves(runs, out / "learning_curves.png", note)
     norm, norm_notes = normalized_scores(runs)
     notes += norm_notes
-    norm_png, norm_rows = plot_normalized_scores(norm, out / "normalized_scores.png")
+    norm_png, norm_rows = plot_normalized_scores(norm, out / "normalized_scores.png", note)
     _write_csv(out / "normalized_scores.csv", norm_rows)
     mats, _, agg_notes = score_matrices(runs)
     stats = aggregate_statistics(mats)
     _write_csv(out / "aggregates.csv", stats)
-    agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png")
+    agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png", note)
 
-    random_encoders = sorted(
-        {r.encoder for r in runs if r.random_weights} | set(sweep.get("random_weight_encoders", []))
-    )
     lib = sweep.get("library") or json.loads((runs[0].path / "config.json").read_text()).get("library", {})
     title = "# Benchmark report" + (" — RANDOM-WEIGHT ENCODERS, NOT A RESULT" if random_encoders else "")
     md = [title, ""]

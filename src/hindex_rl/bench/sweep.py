@@ -123,15 +123,17 @@ def trial_config(base: TrainConfig, task: str, encoder: str, seed: int, weights:
 
 
 def enumerate_trials(cfg: SweepConfig, weights: dict[str, str] | None = None) -> list[Trial]:
-    """Every trial of the grid, task-major (so a task's demo features are cached before its seeds)."""
+    """Every trial of the grid, task-major (so a task's demo features are cached before its seeds).
+
+    ``weights`` (encoder -> weights to use) keeps only the encoders it names; None keeps all.
+    """
     tasks, encoders, seeds = cfg.grid()
-    weights = weights or {}
+    kept = encoders if weights is None else [e for e in encoders if e in weights]
     return [
-        Trial(t, e, s, trial_config(cfg.train, t, e, s, weights.get(e)))
+        Trial(t, e, s, trial_config(cfg.train, t, e, s, (weights or {}).get(e)))
         for t in tasks
-        for e in encoders
+        for e in kept
         for s in seeds
-        if e in weights or e == "state" or not weights
     ]
 
 
