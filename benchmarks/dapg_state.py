@@ -1,16 +1,20 @@
 """State-based DAPG against the published result: door from the 25 hand_dapg human demos.
 
 The DAPG paper solves door (~100% success). Reports BC-only success and the first iteration
-reaching >= 90% eval success, per task, into ``benchmarks/results/dapg_state.{csv,md}``; each
-run's metrics.csv and learning curve stay under ``benchmarks/results/runs/``.
+reaching >= 90% eval success, per task and seed, under the paper's success rule and each
+alternative rule the task names (door: the original mj_envs >= 1.35 rad), into
+``benchmarks/results/dapg_state.{csv,md}`` (rows of other tasks/seeds already there are kept;
+a rerun replaces its own). Each run's folder stays under ``benchmarks/results/runs/`` (not
+committed); its ``metrics.csv`` and learning curve are copied beside the table.
 
-    python benchmarks/dapg_state.py --tasks door --iterations 60 --workers 2
-    python benchmarks/dapg_state.py --tasks door --resume     # continue interrupted runs
+    python benchmarks/dapg_state.py --tasks door --seeds 0 1 --iterations 100 --workers 2
+    python benchmarks/dapg_state.py --tasks door --seeds 1 --resume   # continue an interrupted run
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import shutil
 import sys
@@ -41,7 +45,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=None, help="default: the paper's per task")
     ap.add_argument("--trajectories", type=int, default=None)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--resume", action="store_true")
     ap.add_argument(
         "--reward",
@@ -51,12 +55,12 @@ def main() -> None:
     )
     args = ap.parse_args()
     rows = []
-    for task in args.tasks:
-        out = RESULTS / "runs" / f"dapg_state_{task}_{args.reward}_s{args.seed}"
+    for task, seed in [(t, s) for t in args.tasks for s in args.seeds]:
+        out = RESULTS / "runs" / f"dapg_state_{task}_{args.reward}_s{seed}"
         cfg = TrainConfig(
             task=task,
             obs="state",
-            seed=args.seed,
+            seed=seed,
             demos=demo_source(task),
             workers=args.workers,
             iterations=args.iterations,
@@ -64,31 +68,22 @@ def main() -> None:
             reward=args.reward,
         )
         train(cfg, out, mode="resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new")
-        m = read_metrics(out / "metrics.csv")
-        first90 = next((int(r["iteration"]) for r in m if r["eval_success"] >= 0.9), None)
-        rows.append(
-            {
-                "task": task,
-                "demos": f"{cfg.demos} (25)",
-                "reward": args.reward,
-                "seed": args.seed,
-                "bc_only_success": m[0]["eval_success"],
-                "final_success": m[-1]["eval_success"],
-                "best_success": max(r["eval_success"] for r in m),
-                "first_iteration_>=90%": first90 if first90 is not None else "not reached",
-                "iterations_run": int(m[-1]["iteration"]),
-                "env_steps": int(m[-1]["env_steps"]),
-                "wall_min": m[-1]["wall_s"] / 60,
-            }
-        )
-        shutil.copy(out / "learning_curve.png", RESULTS / f"dapg_state_{task}_{args.reward}.png")
+        rows.append(summarise(task, cfg.demos, args.reward, seed, read_metrics(out / "metrics.csv")))
+        stem = f"dapg_state_{task}_{args.reward}_s{seed}"
+        shutil.copy(out / "learning_curve.png", RESULTS / f"{stem}.png")
+        shutil.copy(out / "metrics.csv", RESULTS / f"{stem}_metrics.csv")
         print(rows[-1], flush=True)
+    rows = merge_rows(RESULTS / "dapg_state.csv", rows)
     write_results(
         "dapg_state",
         rows,
         "State-based DAPG (H-InDex run settings, the DAPG paper's v0 reward)",
         notes=[
             "Eval: 25 episodes, mean action, fixed seeds; success = goal on > 25 steps (pen 20).",
+            "defaults: `mjrl` = CG from zero and the horizon terminal (the defaults since the fidelity "
+            "issue); `before-fidelity` = CG warm start at g and the horizon bootstrapped (kept for the record).",
+            "first_>=90%_mj_envs: the same runs scored with the original mj_envs door goal (hinge >= 1.35 rad) "
+            "instead of the RRL/H-InDex fork's > 1.4 (the paper's tables).",
             "hammer/pen/relocate use expert-policy rollouts as demos: the human demos for those "
             "tasks are not available offline here.",
             "reward v0 = mj_envs v0 dense reward, the one the DAPG paper trained with (the H-InDex door "
@@ -98,6 +93,45 @@ def main() -> None:
             "iterations_run: where the run was stopped (it continues with --resume).",
         ],
     )
+
+
+def first_at_least(rows: list[dict[str, float]], key: str, level: float = 0.9) -> int | str:
+    """The first iteration whose ``key`` is >= ``level``, or ``not reached``."""
+    return next((int(r["iteration"]) for r in rows if r.get(key, -1.0) >= level), "not reached")
+
+
+def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, float]]) -> dict:
+    """One results row from a run's metrics."""
+    alt = "eval_success_mj_envs"
+    return {
+        "task": task,
+        "demos": f"{demos} (25)",
+        "reward": reward,
+        "seed": seed,
+        "defaults": "mjrl",
+        "bc_only_success": m[0]["eval_success"],
+        "final_success": m[-1]["eval_success"],
+        "best_success": max(r["eval_success"] for r in m),
+        "first_iteration_>=90%": first_at_least(m, "eval_success"),
+        "first_>=90%_mj_envs": first_at_least(m, alt) if alt in m[0] else "n/a",
+        "steps_at_first_>=90%": next((int(r["env_steps"]) for r in m if r["eval_success"] >= 0.9), ""),
+        "iterations_run": int(m[-1]["iteration"]),
+        "env_steps": int(m[-1]["env_steps"]),
+        "wall_min": m[-1]["wall_s"] / 60,
+    }
+
+
+def merge_rows(path: Path, new: list[dict]) -> list[dict]:
+    """The rows already in ``path`` (other task/reward/seed/defaults) followed by ``new``."""
+    key = ("task", "reward", "seed", "defaults")
+    old = []
+    if path.is_file():
+        with open(path, newline="") as f:
+            old = [{**r, "defaults": r.get("defaults") or "before-fidelity"} for r in csv.DictReader(f)]
+    fresh = {tuple(str(r[k]) for k in key) for r in new}
+    cols = list(new[0])
+    kept = [{c: r.get(c, "") for c in cols} for r in old if tuple(str(r.get(k, "")) for k in key) not in fresh]
+    return sorted(kept + new, key=lambda r: (r["task"], r["defaults"], int(r["seed"])))
 
 
 if __name__ == "__main__":

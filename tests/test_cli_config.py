@@ -78,6 +78,7 @@ ADAPT_VALUES: dict[str, tuple[list[str], object]] = {
     "device": (["cpu"], "cpu"),
     "channels_last": ([], True),
     "preset": (["release"], "release"),
+    "head_init": (["penn_joint"], "penn_joint"),
     "bn_mode": (["eval"], "eval"),
     "trainable": (["release"], "release"),
     "vgg_input": (["raw"], "raw"),

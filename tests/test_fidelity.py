@@ -162,6 +162,7 @@ def _stage2(tmp_path, **kw):
 
     frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
     write_video_dataset(tmp_path / "v.npz", [{"frames": frames}, {"frames": frames[::-1].copy()}], {})
+    kw.setdefault("head_init", "random")  # penn_joint needs a 2048-channel trunk (tests below)
     cfg = AdaptConfig(videos=str(tmp_path / "v.npz"), iters=2, batch_size=2, perceptual="pixel", lr=1e-2, **kw)
     return Stage2Trainer(
         cfg, tmp_path / "run", encoder=tiny_encoder(), trunk_channels=32, trunk_stride=8, base_channels=8,
@@ -249,3 +250,136 @@ def test_both_presets_run_end_to_end(shared_data, rendering, tmp_path) -> None:
         pix = recorded["features"]["extractors"]["pixels"]
         assert pix["ema_bn_layers"] == (1 if preset == "release" else 53)
         assert (tmp_path / preset / "DONE.json").is_file()
+        header = (tmp_path / preset / "metrics.csv").read_text().splitlines()[0].split(",")
+        assert "eval_success_mj_envs" in header  # door's second success rule is logged
+        assert "door hinge >= 1.35 rad" in recorded["task"]["also_reported"]["mj_envs"]
+
+
+# --- door's two success rules ------------------------------------------------------------------
+
+
+def test_door_reports_the_original_mj_envs_rule_beside_the_papers(rendering) -> None:
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    env = make("door", obs="state")
+    env.reset(seed=0)
+    hinge = env.unwrapped.sim.door_hinge_addrs
+    spec = env.unwrapped.task_spec
+    for angle, paper, original in ((1.37, False, True), (1.45, True, True), (1.2, False, False)):
+        env.unwrapped.data.qpos[hinge] = angle
+        mujoco.mj_forward(env.unwrapped.model, env.unwrapped.data)
+        assert spec.goal(env.unwrapped.sim) is paper  # > 1.4 (the RRL/H-InDex fork, the paper's tables)
+        assert spec.alt_goals["mj_envs"][1](env.unwrapped.sim) is original  # >= 1.35 (mj_envs)
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+    door = float(env.unwrapped.data.qpos[hinge])
+    assert info["goal_steps_mj_envs"] == int(door >= 1.35) and info["goal_steps"] == int(door > 1.4)
+    env.close()
+
+
+# --- stage 2 from TTP's penn_joint.pth ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def penn_joint(tmp_path_factory):
+    from .upstream_layouts import write_penn_joint
+
+    path = tmp_path_factory.mktemp("ttp") / "penn_joint.pth"
+    return path, write_penn_joint(path).eval()
+
+
+def _wide_encoder():
+    """A trunk with the release's head shapes: 2048 channels at stride 32 (64 px in, 2 x 2 out)."""
+    from .test_stage2 import tiny_encoder
+
+    return tiny_encoder(widths=(16, 32, 64, 128, 2048), size=64)
+
+
+def test_penn_joint_initialises_every_head_part_as_the_release_computes_it(penn_joint) -> None:
+    from hindex_repr.stage2 import KeypointModel, load_head_init
+
+    path, rep = penn_joint
+    model = KeypointModel(_wide_encoder(), trunk_channels=2048, trunk_stride=32)
+    trunk = _state(model.trunk)
+    info = load_head_init(model, str(path))
+    model.eval()
+    raw = torch.load(path, weights_only=True)
+    trunk_and_sup = [k for k in raw if k.startswith("module.pose_net.") and "deconv" not in k and "unsup" not in k]
+    assert info["unused"] == len(trunk_and_sup) and info["loaded"] == len(raw) - len(trunk_and_sup)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # each part's output against the release's module tree holding the same file
+        x, maps = torch.rand(2, 3, 64, 64, generator=g), torch.rand(2, 30, 64, 64, generator=g)
+        feat, layer4 = torch.randn(2, 512, 8, 8, generator=g), torch.randn(2, 2048, 2, 2, generator=g)
+        torch.testing.assert_close(model.appearance_encoder(x), rep.image_encoder(x))
+        torch.testing.assert_close(model.keypoint_encoder(maps), rep.pose_encoder(maps))
+        torch.testing.assert_close(model.decoder(feat), rep.image_renderer(feat))
+        torch.testing.assert_close(model.heatmap(model.deconv(layer4)), rep.unsup_heatmaps(layer4))
+    assert all(torch.equal(v, model.trunk.state_dict()[k]) for k, v in trunk.items())  # trunk: the encoder's own
+
+
+def test_head_init_penn_joint_is_found_in_the_cache_or_says_where_to_put_it(penn_joint, isolated_home) -> None:
+    import hashlib
+    import shutil
+
+    from hindex_repr.errors import WeightsNotFoundError
+    from hindex_repr.stage2 import KeypointModel, load_head_init
+
+    path, _ = penn_joint
+    model = KeypointModel(_wide_encoder(), trunk_channels=2048, trunk_stride=32)
+    with pytest.raises(WeightsNotFoundError) as err:
+        load_head_init(model, "penn_joint")
+    cached = isolated_home / "downloads" / "ttp_penn_joint" / "penn_joint.pth"
+    assert "drive.google.com" in str(err.value) and str(cached) in str(err.value)
+    cached.parent.mkdir(parents=True)
+    shutil.copy(path, cached)
+    info = load_head_init(model, "penn_joint")
+    assert info["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest() and info["file"] == str(cached)
+
+
+def test_head_init_refuses_files_that_are_not_penn_joint(penn_joint, tmp_path) -> None:
+    from hindex_repr.errors import CheckpointLayoutError, ConfigError
+    from hindex_repr.stage2 import KeypointModel, load_head_init
+
+    from .test_stage2 import tiny_encoder
+
+    path, _ = penn_joint
+    small = KeypointModel(tiny_encoder(), trunk_channels=32, trunk_stride=8, base_channels=8)
+    with pytest.raises(CheckpointLayoutError, match="shape mismatches.*2048-channel"):
+        load_head_init(small, str(path))
+    torch.save({"conv1.weight": torch.zeros(1), "fc.weight": torch.zeros(1)}, tmp_path / "resnet.pth")
+    with pytest.raises(CheckpointLayoutError, match="not a TTP imm_joint_model checkpoint"):
+        load_head_init(small, str(tmp_path / "resnet.pth"))
+    with pytest.raises(ConfigError, match="is not a file"):
+        load_head_init(small, str(tmp_path / "missing.pth"))
+
+
+def test_release_preset_from_penn_joint_trains_only_the_release_set(penn_joint, tmp_path) -> None:
+    from hindex_repr.io import write_video_dataset
+    from hindex_repr.stage2 import AdaptConfig, Stage2Trainer
+
+    path, rep = penn_joint
+    frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
+    write_video_dataset(tmp_path / "v.npz", [{"frames": frames}, {"frames": frames[::-1].copy()}], {})
+    cfg = AdaptConfig(
+        videos=str(tmp_path / "v.npz"), iters=2, batch_size=2, perceptual="pixel", lr=1e-2, preset="release",
+        head_init=str(path),
+    )  # fmt: skip
+    tr = Stage2Trainer(cfg, tmp_path / "run", encoder=_wide_encoder(), trunk_channels=2048, trunk_stride=32,
+                       progress=False)  # fmt: skip
+    assert torch.equal(tr.model.heatmap.weight, rep.pose_net.final_layer_unsup.weight)
+    before = _state(tr.model)
+    tr.step()
+    tr.step()
+    tr.rundir.close()
+    after = tr.model.state_dict()
+    changed = {k for k, v in before.items() if not torch.equal(v, after[k])}
+    trunk_bn = {f"trunk.{n}.{p}" for n, m in tr.encoder.named_modules()
+                if isinstance(m, torch.nn.BatchNorm2d) for p in ("weight", "bias")}  # fmt: skip
+    head = {
+        k for k, _ in tr.model.named_parameters()
+        if k.split(".")[0] in ("appearance_encoder", "keypoint_encoder", "decoder", "deconv")
+    }  # fmt: skip
+    assert changed == trunk_bn | head  # BN statistics (eval mode), the heatmap conv and trunk convs stay
+    recorded = __import__("json").loads((tmp_path / "run" / "config.json").read_text())
+    assert recorded["head_init"]["sha256"] == __import__("hashlib").sha256(path.read_bytes()).hexdigest()

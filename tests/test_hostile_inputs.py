@@ -223,9 +223,10 @@ def test_sigkill_then_restart_is_refused_and_resume_continues(tmp_path, shared_d
     prog = subprocess.Popen([sys.executable, "-m", "hindex_rl.cli", *argv[1:]], stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 120
-        while not (out / "checkpoint.json").is_file() or json.loads((out / "checkpoint.json").read_text())[
-            "iteration"
-        ] < 2:
+        while (
+            not (out / "checkpoint.json").is_file()
+            or json.loads((out / "checkpoint.json").read_text())["iteration"] < 2
+        ):
             assert time.time() < deadline and prog.poll() is None
             time.sleep(0.2)
         # a second writer while the first runs: refused by the folder's lock

@@ -46,13 +46,14 @@ def test_expected_coordinates_on_a_known_peak() -> None:
 
 
 class TinyTrunk(nn.Module):
-    """A small BN backbone with ResNet-like attributes: stride 8, 32 channels."""
+    """A small BN backbone with ResNet-like attributes: one stride-2 conv per width
+    (default: stride 8, 32 channels)."""
 
-    def __init__(self) -> None:
+    def __init__(self, widths: tuple[int, ...] = (16, 32, 32)) -> None:
         super().__init__()
         layers = []
         c = 3
-        for out in (16, 32, 32):
+        for out in widths:
             layers += [nn.Conv2d(c, out, 3, 2, 1, bias=False), nn.BatchNorm2d(out), nn.ReLU()]
             c = out
         self.body = nn.Sequential(*layers)
@@ -63,17 +64,17 @@ class TinyEncoder(ResNetEncoder):
         return self.trunk.body(x)
 
 
-def tiny_encoder(seed: int = 0) -> TinyEncoder:
+def tiny_encoder(seed: int = 0, widths: tuple[int, ...] = (16, 32, 32), size: int = 32) -> TinyEncoder:
     torch.manual_seed(seed)
     cfg = EncoderCfg(
         name="tiny",
         architecture="tiny",
-        feature_dim=32,
-        input_size=32,
-        preprocess=PreprocessCfg(resize=None, crop=32, mean=None, std=None),
+        feature_dim=widths[-1],
+        input_size=size,
+        preprocess=PreprocessCfg(resize=None, crop=size, mean=None, std=None),
         spatial=True,
     )
-    return TinyEncoder(cfg, TinyTrunk(), pretrained=False)
+    return TinyEncoder(cfg, TinyTrunk(widths), pretrained=False)
 
 
 def blob_video(n: int = 48, size: int = 32) -> tuple[np.ndarray, np.ndarray]:

@@ -107,6 +107,86 @@ def write_hindex(path: Path, seed: int = 3, base: dict | None = None) -> dict[st
     return sd
 
 
+class _Stages(nn.Module):
+    """TTP's ``ImageEncoder`` / ``ImageRenderer`` attribute layout: ``layer1`` ... ``layer4``."""
+
+    def __init__(self, stages: list[list[nn.Module]]) -> None:
+        super().__init__()
+        for i, mods in enumerate(stages, 1):
+            setattr(self, f"layer{i}", nn.Sequential(*mods))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for i in range(1, 5):
+            x = getattr(self, f"layer{i}")(x)
+        return x
+
+
+def _cbr(cin: int, cout: int, k: int, stride: int = 1) -> list[nn.Module]:
+    return [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU()]
+
+
+class TTPReplica(nn.Module):
+    """The module tree of TTP's ``HumanIMMModel`` with the ``ttp.yaml`` settings (ResNet-50,
+    3 deconvs of 256, 30 maps, 13 joints, combined attention through a 1-layer 4-head
+    transformer decoder), rebuilt from ``stage2_adapt/lib/models/{imm_joint_model,
+    pose_double_head_resnet}.py`` so its ``state_dict()`` has ``penn_joint.pth``'s keys.
+    ``encode`` / ``render`` / ``unsup_heatmaps`` are the release's forward passes of the parts."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        pose = nn.Module()
+        deconv: list[nn.Module] = []
+        c = 2048
+        for _ in range(3):
+            deconv += [nn.ConvTranspose2d(c, 256, 4, 2, 1, 0, bias=False), nn.BatchNorm2d(256), nn.ReLU()]
+            c = 256
+        pose.deconv_layers = nn.Sequential(*deconv)
+        pose.final_layer_unsup = nn.Conv2d(256, 30, 1, 1, 0)
+        pose.sup_query = nn.Embedding(256, 13)
+        pose.mh_attn = nn.Module()
+        layer = nn.TransformerDecoderLayer(d_model=256, nhead=4, dim_feedforward=1024)
+        pose.mh_attn.decoder = nn.TransformerDecoder(layer, 1, nn.LayerNorm(256))
+        pose.sup_weight = nn.Linear(256, 30)
+        self.pose_net = pose
+
+        def encoder(cin: int) -> _Stages:
+            return _Stages(
+                [_cbr(cin, 32, 7) + _cbr(32, 32, 3)]
+                + [_cbr(b, 2 * b, 3, 2) + _cbr(2 * b, 2 * b, 3) for b in (32, 64, 128)]
+            )
+
+        self.image_encoder = encoder(3)
+        self.pose_encoder = encoder(30)
+        stages = []
+        for i, b in enumerate((512, 256, 128, 64)):
+            mods = _cbr(b, b // 2, 3) + _cbr(b // 2, b // 2, 3)
+            mods.append(nn.Upsample(scale_factor=2, mode="nearest") if i < 3 else nn.Conv2d(b // 2, 3, 3, 1, 1))
+            stages.append(mods)
+        self.image_renderer = _Stages(stages)
+
+    def unsup_heatmaps(self, layer4: torch.Tensor) -> torch.Tensor:
+        return self.pose_net.final_layer_unsup(self.pose_net.deconv_layers(layer4))
+
+
+def write_penn_joint(path: Path, seed: int = 7, *, data_parallel: bool = True) -> TTPReplica:
+    """TTP ``penn_joint.pth``: the whole ``HumanIMMModel`` state dict (trunk included),
+    ``module.``-prefixed as saved from ``DataParallel``. Returns the replica (random weights,
+    non-trivial BN statistics) whose tensors the file holds."""
+    torch.manual_seed(seed)
+    rep = TTPReplica()
+    for m in rep.modules():
+        if isinstance(m, nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.1, 0.1)
+            m.running_var.uniform_(0.5, 1.5)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.1, 0.1)
+    raw = {f"pose_net.{k}": v for k, v in resnet50_trunk_state(seed).items()}
+    raw.update(rep.state_dict())
+    prefix = "module." if data_parallel else ""
+    torch.save({prefix + k: v for k, v in raw.items()}, path)
+    return rep
+
+
 def mae_extras(embed_dim: int) -> dict[str, torch.Tensor]:
     return {
         "mask_token": torch.randn(1, 1, 512),

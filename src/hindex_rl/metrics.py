@@ -56,12 +56,19 @@ class TensorBoardLog:
 
 
 def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str) -> Path:
-    """Eval success and return against environment steps."""
+    """Eval success (and any ``eval_success_<rule>`` the task also reports) and return
+    against environment steps."""
 
     rows = read_metrics(metrics_csv)
     steps = [r["env_steps"] / 1e3 for r in rows]
     fig, ax = new_figure(1, 2, figsize=(10, 3.5))
-    ax[0].plot(steps, [100 * r.get("eval_success", float("nan")) for r in rows], marker=".")
+    alt = sorted({k for r in rows for k in r if k.startswith("eval_success_")})
+    ax[0].plot(steps, [100 * r.get("eval_success", float("nan")) for r in rows], marker=".", label="paper rule")
+    for k in alt:
+        rule = k.removeprefix("eval_success_")
+        ax[0].plot(steps, [100 * r.get(k, float("nan")) for r in rows], marker=".", ls="--", label=f"{rule} rule")
+    if alt:
+        ax[0].legend(loc="upper left", fontsize=8)
     ax[0].set(xlabel="env steps (k)", ylabel="eval success (%)", ylim=(-2, 102), title=title)
     ax[1].plot(steps, [r.get("eval_return", float("nan")) for r in rows], marker=".", color="tab:orange")
     ax[1].set(xlabel="env steps (k)", ylabel="eval return")

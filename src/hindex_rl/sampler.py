@@ -31,6 +31,8 @@ class Trajectory:
     success: bool
     truncated: bool = False
     """Ended by the horizon (not by the task)."""
+    alt_success: dict[str, bool] = field(default_factory=dict)
+    """Episode success under each of the task's alternative rules (``TaskSpec.alt_goals``)."""
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -107,6 +109,7 @@ class Sampler:
         terminated = np.zeros(n, bool)
         truncated = np.zeros(n, bool)
         goal_steps = np.zeros(n, int)
+        alt_steps = {name: np.zeros(n, int) for name in self.spec.alt_goals}
         while not done.all():
             t0 = time.perf_counter()
             feats_t = self.features(obs)
@@ -128,6 +131,8 @@ class Sampler:
                 if term[i] or trunc[i]:
                     done[i], terminated[i], truncated[i] = True, bool(term[i]), bool(trunc[i]) and not term[i]
                     goal_steps[i] = int(info["goal_steps"][i])
+                    for name, counts in alt_steps.items():
+                        counts[i] = int(info[f"goal_steps_{name}"][i])
         return [
             Trajectory(
                 obs=np.asarray(buf_o[i], np.float32),
@@ -137,6 +142,7 @@ class Sampler:
                 terminated=bool(terminated[i]),
                 truncated=bool(truncated[i]),
                 success=self.spec.episode_success(int(goal_steps[i])),
+                alt_success={name: self.spec.success(int(c[i])) for name, c in alt_steps.items()},
             )
             for i in range(n)
         ]

@@ -78,6 +78,7 @@ class Trainer:
         self.features = build_features(cfg, self.spec)
         self.env_kwargs = env_kwargs(cfg)
         self.sampler = Sampler(self.spec, self.features, workers=cfg.workers, env_kwargs=self.env_kwargs)
+        self.alt_success: dict[str, float] = {}
         self.demos = self._demo_data()
         self.policy = build_policy(cfg, self.spec, self.features.features_dim, demo_actions=self.demos.act)
         self.policy.set_transforms(self.demos.obs, self.demos.act)
@@ -163,10 +164,17 @@ class Trainer:
     # --- evaluation ------------------------------------------------------------------------
 
     def evaluate(self, episodes: int | None = None) -> tuple[float, float]:
-        """(mean return, success rate) of the mean action on the fixed evaluation seeds."""
+        """(mean return, success rate) of the mean action on the fixed evaluation seeds.
+
+        The success rates under the task's alternative rules land in ``self.alt_success``
+        (``eval_success_<name>`` columns)."""
         n = self.cfg.eval_episodes if episodes is None else episodes
         seeds = [self.cfg.eval_seed + i for i in range(n)]
-        ret, succ, _ = evaluate_policy(self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release")
+        ret, succ, trajs = evaluate_policy(self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release")
+        self.alt_success = {
+            f"eval_success_{name}": float(np.mean([t.alt_success[name] for t in trajs])) if trajs else float("nan")
+            for name in self.spec.alt_goals
+        }
         return ret, succ
 
     # --- phases ----------------------------------------------------------------------------
@@ -194,6 +202,7 @@ class Trainer:
             "env_steps": 0,
             "eval_return": ret,
             "eval_success": succ,
+            **self.alt_success,
             "wall_s": round(self.wall, 3),
             "bc_loss": losses[-1] if losses else float("nan"),
             "t_update": t1 - t0,
@@ -240,6 +249,7 @@ class Trainer:
             "env_steps": self.env_steps,
             "eval_return": ret,
             "eval_success": succ,
+            **self.alt_success,
             "wall_s": round(self.wall, 3),
             "train_return": float(np.mean([t.rewards.sum() for t in trajs])),
             "train_success": float(np.mean([t.success for t in trajs])),
@@ -312,7 +322,9 @@ class Trainer:
     def _run(self, bc_only: bool) -> Path:
         if self.rundir.resumed:
             self.restore()
-        log = self.rundir.metrics(COLUMNS, resume_iteration=self.iteration if self.rundir.resumed else None)
+        log = self.rundir.metrics(
+            COLUMNS + self.spec.alt_success_columns(), resume_iteration=self.iteration if self.rundir.resumed else None
+        )
         tb = TensorBoardLog(self.out / "tb")
         total = 0 if bc_only else self.cfg.iterations
         bar = tqdm(

@@ -52,6 +52,10 @@ class AdaptConfig:
     preset: Literal["paper", "release"] = "paper"
     """'paper' (the library's choices where the paper is silent) or 'release' (what the released
     stage-2 code ran); fills every option below that is not given."""
+    head_init: str | None = None
+    """Start of everything outside the trunk (deconv head, heatmap conv, keypoint/appearance
+    encoders, renderer): 'random', 'penn_joint' (TTP's released file, as the release starts;
+    a manual download, see the docs) or a path to a file in its layout."""
     bn_mode: Literal["train", "eval"] | None = None
     """BatchNorm layers outside the trunk: 'train' (batch statistics) or 'eval' (the release runs
     model.eval() throughout). The trunk's BN statistics stay frozen either way."""
@@ -85,6 +89,12 @@ class AdaptConfig:
     def validate(self) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""
         errs = []
+        if (
+            self.head_init is not None
+            and self.head_init not in ("random", "penn_joint")
+            and not (self.head_init.endswith((".pth", ".pt", ".bin", ".tar")) or "/" in self.head_init)
+        ):
+            errs.append(f"head_init={self.head_init!r}: use 'random', 'penn_joint' or a path to a .pth file")
         if self.max_frames is not None and self.max_frames < 2:
             errs.append(f"max_frames={self.max_frames}: must be >= 2")
         if self.iters < 1:
@@ -118,13 +128,14 @@ class AdaptConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"bn_mode": "train", "trainable": "head", "vgg_input": "imagenet", "loss_init": "first_batch",
-              "distinct_videos": False},
-    # YanjieZe/H-InDex stage2_adapt: model.eval() throughout; convs of the pose net frozen
+    "paper": {"head_init": "random", "bn_mode": "train", "trainable": "head", "vgg_input": "imagenet",
+              "loss_init": "first_batch", "distinct_videos": False},
+    # YanjieZe/H-InDex stage2_adapt: the head from TTP's penn_joint.pth (scripts/train_stage2.sh
+    # MODEL_FILE, test_time_training.py ~120-143); model.eval() throughout; convs of the pose net frozen
     # (tools/test_time_training.py ~168-174); VGG fed raw [0, 1] images with fixed starting
     # means (lib/core/perceptual_loss.py ~59-63); 8 distinct videos per batch.
-    "release": {"bn_mode": "eval", "trainable": "release", "vgg_input": "raw", "loss_init": "release",
-                "distinct_videos": True},
+    "release": {"head_init": "penn_joint", "bn_mode": "eval", "trainable": "release", "vgg_input": "raw",
+                "loss_init": "release", "distinct_videos": True},
 }  # fmt: skip
 """Every choice a stage-2 preset sets."""
 

@@ -26,6 +26,7 @@ from ..io import (
     atomic_savefig,
     flatten_optimizer,
     new_figure,
+    read_json,
     read_safetensors,
     save_safetensors_atomic,
     unflatten_optimizer,
@@ -35,6 +36,7 @@ from .config import RESUMABLE, AdaptConfig
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss
 from .model import KeypointModel
+from .ttp import load_head_init
 
 KIND = "stage2"
 METRIC_COLUMNS = ("iteration", "loss", "raw_loss", "wall_s")
@@ -101,6 +103,10 @@ class Stage2Trainer:
             sigma=cfg.sigma,
             base_channels=base_channels,
         ).to(self.device)
+        if self.rundir.resumed:  # the checkpoint restores the head; keep the recorded provenance
+            head = read_json(self.out / "config.json", what="run config").get("head_init")
+        else:
+            head = load_head_init(self.model, cfg.head_init or "random")
         if cfg.channels_last:
             self.model.to(memory_format=torch.channels_last)
         self.loss = PerceptualLoss(
@@ -124,6 +130,7 @@ class Stage2Trainer:
                 "pretrained": self.encoder.pretrained,
                 "weights_sha256": self.encoder.weights_sha256,
             },
+            **({"head_init": head} if head is not None else {}),
             parameters={
                 "trainable_bn_affine": self.stats.trainable,
                 "trunk": self.stats.total,

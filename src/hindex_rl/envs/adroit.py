@@ -70,7 +70,8 @@ class AdroitEnv(gym.Env):
     gives ``{"pixels": uint8 (H, W, 3), "proprio": float32 (24,), "state": float64 vector}``,
     plus ``"pixels/<camera>"`` for each camera after the first when ``cameras`` names several.
     ``info`` carries ``goal_achieved`` (this step, the paper's rule), ``goal_steps`` (so far)
-    and ``episode_success`` (goal held on more than 25 steps; pen: 20).
+    and ``episode_success`` (goal held on more than 25 steps; pen: 20), and ``goal_steps_<name>``
+    for each of the task's alternative success rules (``TaskSpec.alt_goals``).
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -140,6 +141,7 @@ class AdroitEnv(gym.Env):
             )
         self._t = 0
         self._goal_steps = 0
+        self._alt_steps = dict.fromkeys(spec.alt_goals, 0)
 
     # --- gymnasium API -------------------------------------------------------------------
 
@@ -147,12 +149,15 @@ class AdroitEnv(gym.Env):
         super().reset(seed=seed)
         state, info = self.sim.reset(seed=seed, options=options)
         self._t, self._goal_steps = 0, 0
-        return self._observe(state), {**info, "goal_steps": 0}
+        self._alt_steps = dict.fromkeys(self.task_spec.alt_goals, 0)
+        return self._observe(state), {**info, "goal_steps": 0, **{f"goal_steps_{k}": 0 for k in self._alt_steps}}
 
     def step(self, action):
         state, dense, _, _, inner = self.sim.step(action)
         goal = bool(self.task_spec.goal(self.sim))
         self._goal_steps += goal
+        for name, (_, alt_goal) in self.task_spec.alt_goals.items():
+            self._alt_steps[name] += bool(alt_goal(self.sim))
         self._t += 1
         reward_fn = self.task_spec.rewards[self.reward_mode]
         reward = dense if reward_fn is None else reward_fn(self.sim)
@@ -164,6 +169,7 @@ class AdroitEnv(gym.Env):
             "goal_achieved": goal,
             "goal_steps": self._goal_steps,
             "episode_success": self.task_spec.episode_success(self._goal_steps),
+            **{f"goal_steps_{k}": v for k, v in self._alt_steps.items()},
         }
         return self._observe(state), float(reward), terminated, truncated, info
 

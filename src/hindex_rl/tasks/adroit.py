@@ -79,6 +79,14 @@ def door_goal(env) -> bool:
     return _door_pos(env) > 1.4
 
 
+def door_goal_mj_envs(env) -> bool:
+    """The original mj_envs door's goal (the DAPG paper's): hinge >= 1.35 rad, where the +10 starts.
+
+    The RRL / H-InDex fork raised the goal to > 1.4 and left the bonus at > 1.35, so a policy
+    can earn the top bonus without meeting the paper's rule; runs report both."""
+    return _door_pos(env) >= 1.35
+
+
 # --- hammer ----------------------------------------------------------------------------------
 
 
@@ -191,6 +199,7 @@ def _adroit(
     defaults: PaperDefaults,
     init_keys: tuple[str, ...],
     fell: Any = None,
+    alt_goals: Any = None,
 ) -> TaskSpec:
     return register_task(
         TaskSpec(
@@ -215,6 +224,7 @@ def _adroit(
                 },
             ),
             fell=fell,
+            alt_goals=alt_goals or {},
             extra_cameras=extra_cameras,
             sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio),
         )
@@ -239,6 +249,7 @@ DOOR = _adroit(
     v0=door_reward_v0,
     defaults=PaperDefaults(trajectories=100, iterations=200, ema_momentum=0.0),
     init_keys=("door_body_pos", "qpos", "qvel"),
+    alt_goals={"mj_envs": ("door hinge >= 1.35 rad (original mj_envs)", door_goal_mj_envs)},
 )
 HAMMER = _adroit(
     "hammer",

@@ -102,10 +102,18 @@ class TaskSpec:
     """Suite-specific description the builder reads (model class, qpos slices...)."""
     default_reward: str = "paper"
     notes: str = ""
+    alt_goals: Mapping[str, tuple[str, Callable[[Any], bool]]] = field(default_factory=dict)
+    """Other published success rules, reported beside the paper's: name -> (goal in words,
+    per-step goal). Each is held on more than ``success.min_steps`` steps like the main rule;
+    runs log ``eval_success_<name>`` for it (door: ``mj_envs``, the original >= 1.35 rad)."""
 
     def episode_success(self, goal_steps: int) -> bool:
         """The paper's episode-level success rule."""
         return self.success(goal_steps)
+
+    def alt_success_columns(self) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns of this task's alternative success rules."""
+        return tuple(f"eval_success_{name}" for name in self.alt_goals)
 
     def summary(self) -> dict[str, Any]:
         """The row ``hindex-rl tasks`` and the docs' task table show (JSON-able)."""
@@ -127,6 +135,9 @@ class TaskSpec:
             "env_steps": d.trajectories * d.iterations * self.horizon,
             "ema_momentum": d.ema_momentum,
             "ema_scope": d.ema_scope,
+            "also_reported": {
+                name: f"{text} on > {self.success.min_steps} steps" for name, (text, _) in self.alt_goals.items()
+            },
         }
 
 
