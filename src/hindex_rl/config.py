@@ -65,8 +65,9 @@ class TrainConfig:
     """Evaluation episodes after BC and after each iteration (mean action, fixed seeds)."""
     reward: Reward = "paper"
     """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's) or 'dense' (gymnasium-robotics')."""
-    demos: str = "human"
-    """Demonstrations: 'human', 'expert' or a demo file path."""
+    demos: str | None = None
+    """Demonstrations: 'human', 'expert' or a demo file path (default: the task's first source,
+    'human' for Adroit; 'expert' for DexMV, whose human demos are not public)."""
     num_demos: int | None = None
     """Use only the first N demos (default: the task's paper number, 25 for Adroit)."""
     horizon: int | None = None
@@ -170,6 +171,7 @@ class TrainConfig:
             num_demos=d.num_demos if self.num_demos is None else self.num_demos,
             horizon=spec.horizon if self.horizon is None else self.horizon,
             cameras=self.cameras or spec.cameras,
+            demos=self.demos or next(iter(spec.demos.files), "expert"),
         )
         cfg.validate(spec)
         return cfg, spec

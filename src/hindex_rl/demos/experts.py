@@ -31,7 +31,19 @@ class ExpertPolicy:
 
     @classmethod
     def from_npz(cls, path: str | os.PathLike[str]) -> ExpertPolicy:
+        """Read hand_dapg's layout (``W{i}``, ``b{i}``, ``n_layers``) or DexMV's (``fc{i}_weight``)."""
         with np.load(path, allow_pickle=False) as z:
+            if "fc0_weight" in z.files:
+                n = sum(1 for k in z.files if k.startswith("fc") and k.endswith("_weight"))
+                return cls(
+                    weights=tuple(z[f"fc{i}_weight"] for i in range(n)),
+                    biases=tuple(z[f"fc{i}_bias"] for i in range(n)),
+                    in_shift=z["in_shift"],
+                    in_scale=z["in_scale"],
+                    out_shift=z["out_shift"],
+                    out_scale=z["out_scale"],
+                    log_std=z["log_std_val"],
+                )
             n = int(z["n_layers"])
             return cls(
                 weights=tuple(z[f"W{i}"] for i in range(n)),
@@ -44,18 +56,20 @@ class ExpertPolicy:
             )
 
     @classmethod
-    def for_task(cls, task: str, data_dir: str | os.PathLike[str] | None = None) -> ExpertPolicy:
-        """The bundled expert for ``task`` from the data folders."""
-        for d in data_dirs(data_dir):
-            for sub in ("adroit-experts", ""):
-                p = (d / sub if sub else d) / f"{task}_expert.npz"
-                if p.is_file():
-                    return cls.from_npz(p)
+    def for_task(cls, task: str | TaskSpec, data_dir: str | os.PathLike[str] | None = None) -> ExpertPolicy:
+        """The bundled expert for ``task`` (its ``demos.expert_policy`` paths) from the data folders
+        and, for suites with an asset folder (DexMV), from there."""
+        spec = get_task(task)
+        roots = data_dirs(data_dir) + list(getattr(spec.sim, "asset_roots", list)())
+        for d in roots:
+            for rel in spec.demos.expert_policy:
+                if (d / rel).is_file():
+                    return cls.from_npz(d / rel)
         from .dataset import DemosNotFoundError
 
         raise DemosNotFoundError(
-            f"no expert policy {task}_expert.npz in {[str(d) for d in data_dirs(data_dir)]}; "
-            "set HINDEX_DATA_DIR to the folder holding adroit-experts/"
+            f"no expert policy for {spec.name} ({list(spec.demos.expert_policy)}) in {[str(d) for d in roots]}; "
+            "set HINDEX_DATA_DIR to the folder holding it"
         )
 
     def mean(self, obs: np.ndarray) -> np.ndarray:

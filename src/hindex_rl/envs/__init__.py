@@ -9,8 +9,9 @@ from . import gl
 gl.configure()  # before mujoco is imported anywhere below
 
 from .adroit import AdroitEnv, camera_key  # noqa: E402
+from .dexmv import DexMVEnv  # noqa: E402
 from .factory import make  # noqa: E402
 from .render import RenderConfig  # noqa: E402
 from .vector import make_vector  # noqa: E402
 
-__all__ = ["AdroitEnv", "RenderConfig", "camera_key", "make", "make_vector"]
+__all__ = ["AdroitEnv", "DexMVEnv", "RenderConfig", "camera_key", "make", "make_vector"]

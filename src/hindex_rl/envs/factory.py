@@ -17,6 +17,10 @@ def make(task: str | TaskSpec, obs: str = "pixels", **kwargs: Any) -> Any:
     ``quality`` (``"auto"`` | ``"fast"`` | ``"full"``), ``max_episode_steps`` (default: the
     paper's horizon), ``extra_cameras``, ``background`` (an unseen scene, see
     ``hindex_rl.envs.backgrounds``).
+
+    DexMV tasks take the same arguments except ``extra_cameras`` and ``background``, plus
+    ``assets_dir`` (default ``$HINDEX_DEXMV_ASSETS``, then ``$HINDEX_DATA_DIR/dexmv``, then
+    ``$HINDEX_HOME/dexmv``) and ``arena`` (1..10: H-InDex's unseen table textures; 0 the original).
     """
     spec = get_task(task)
     return spec.builder(spec, obs, **kwargs)

@@ -1,10 +1,10 @@
-"""The task registry: one ``TaskSpec`` row per task, grouped in suites (``adroit``).
+"""The task registry: one ``TaskSpec`` row per task, grouped in suites (``adroit``, ``dexmv``).
 
 Importing this package registers every suite's tasks (no lazy registry import); it does not
 import mujoco.
 """
 
-from . import adroit
+from . import adroit, dexmv
 from .spec import (
     CameraSpec,
     DemoSources,
@@ -27,6 +27,7 @@ __all__ = [
     "TaskSpec",
     "adroit",
     "camera_key",
+    "dexmv",
     "get_task",
     "list_suites",
     "list_tasks",

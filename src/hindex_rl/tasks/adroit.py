@@ -222,6 +222,7 @@ def _adroit(
                     "human": (f"{name}_demos.npz", f"{name}-v0_demos.pickle"),
                     "expert": (f"{name}_expert_demos.npz",),
                 },
+                expert_policy=(f"adroit-experts/{name}_expert.npz", f"{name}_expert.npz"),
             ),
             fell=fell,
             alt_goals=alt_goals or {},

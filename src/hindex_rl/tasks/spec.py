@@ -33,17 +33,19 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class SuccessRule:
-    """An episode succeeds when the goal holds on more than ``min_steps`` steps."""
+    """An episode succeeds when the goal holds on more than ``min_steps`` steps (``at_least``:
+    on ``min_steps`` or more, as the DexMV evaluation states it)."""
 
     goal: str
     """The per-step goal, in words (e.g. ``door hinge > 1.4 rad``)."""
     min_steps: int
+    at_least: bool = False
 
     def __call__(self, goal_steps: int) -> bool:
-        return goal_steps > self.min_steps
+        return goal_steps >= self.min_steps if self.at_least else goal_steps > self.min_steps
 
     def describe(self) -> str:
-        return f"{self.goal} on > {self.min_steps} steps"
+        return f"{self.goal} on {'>=' if self.at_least else '>'} {self.min_steps} steps"
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,8 @@ class DemoSources:
     """Download of the human demos (hand_dapg), or None."""
     files: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     """File names searched in the data folders, per source (``human``, ``expert``)."""
+    expert_policy: tuple[str, ...] = ()
+    """Paths of the bundled expert policy (pickle-free npz), relative to a data folder."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,8 @@ class TaskSpec:
             "ema_momentum": d.ema_momentum,
             "ema_scope": d.ema_scope,
             "also_reported": {
-                name: f"{text} on > {self.success.min_steps} steps" for name, (text, _) in self.alt_goals.items()
+                name: SuccessRule(text, self.success.min_steps, self.success.at_least).describe()
+                for name, (text, _) in self.alt_goals.items()
             },
         }
 

@@ -1,0 +1,242 @@
+"""DexMV tasks (pour, place-inside, relocate x7) as gymnasium envs on the ``mujoco`` bindings.
+
+Same API as ``AdroitEnv``: ``obs="state"`` gives the experts' observation (39-d relocate,
+43-d pour / place-inside); ``obs="pixels"`` gives ``{"pixels", "proprio" (qpos[:30]),
+"state"}``. Actions are 30-d in [-1, 1], mapped to ``ctrl = mid + a * half-range``, 5 physics
+steps of 0.002 s each; episodes end at the horizon only (100 steps, the paper's). Everything
+task-specific (rewards, goals, resets' ranges) is in ``hindex_rl.tasks.dexmv``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from hindex_repr.errors import ConfigError
+
+from ..tasks import dexmv as tasks
+from ..tasks.spec import CameraSpec, TaskSpec, camera_key, get_task
+from . import gl
+from .dexmv_assets import scene_model
+from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
+
+FRAME_SKIP = 5
+"""Physics steps per action (0.002 s each: control at 100 Hz, dexmv-sim's ``control_freq``)."""
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(model, kind, name)
+    if i < 0:
+        raise ConfigError(f"the DexMV scene has no {kind.name.removeprefix('mjOBJ_').lower()} {name!r}")
+    return i
+
+
+class DexMVEnv(gym.Env):
+    """A DexMV task as the paper ran it (see the module docstring)."""
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        task: str | TaskSpec,
+        obs: str = "pixels",
+        *,
+        camera: str | None = None,
+        cameras: tuple[str, ...] | None = None,
+        width: int = 256,
+        height: int = 256,
+        reward: str = "paper",
+        quality: Quality = "auto",
+        max_episode_steps: int | None = None,
+        assets_dir: str | os.PathLike[str] | None = None,
+        arena: int = 0,
+        extra_cameras: tuple[CameraSpec, ...] = (),
+        background: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        spec = self.task_spec = get_task(task)
+        if spec.suite != "dexmv":
+            raise ConfigError(f"{spec.name} is an {spec.suite} task, not a DexMV one; use hindex_rl.envs.make")
+        if obs not in ("pixels", "state"):
+            raise ConfigError(f"obs must be 'pixels' or 'state', not {obs!r}")
+        if reward not in spec.rewards:
+            raise ConfigError(f"reward {reward!r} is not one of {spec.name}'s rewards {list(spec.rewards)}")
+        if max_episode_steps is not None and max_episode_steps < 1:
+            raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        if camera is not None and cameras:
+            raise ConfigError("give camera= or cameras=, not both")
+        if extra_cameras:
+            raise ConfigError("extra_cameras is not supported for DexMV scenes (they have zeroview, frontview, "
+                              "backview and sideview)")  # fmt: skip
+        if background is not None:
+            raise ConfigError("DexMV tasks change their table with arena=1..10 (H-InDex's arenas), not background=")
+        self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
+        self.horizon = max_episode_steps or spec.horizon
+        self.arena = arena
+        self.model = scene_model(spec.sim.scene, assets_dir, arena=arena)
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+        self.data = mujoco.MjData(self.model)
+        self._lookup_ids()
+        ctrl = self.model.actuator_ctrlrange
+        self.act_mid, self.act_rng = ctrl.mean(axis=1), 0.5 * (ctrl[:, 1] - ctrl[:, 0])
+        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
+        self.render_config = RenderConfig(
+            width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
+            gl_backend=gl.backend_in_use(),
+        )  # fmt: skip
+        apply_quality(self.model, self.render_config.quality)
+        self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
+        self.renderer = self.renderers[0]
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
+        state_space = spaces.Box(-np.inf, np.inf, (spec.state_dim,), np.float64)
+        if obs == "state":
+            self.observation_space = state_space
+        else:
+            frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
+            self.observation_space = spaces.Dict(
+                {
+                    **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
+                    "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
+                    "state": state_space,
+                }
+            )
+        self._t = self._goal_steps = 0
+
+    def _lookup_ids(self) -> None:
+        m, sim = self.model, self.task_spec.sim
+        self.palm_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, "S_grasp")
+        self.obj_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, sim.object_body)
+        self.target_body = self.target_site = -1
+        if sim.kind == "relocate":
+            self.target_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, "target")
+        elif sim.kind == "place_inside":
+            self.target_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, "mug_0")
+        else:
+            self.target_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, "pouring_site")
+        self.particle_bodies = np.arange(m.nbody - tasks.POUR_PARTICLES, m.nbody) if sim.kind == "pour" else None
+        # contacts the rewards count: the object's named collision geoms against the hand's named geoms
+        hand_root = _id(m, mujoco.mjtObj.mjOBJ_BODY, "forearm")
+        named = [i for i in range(m.ngeom) if m.geom(i).name]
+        self._obj_geoms = {
+            i for i in named if m.geom_bodyid[i] == self.obj_body and m.geom(i).name.startswith("collision")
+        }
+        self._hand_geoms = {i for i in named if m.body_rootid[m.geom_bodyid[i]] == hand_root}
+        self._target_home = m.body_pos[self.target_body].copy() if sim.kind == "relocate" else None
+
+    # --- gymnasium API -------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        initial = (options or {}).get("initial_state_dict")
+        if initial is not None:
+            self.set_env_state(initial)
+        else:
+            self._randomise()
+        mujoco.mj_forward(self.model, self.data)
+        self._t = self._goal_steps = 0
+        return self._observe(), {"goal_steps": 0, "goal_measurement": tasks.goal_measurement(self)}
+
+    def _randomise(self) -> None:
+        """The release's ``_reset_internal`` ranges (``hindex_rl.tasks.dexmv``)."""
+        u, qpos, kind = self.np_random.uniform, self.data.qpos, self.task_spec.sim.kind
+        if kind == "relocate":
+            s = tasks.RELOCATE_RANDOMNESS
+            qpos[30] = u(0.15, 0.15) * s - 0.1  # (sic) a constant: x = -0.0625
+            qpos[31] = u(-0.15, 0.15) * s
+            self.model.body_pos[self.target_body] = (u(-0.30, 0.10), u(-0.15, 0.15), u(0.15, 0.25))
+        elif kind == "place_inside":
+            qpos[30] = u(-0.15, 0.15)
+            qpos[31] = u(0.0, 0.1) + 0.1
+        else:
+            offset = np.array([u(-0.06, 0.04), u(0.0, 0.1)])
+            n3 = 3 * tasks.POUR_PARTICLES
+            qpos[-n3 - 7 : -n3 - 5] = offset + np.asarray(tasks.POUR_MUG_OFFSET) + np.asarray(tasks.POUR_TANK_POS)
+            qpos[-n3:] = np.tile([offset[0], offset[1], 0.0], tasks.POUR_PARTICLES)
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        self.data.ctrl[:] = self.act_mid + a * self.act_rng
+        mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
+        reward = float(self.task_spec.rewards[self.reward_mode](self))
+        measurement = tasks.goal_measurement(self)
+        goal = bool(self.task_spec.goal(self))
+        self._goal_steps += goal
+        self._t += 1
+        info = {
+            "goal_achieved": goal,
+            "goal_measurement": measurement,
+            "goal_steps": self._goal_steps,
+            "episode_success": self.task_spec.episode_success(self._goal_steps),
+        }
+        return self._observe(), reward, False, self._t >= self.horizon, info
+
+    def in_contact(self) -> bool:
+        """Whether any hand geom touches the object (dexmv-sim's ``check_contact``)."""
+        for c in self.data.contact[: self.data.ncon]:
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (g1 in self._obj_geoms and g2 in self._hand_geoms) or (g2 in self._obj_geoms and g1 in self._hand_geoms):
+                return True
+        return False
+
+    def render(self) -> np.ndarray:
+        """The first camera's current frame, uint8 (H, W, 3)."""
+        return self.renderer.render(self.data)
+
+    def render_all(self) -> dict[str, np.ndarray]:
+        """Every camera's current frame, keyed as in the observation."""
+        return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
+
+    def close(self) -> None:
+        for r in self.renderers:
+            r.close()
+
+    # --- state access (demos, replay) ------------------------------------------------------
+
+    @property
+    def proprio(self) -> np.ndarray:
+        """The 30 hand-and-arm joint positions the policy sees (float32)."""
+        return self.data.qpos[:30].astype(np.float32)
+
+    def get_env_state(self) -> dict[str, np.ndarray]:
+        state = {"qpos": self.data.qpos.copy(), "qvel": self.data.qvel.copy()}
+        if self._target_home is not None:
+            state["target_pos"] = self.model.body_pos[self.target_body].copy()
+        return state
+
+    def set_env_state(self, state: dict[str, np.ndarray]) -> None:
+        qpos, qvel = np.asarray(state["qpos"]), np.asarray(state["qvel"])
+        if qpos.shape != (self.model.nq,) or qvel.shape != (self.model.nv,):
+            raise ConfigError(
+                f"{self.task} state needs qpos ({self.model.nq},) and qvel ({self.model.nv},), got {qpos.shape} "
+                f"and {qvel.shape} (a state of another task?)"
+            )
+        self.data.qpos[:], self.data.qvel[:] = qpos, qvel
+        if self._target_home is not None and "target_pos" in state:
+            self.model.body_pos[self.target_body] = np.asarray(state["target_pos"])
+        mujoco.mj_forward(self.model, self.data)
+
+    def config(self) -> dict[str, Any]:
+        """Everything that defines this env's observations and rewards, for run configs."""
+        return {
+            "task": self.task,
+            "obs": self.obs_mode,
+            "reward": self.reward_mode,
+            "horizon": self.horizon,
+            "frame_skip": FRAME_SKIP,
+            "arena": self.arena,
+            "render": self.render_config.as_dict(),
+        }
+
+    def _observe(self):
+        state = tasks.observe_state(self)
+        if self.obs_mode == "state":
+            return state
+        return {**self.render_all(), "proprio": self.proprio, "state": state}

@@ -1,0 +1,177 @@
+"""DexMV suite: every task builds, steps and renders; experts succeed; success and reset rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hindex_rl.tasks import get_task, list_tasks
+
+from .conftest import SHARED_DATA
+
+DEXMV = SHARED_DATA / "dexmv"
+TASKS = list_tasks("dexmv")
+
+
+@pytest.fixture
+def dexmv(monkeypatch) -> None:
+    if not (DEXMV / "scenes").is_dir():
+        pytest.skip(f"DexMV assets not found at {DEXMV} (expected ../shared beside the repo)")
+    monkeypatch.setenv("HINDEX_DATA_DIR", str(SHARED_DATA))
+
+
+def test_the_suite_has_the_papers_nine_tasks() -> None:
+    objects = ["foam_brick", "sugar_box", "mug", "mustard_bottle", "tomato_soup_can", "potted_meat_can", "large_clamp"]
+    assert sorted(TASKS) == sorted(["pour", "place_inside", *[f"relocate_{o}" for o in objects]])
+    momenta = {t: get_task(t).defaults.ema_momentum for t in TASKS}  # the paper's Table 4
+    assert momenta == {
+        "pour": 0.0, "place_inside": 0.001, "relocate_large_clamp": 0.01, "relocate_foam_brick": 0.01,
+        "relocate_sugar_box": 0.001, "relocate_mug": 0.0, "relocate_mustard_bottle": 0.001,
+        "relocate_tomato_soup_can": 0.01, "relocate_potted_meat_can": 0.0,
+    }  # fmt: skip
+    assert {t: get_task(t).defaults.num_demos for t in TASKS if get_task(t).defaults.num_demos == 50} == {
+        "pour": 50,
+        "place_inside": 50,
+        "relocate_large_clamp": 50,
+    }
+
+
+def test_each_task_builds_steps_and_renders_its_camera(dexmv, rendering) -> None:
+    from hindex_rl.envs import make
+
+    cameras = {}
+    for task in TASKS:
+        env = make(task, obs="pixels", width=48, height=48)
+        obs, _ = env.reset(seed=0)
+        assert obs["proprio"].shape == (30,) and obs["state"].shape == (get_task(task).state_dim,)
+        assert obs["pixels"].shape == (48, 48, 3) and obs["pixels"].std() > 5  # a real picture
+        obs, reward, term, trunc, info = env.step(np.zeros(30, np.float32))
+        assert np.isfinite(reward) and not term and not trunc and "goal_measurement" in info
+        cameras[task] = env.unwrapped.cameras[0]
+        env.close()
+    assert cameras["relocate_sugar_box"] == "sideview" and cameras["relocate_foam_brick"] == "frontview"
+    assert cameras["pour"] == cameras["relocate_mug"] == "backview"
+
+
+def test_observations_have_the_experts_layout(dexmv) -> None:
+    import mujoco
+
+    from hindex_rl.demos.experts import ExpertPolicy
+    from hindex_rl.envs import make
+
+    for task, obj, target in (("relocate_mug", "mug_0", "target"), ("place_inside", "banana_0", "mug_0")):
+        env = make(task, obs="state")
+        obs, _ = env.reset(seed=3)
+        m, d = env.unwrapped.model, env.unwrapped.data
+        palm = d.site("S_grasp").xpos
+        o, t = d.body(obj).xpos, d.body(target).xpos
+        expected = [d.qpos[:30], palm - o, palm - t, o - t] + ([d.body(obj).xquat] if task != "relocate_mug" else [])
+        np.testing.assert_allclose(obs, np.concatenate(expected))
+        assert ExpertPolicy.for_task(task).weights[0].shape[1] == obs.shape[0]  # what the expert takes
+        assert m.nu == 30
+        env.close()
+    del mujoco
+
+
+def test_experts_solve_their_tasks_on_seeded_resets(dexmv) -> None:
+    """Noise-free bundled experts, seeds 0-3: the rates benchmarks/dexmv_experts.py measured on
+    20 seeds are 1.00 for these tasks (see docs/envs.md)."""
+    from hindex_rl.demos.experts import ExpertPolicy
+    from hindex_rl.envs import make
+
+    for task in ("relocate_mug", "relocate_potted_meat_can", "place_inside"):
+        env, policy = make(task, obs="state"), ExpertPolicy.for_task(task)
+        wins = 0
+        for seed in range(4):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(env.unwrapped.horizon):
+                obs, _, _, trunc, info = env.step(np.clip(policy.mean(obs), -1, 1))
+                if trunc:
+                    break
+            wins += info["episode_success"]
+        assert wins == 4, task
+        env.close()
+
+
+def test_success_and_reset_rules_on_hand_set_states(dexmv) -> None:
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    env = make("relocate_mug", obs="state")
+    u = env.unwrapped
+    targets, objects = [], []
+    for seed in range(30):
+        env.reset(seed=seed)
+        targets.append(u.model.body("target").pos.copy())
+        objects.append(u.data.qpos[30:32].copy())
+    targets, objects = np.array(targets), np.array(objects)
+    assert (targets.min(0) >= [-0.3, -0.15, 0.15]).all() and (targets.max(0) <= [0.1, 0.15, 0.25]).all()
+    assert np.allclose(objects[:, 0], -0.0625) and np.abs(objects[:, 1]).max() <= 0.0375
+    assert targets.std(0).min() > 0.02  # really drawn
+    # the object held 0.05 m from the target counts; 0.15 m does not; success needs 10 steps
+    target = u.model.body("target").pos.copy()
+    for offset, goal in ((0.05, True), (0.15, False)):
+        u.data.qpos[30:33] = target + np.array([offset, 0.0, 0.0])
+        mujoco.mj_forward(u.model, u.data)
+        assert u.task_spec.goal(u) is goal
+    assert [u.task_spec.episode_success(k) for k in (9, 10)] == [False, True]
+    env.close()
+    # pour: the measurement is the fraction of the 12 particles inside the tank
+    env = make("pour", obs="state")
+    u = env.unwrapped
+    env.reset(seed=0)
+    body0 = u.model.body_pos[u.particle_bodies].copy()
+    slides = np.zeros((12, 3))
+    slides[:6] = [-0.08, -0.1, 0.02] - body0[:6]  # six particles moved into the tank's centre
+    u.data.qpos[-36:] = slides.ravel()
+    mujoco.mj_forward(u.model, u.data)
+    from hindex_rl.tasks.dexmv import goal_measurement
+
+    assert goal_measurement(u) == pytest.approx(0.5) and u.task_spec.goal(u)
+    env.close()
+
+
+def test_arenas_change_the_table_texture_only(dexmv) -> None:
+    from hindex_rl.envs.dexmv_assets import scene_model
+
+    def texels(m, name):
+        t = m.texture(name).id
+        return m.tex_data[m.tex_adr[t] : m.tex_adr[t] + m.tex_height[t] * m.tex_width[t] * m.tex_nchannel[t]]
+
+    base, other = scene_model("relocate-mug"), scene_model("relocate-mug", arena=3)  # arena 3: a granite table
+    assert not np.array_equal(texels(base, "tex-ceramic"), texels(other, "tex-ceramic"))
+    assert np.array_equal(texels(base, "texplane"), texels(other, "texplane"))  # the floor stays
+    np.testing.assert_array_equal(base.geom_size, other.geom_size)
+    np.testing.assert_array_equal(base.body_pos, other.body_pos)
+    with pytest.raises(Exception, match=r"arena must be an integer 0\.\.10"):
+        scene_model("relocate-mug", arena=11)
+
+
+def test_missing_assets_say_where_to_get_them(tmp_path, monkeypatch) -> None:
+    from hindex_rl.envs import make
+    from hindex_rl.envs.dexmv_assets import DexMVAssetsNotFoundError
+
+    monkeypatch.delenv("HINDEX_DATA_DIR", raising=False)
+    monkeypatch.delenv("HINDEX_DEXMV_ASSETS", raising=False)
+    with pytest.raises(DexMVAssetsNotFoundError, match="HINDEX_DEXMV_ASSETS") as err:
+        make("relocate_mug", obs="state", assets_dir=tmp_path)
+    assert "relocate-mug.xml" in str(err.value) and "dexmv-sim" in str(err.value) and str(tmp_path) in str(err.value)
+
+
+def test_train_runs_on_a_dexmv_task_from_generated_demos(dexmv, rendering, tmp_path, monkeypatch) -> None:
+    import json
+
+    from hindex_rl.cli import APP
+
+    monkeypatch.chdir(tmp_path)
+    demos = tmp_path / "relocate_mug_expert_demos.npz"
+    assert APP.main(["demos", "generate", "--task", "relocate_mug", "--episodes", "2", "--out", str(demos)]) == 0
+    tiny = ["--iterations", "1", "--trajectories", "2", "--horizon", "5", "--eval-episodes", "1", "--demos", str(demos)]
+    for obs in ("state", "encoder:rrl"):
+        argv = ["train", "--task", "relocate_mug", "--obs", obs, "--out", str(tmp_path / obs.replace(":", "_")), *tiny]
+        if obs != "state":
+            argv += ["--weights", "random", "--size", "32"]
+        assert APP.main(argv) == 0
+    cfg = json.loads((tmp_path / "encoder_rrl" / "config.json").read_text())
+    assert cfg["features"]["features_dim"] == 2048 + 30 and cfg["env"]["task"] == "relocate_mug"
