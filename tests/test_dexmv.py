@@ -156,7 +156,9 @@ def test_missing_assets_say_where_to_get_them(tmp_path, monkeypatch) -> None:
     monkeypatch.delenv("HINDEX_DEXMV_ASSETS", raising=False)
     with pytest.raises(DexMVAssetsNotFoundError, match="HINDEX_DEXMV_ASSETS") as err:
         make("relocate_mug", obs="state", assets_dir=tmp_path)
-    assert "relocate-mug.xml" in str(err.value) and "dexmv-sim" in str(err.value) and str(tmp_path) in str(err.value)
+    assert (
+        "hindex-rl assets dexmv" in str(err.value) and "dexmv-sim" in str(err.value) and str(tmp_path) in str(err.value)
+    )
 
 
 def test_train_runs_on_a_dexmv_task_from_generated_demos(dexmv, rendering, tmp_path, monkeypatch) -> None:
@@ -175,3 +177,24 @@ def test_train_runs_on_a_dexmv_task_from_generated_demos(dexmv, rendering, tmp_p
         assert APP.main(argv) == 0
     cfg = json.loads((tmp_path / "encoder_rrl" / "config.json").read_text())
     assert cfg["features"]["features_dim"] == 2048 + 30 and cfg["env"]["task"] == "relocate_mug"
+
+
+def test_scenes_built_from_the_components_equal_the_bundled_ones(dexmv) -> None:
+    """The builder (hand + TableArena + YCB objects + task bodies, MuJoCo-4 edits) against the
+    scenes dexmv-sim's own ``_load_model`` produced (then migrated), compared compiled."""
+    import mujoco
+
+    from hindex_rl.envs.dexmv_scenes import build_scene
+
+    fields = ["body_pos", "body_quat", "body_mass", "geom_size", "geom_pos", "geom_margin", "geom_gap",
+              "geom_friction", "geom_solref", "geom_condim", "geom_rgba", "cam_pos", "cam_quat", "jnt_type",
+              "actuator_ctrlrange"]  # fmt: skip
+    for task in TASKS:
+        scene = get_task(task).sim.scene
+        ref, built = mujoco.MjModel.from_xml_path(str(DEXMV / "scenes" / f"{scene}.xml")), build_scene(scene, DEXMV)
+        for n in ("nq", "nv", "nu", "nbody", "ngeom", "ncam", "nmesh", "nsite", "njnt"):
+            assert getattr(built, n) == getattr(ref, n), (scene, n)
+        for f in fields:
+            np.testing.assert_allclose(getattr(built, f), getattr(ref, f), atol=1e-9, err_msg=f"{scene}: {f}")
+        assert [built.body(i).name for i in range(built.nbody)] == [ref.body(i).name for i in range(ref.nbody)]
+        assert (built.opt.timestep, built.njmax, built.nconmax) == (ref.opt.timestep, ref.njmax, ref.nconmax)

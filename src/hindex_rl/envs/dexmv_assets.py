@@ -1,7 +1,8 @@
 """Where the DexMV assets are, and the compiled scene of a task (with an arena's textures).
 
-The asset folder has dexmv-sim's layout as migrated for MuJoCo 4 (``adroit/``, ``arenas/``,
-``objects/``, ``textures/``, ``experts/``) and the task scenes in ``scenes/``. It is looked
+The asset folder holds dexmv-sim's models migrated for MuJoCo 4 (``adroit/``, ``arenas/``,
+``objects/``, ``textures/``, ``experts/``; ``hindex_rl.envs.dexmv_fetch`` makes one from the
+upstream archive); scenes are built from them, or read from a prebuilt ``scenes/``. It is looked
 up in ``assets_dir=``, ``$HINDEX_DEXMV_ASSETS``, ``$HINDEX_DATA_DIR/dexmv`` and
 ``$HINDEX_HOME/dexmv``, in that order.
 """
@@ -39,29 +40,39 @@ def asset_roots(assets_dir: str | os.PathLike[str] | None = None) -> list[Path]:
     return roots
 
 
-def scene_path(scene: str, assets_dir: str | os.PathLike[str] | None = None) -> Path:
-    """``scenes/<scene>.xml`` in the first asset folder holding it."""
+def _has_components(root: Path) -> bool:
+    return all((root / d).is_dir() for d in ("adroit", "arenas", "objects"))
+
+
+def find_assets(assets_dir: str | os.PathLike[str] | None = None, *, scene: str | None = None) -> Path:
+    """The first asset folder holding the components (or, failing that, ``scenes/<scene>.xml``)."""
     roots = asset_roots(assets_dir)
     for root in roots:
-        p = root / "scenes" / f"{scene}.xml"
-        if p.is_file():
-            return p
+        if _has_components(root) or (scene and (root / "scenes" / f"{scene}.xml").is_file()):
+            return root
     raise DexMVAssetsNotFoundError(
-        f"DexMV scene {scene}.xml not found in {[str(r / 'scenes') for r in roots]}; the DexMV tasks need the "
-        f"MuJoCo-4 asset folder (scenes/, adroit/, arenas/, objects/, textures/, experts/, from {DEXMV_SIM} "
-        f"@ {DEXMV_SIM_COMMIT[:7]}): pass assets_dir=... or set HINDEX_DEXMV_ASSETS to it"
+        f"no DexMV assets in {[str(r) for r in roots]}; the DexMV tasks need dexmv-sim's models migrated to "
+        f"MuJoCo 4 (adroit/, arenas/, objects/, textures/, experts/, from {DEXMV_SIM} @ {DEXMV_SIM_COMMIT[:7]}): "
+        "run `hindex-rl assets dexmv` to fetch and migrate them into $HINDEX_HOME/dexmv, or pass assets_dir=... / "
+        "set HINDEX_DEXMV_ASSETS to such a folder"
     )
 
 
 def scene_model(scene: str, assets_dir: str | os.PathLike[str] | None = None, *, arena: int = 0) -> mujoco.MjModel:
-    """The compiled scene; ``arena`` k in 1..10 swaps in ``arenas/table_arena_k.xml``'s textures,
-    as H-InDex's ``arena_id`` does (the table and its legs change, geometry stays)."""
+    """The compiled scene, built from the components (``hindex_rl.envs.dexmv_scenes``), or the
+    folder's prebuilt ``scenes/<scene>.xml`` where it has no components. ``arena`` k in 1..10
+    uses ``arenas/table_arena_k.xml`` (H-InDex's ``arena_id``: the table's textures change)."""
     if not isinstance(arena, int) or not 0 <= arena <= ARENAS:
         raise ConfigError(f"arena must be an integer 0..{ARENAS} (0: the original table), got {arena!r}")
-    path = scene_path(scene, assets_dir)
+    root = find_assets(assets_dir, scene=scene)
+    if _has_components(root):
+        from .dexmv_scenes import build_scene
+
+        return build_scene(scene, root, arena=arena)
+    path = root / "scenes" / f"{scene}.xml"
     spec = mujoco.MjSpec.from_file(str(path))
     if arena:
-        arena_xml = path.parent.parent / "arenas" / f"table_arena_{arena}.xml"
+        arena_xml = root / "arenas" / f"table_arena_{arena}.xml"
         if not arena_xml.is_file():
             raise DexMVAssetsNotFoundError(f"arena {arena} needs {arena_xml}, which is missing from the asset folder")
         for tex in ET.parse(arena_xml).getroot().iter("texture"):
