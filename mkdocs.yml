@@ -8,6 +8,7 @@ nav:
   - Encoder zoo: encoders.md
   - Adapters and EMA-BN: adapters.md
   - Adroit environments: envs.md
+  - DexMV environments: dexmv.md
   - Stage 2 adaptation: stage2.md
   - DAPG: rl.md
   - Benchmarking encoders: sweeps.md

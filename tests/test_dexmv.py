@@ -198,3 +198,108 @@ def test_scenes_built_from_the_components_equal_the_bundled_ones(dexmv) -> None:
             np.testing.assert_allclose(getattr(built, f), getattr(ref, f), atol=1e-9, err_msg=f"{scene}: {f}")
         assert [built.body(i).name for i in range(built.nbody)] == [ref.body(i).name for i in range(ref.nbody)]
         assert (built.opt.timestep, built.njmax, built.nconmax) == (ref.opt.timestep, ref.njmax, ref.nconmax)
+
+
+def test_mujoco2_number_parsing_of_comma_lists() -> None:
+    from hindex_rl.envs.dexmv_fetch import mujoco2_numbers
+
+    # the asset README: MuJoCo 2 read frontview's quat as (0.65, 0.2705981, 0, 0)
+    assert mujoco2_numbers("0.65 0.2705981, 0.2705981, 0.6532815", 4) == "0.65 0.2705981 0 0"
+    assert mujoco2_numbers("1, 2 3", 3) == "1 0 0" and mujoco2_numbers("-1e-3 2", 3) == "-1e-3 2 0"
+
+
+def _write_mjrl_pickle(path, arrays) -> None:
+    """An mjrl ``MLP`` pickled the way dexmv-sim's were (plain pickle of the object, torch
+    tensors inside), from the weights of a bundled expert."""
+    import pickle
+    import sys
+    import types
+
+    import torch
+
+    mod = types.ModuleType("mjrl.policies.gaussian_mlp")
+
+    class MuNet(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            for i in range(3):
+                w = torch.from_numpy(arrays[f"fc{i}_weight"])
+                lin = torch.nn.Linear(w.shape[1], w.shape[0])
+                lin.weight.data, lin.bias.data = w.clone(), torch.from_numpy(arrays[f"fc{i}_bias"]).clone()
+                setattr(self, f"fc{i}", lin)
+            for k in ("in_shift", "in_scale", "out_shift", "out_scale"):
+                setattr(self, k, torch.from_numpy(arrays[k]).clone())
+
+    class MLP:
+        def __init__(self) -> None:
+            self.n, self.m, self.min_log_std = int(arrays["obs_dim"]), int(arrays["act_dim"]), -3.0
+            self.model = MuNet()
+            self.log_std = torch.nn.Parameter(torch.from_numpy(arrays["log_std"]).clone())
+            self.trainable_params = [*self.model.parameters(), self.log_std]
+            self.log_std_val = np.asarray(arrays["log_std_val"])
+
+    MuNet.__module__ = MLP.__module__ = mod.__name__
+    MuNet.__qualname__, MLP.__qualname__ = "MuNet", "MLP"
+    mod.MuNet, mod.MLP = MuNet, MLP
+    saved = {k: sys.modules.get(k) for k in ("mjrl", "mjrl.policies", mod.__name__)}
+    sys.modules.update({"mjrl": types.ModuleType("mjrl"), "mjrl.policies": types.ModuleType("mjrl.policies"),
+                        mod.__name__: mod})  # fmt: skip
+    try:
+        path.write_bytes(pickle.dumps(MLP(), protocol=4))
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                sys.modules.pop(k, None)
+            else:
+                sys.modules[k] = v
+
+
+def test_migrating_an_upstream_dexmv_sim_layout_rebuilds_the_bundled_scenes_and_experts(dexmv, tmp_path) -> None:
+    """dexmv-sim's layout (MuJoCo-2 XML, ycb/visual|collision/<id>_<name>, pickled experts),
+    written here from the bundled files with the README's edits undone, migrated back."""
+    import shutil
+
+    import mujoco
+
+    from hindex_rl.envs.dexmv_fetch import YCB_ID, migrate_dexmv_sim
+    from hindex_rl.envs.dexmv_scenes import build_scene
+
+    repo = tmp_path / "dexmv-sim"
+    src = repo / "hand_imitation" / "env" / "models" / "assets"
+    shutil.copytree(DEXMV / "adroit", src / "adroit")
+    for xml in (src / "adroit").glob("*.xml"):  # undo edits 1 and 7
+        text = xml.read_text().replace("<option ", '<option apirate="200" ')
+        xml.write_text(text.replace('margin="0" gap="0.03"', 'margin="0.03" gap="0.03"'))
+    comma = 'quat="0.65 0.2705981, 0.2705981, 0.6532815"'
+    hindex = tmp_path / "hindex"
+    for name, dest in [("table_arena.xml", src / "arenas")] + [(f"table_arena_{k}.xml", hindex / "arenas")
+                                                               for k in range(1, 11)]:  # fmt: skip
+        dest.mkdir(parents=True, exist_ok=True)  # undo edit 2
+        (dest / name).write_text((DEXMV / "arenas" / name).read_text().replace('quat="0.65 0.2705981 0 0"', comma))
+    shutil.copytree(DEXMV / "textures", src / "textures")
+    for name, idn in YCB_ID.items():
+        full = f"{idn}_{name}"
+        (src / "ycb" / "visual" / full).mkdir(parents=True)
+        for f in (DEXMV / "objects" / name / "visual").iterdir():
+            shutil.copy(f, src / "ycb" / "visual" / full / f.name)
+        if name != "banana":  # what a Git-LFS checkout leaves for a missing PNG
+            (src / "ycb" / "visual" / full / "texture_map.png").write_text("version https://git-lfs.github.com/spec/v1")
+        shutil.copytree(DEXMV / "objects" / name / "collision", src / "ycb" / "collision" / full)
+    (repo / "pretrained_model").mkdir()
+    for npz in (DEXMV / "experts").glob("*.npz"):
+        with np.load(npz) as z:
+            _write_mjrl_pickle(repo / "pretrained_model" / f"{npz.stem}.pickle", dict(z))
+
+    out = tmp_path / "migrated"
+    manifest = migrate_dexmv_sim(repo, out, hindex)
+    assert any("apirate" in c for c in manifest["edits"]["adroit/adroit_relocate.xml"])
+    assert any("margin 0.03 -> 0" in c for c in manifest["edits"]["adroit/adroit_placement.xml"])
+    for task in TASKS:
+        scene = get_task(task).sim.scene
+        ref, built = mujoco.MjModel.from_xml_path(str(DEXMV / "scenes" / f"{scene}.xml")), build_scene(scene, out)
+        for f in ("body_pos", "geom_size", "geom_margin", "geom_gap", "geom_rgba", "cam_quat", "mesh_vertnum"):
+            np.testing.assert_allclose(getattr(built, f), getattr(ref, f), atol=1e-9, err_msg=f"{scene}: {f}")
+    with np.load(DEXMV / "experts" / "pour.npz") as ref, np.load(out / "experts" / "pour.npz") as got:
+        for k in ("fc0_weight", "fc2_bias", "in_scale", "log_std", "log_std_val", "obs_dim"):
+            np.testing.assert_array_equal(got[k], ref[k])
+    assert len(manifest["experts"]) == 9

@@ -78,7 +78,7 @@ TINY = {
 def _runnable(verb: str, argv: list[str]) -> str | None:
     """None if the command can run offline here, else why not."""
     joined = " ".join(argv)
-    if verb in ("convert", "adapter from-checkpoint", "adapter push"):
+    if verb in ("convert", "adapter from-checkpoint", "adapter push", "assets dexmv"):
         return "needs upstream checkpoint files or the network"
     if "encoder:" in joined and "--weights random" not in joined:
         return "needs the encoder's official weights"

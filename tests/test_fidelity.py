@@ -345,7 +345,7 @@ def test_head_init_refuses_files_that_are_not_penn_joint(penn_joint, tmp_path) -
 
     path, _ = penn_joint
     small = KeypointModel(tiny_encoder(), trunk_channels=32, trunk_stride=8, base_channels=8)
-    with pytest.raises(CheckpointLayoutError, match="shape mismatches.*2048-channel"):
+    with pytest.raises(CheckpointLayoutError, match=r"shape mismatches.*2048-channel"):
         load_head_init(small, str(path))
     torch.save({"conv1.weight": torch.zeros(1), "fc.weight": torch.zeros(1)}, tmp_path / "resnet.pth")
     with pytest.raises(CheckpointLayoutError, match="not a TTP imm_joint_model checkpoint"):

@@ -19,7 +19,24 @@ def test_import_hindex_rl_loads_neither_mujoco_nor_torch_nor_gl() -> None:
         "print(json.dumps({'heavy': [m for m in ('mujoco', 'torch', 'gymnasium_robotics', 'OpenGL') "
         "if m in sys.modules], 'gl': os.environ.get('MUJOCO_GL'), 'tasks': hindex_rl.list_tasks()}))"
     )
-    assert got == {"heavy": [], "gl": None, "tasks": ["door", "hammer", "pen", "relocate"]}
+    adroit = ["door", "hammer", "pen", "relocate"]
+    dexmv = [
+        "pour",
+        "place_inside",
+        *[
+            f"relocate_{o}"
+            for o in (
+                "foam_brick",
+                "sugar_box",
+                "mug",
+                "mustard_bottle",
+                "tomato_soup_can",
+                "potted_meat_can",
+                "large_clamp",
+            )
+        ],
+    ]
+    assert got == {"heavy": [], "gl": None, "tasks": adroit + dexmv}  # 13 tasks, registered without mujoco
 
 
 def test_public_names_resolve_lazily() -> None:

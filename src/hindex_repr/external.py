@@ -42,9 +42,7 @@ def load_external(name: str, weights: Any = "official", *, device: torch.device 
     elif re.fullmatch(r"[A-Za-z_][\w.]*", kind) and re.fullmatch(r"[A-Za-z_]\w*", rest):
         enc = _factory_encoder(name, kind, rest)
     else:
-        raise UnknownEncoderError(
-            f"encoder {name!r}: use a zoo name, 'timm:<model>' or 'package.module:factory'"
-        )
+        raise UnknownEncoderError(f"encoder {name!r}: use a zoo name, 'timm:<model>' or 'package.module:factory'")
     enc.requires_grad_(False)
     return enc.to(device or "cpu").eval()
 

@@ -52,6 +52,7 @@ def is_offline() -> bool:
     """True when ``HF_HUB_OFFLINE`` or ``HINDEX_OFFLINE`` is set: no network access is tried."""
     return any(os.environ.get(v, "").strip().lower() in _TRUTHY for v in ("HF_HUB_OFFLINE", "HINDEX_OFFLINE"))
 
+
 # MAE-style training scripts store their argparse options next to the weights; an
 # ``argparse.Namespace`` only carries plain attributes, so it is safe to rebuild.
 _EXTRA_SAFE_GLOBALS: list[Any] = [argparse.Namespace]

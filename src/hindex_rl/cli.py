@@ -271,6 +271,22 @@ def cmd_demos_generate(args: DemosGenerateArgs) -> int:
 
 
 @dataclass
+class AssetsDexMVArgs:
+    """Fetch dexmv-sim (pinned commit) and H-InDex's arenas, and migrate them for MuJoCo 4."""
+
+    out: Path | None = None
+    """Asset folder to write (default: $HINDEX_HOME/dexmv, where the DexMV tasks look)."""
+
+
+def cmd_assets_dexmv(args: AssetsDexMVArgs) -> int:
+    from .envs.dexmv_fetch import fetch_dexmv_assets
+
+    path = fetch_dexmv_assets(args.out)
+    print(f"wrote the DexMV assets to {path} (MANIFEST.json lists the source commits and every edit)")
+    return 0
+
+
+@dataclass
 class SweepArgs:
     """Benchmark encoders: encoders x tasks x seeds, each trial a run folder under OUT."""
 
@@ -341,6 +357,7 @@ APP = App(
         Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
         Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
+        Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),
     ],
 )
 

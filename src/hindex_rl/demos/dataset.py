@@ -101,6 +101,8 @@ def load(
         path = find_file(names, data_dir) if names else None
         if path is None and source == "human" and download and spec.demos.human_url:
             path = _download_human(spec)
+        if path is None and source == "expert" and spec.demos.expert_policy:
+            path = _generate_expert(spec)
         if path is None:
             where = ", ".join(str(d) for d in data_dirs(data_dir))
             how = (
@@ -208,6 +210,38 @@ def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
             )
         )
     return out
+
+
+def _generate_expert(spec: TaskSpec) -> Path | None:
+    """``$HINDEX_HOME/data/<task>_expert_demos.npz``: the paper's number of noisy rollouts of the
+    bundled expert that meet the success rule (seed 123, as ``hindex-rl demos generate``),
+    generated once under a file lock; ``None`` when the task's expert is not at hand."""
+    import sys
+
+    from filelock import FileLock
+
+    from hindex_repr.io import hindex_home
+
+    from .experts import ExpertPolicy, generate, save_demos
+
+    try:
+        policy = ExpertPolicy.for_task(spec)
+    except DemosNotFoundError:
+        return None
+    dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(dst) + ".lock"):
+        if not dst.is_file():
+            n = spec.defaults.num_demos
+            print(f"generating {n} {spec.name} expert demos into {dst} (once)", file=sys.stderr)
+            ds = generate(spec, n, policy=policy, progress=False)
+            if len(ds) < n:
+                raise DemosNotFoundError(
+                    f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "
+                    f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
+                )
+            save_demos(ds, dst)
+    return dst
 
 
 def _download_human(spec: TaskSpec) -> Path | None:

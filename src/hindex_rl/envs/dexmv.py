@@ -73,8 +73,14 @@ class DexMVEnv(gym.Env):
         if extra_cameras:
             raise ConfigError("extra_cameras is not supported for DexMV scenes (they have zeroview, frontview, "
                               "backview and sideview)")  # fmt: skip
-        if background is not None:
-            raise ConfigError("DexMV tasks change their table with arena=1..10 (H-InDex's arenas), not background=")
+        if background is not None:  # the suite's unseen scenes: H-InDex's table arenas 1..10
+            if arena:
+                raise ConfigError(f"give arena= or background=, not both (got arena={arena}, background={background})")
+            if not isinstance(background, int) or not 0 <= background < 10:
+                raise ConfigError(
+                    f"DexMV has 10 unseen backgrounds (H-InDex's arenas): background 0..9, got {background}"
+                )
+            arena = background + 1
         self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
         self.horizon = max_episode_steps or spec.horizon
         self.arena = arena
