@@ -41,7 +41,8 @@ def machine() -> str:
 def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[str] = ()) -> Path:
     """Write ``results/<stem>.csv`` and a markdown table ``results/<stem>.md``."""
     RESULTS.mkdir(parents=True, exist_ok=True)
-    cols = list(rows[0])
+    cols = list(dict.fromkeys(k for r in rows for k in r))  # every row's columns, first-seen order
+    rows = [{c: r.get(c, "") for c in cols} for r in rows]
     with open(RESULTS / f"{stem}.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()

@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--report-only", action="store_true", help="rebuild the table and figure from finished runs")
     ap.add_argument(
         "--reward",
         default="v0",
@@ -67,14 +68,16 @@ def main() -> None:
             trajectories=args.trajectories,
             reward=args.reward,
         )
-        train(cfg, out, mode="resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new")
+        if not args.report_only:
+            train(cfg, out, mode="resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new")
         rows.append(summarise(task, cfg.demos, args.reward, seed, read_metrics(out / "metrics.csv")))
         stem = f"dapg_state_{task}_{args.reward}_s{seed}"
-        shutil.copy(out / "learning_curve.png", RESULTS / f"{stem}.png")
         shutil.copy(out / "metrics.csv", RESULTS / f"{stem}_metrics.csv")
         print(rows[-1], flush=True)
     rows = merge_rows(RESULTS / "dapg_state.csv", rows)
-    write_results(
+    for task in args.tasks:
+        plot_seeds(task, args.reward)
+    md = write_results(
         "dapg_state",
         rows,
         "State-based DAPG (H-InDex run settings, the DAPG paper's v0 reward)",
@@ -91,8 +94,19 @@ def main() -> None:
             "Demo observations are replayed in the env, as the released code does; the paper's trajectories "
             "per iteration (door, hammer 100; pen, relocate 200), 2 workers, paper DAPG constants.",
             "iterations_run: where the run was stopped (it continues with --resume).",
+            "The mjrl rows ran two at a time (seeds 0 and 1 side by side, 1 thread and 1 env worker each) on the "
+            "2-core machine; wall_min is under that sharing.",
+            "Before the fidelity fixes, seed 1 did not reach 90% within 90 iterations (best 56% at 0.94 M steps; "
+            "from the fidelity issue's measurement, not re-run here).",
         ],
     )
+    figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
+    figures += [
+        f"dapg_state_{t}_v0.png"
+        for t in ("hammer", "pen", "relocate")
+        if (RESULTS / f"dapg_state_{t}_v0.png").is_file()
+    ]
+    md.write_text(md.read_text() + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")
 
 
 def first_at_least(rows: list[dict[str, float]], key: str, level: float = 0.9) -> int | str:
@@ -121,6 +135,43 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
     }
 
 
+def _number(v: str):
+    """A CSV cell back as the int or float it was written from (text stays text)."""
+    for kind in (int, float):
+        try:
+            return kind(v)
+        except ValueError:
+            pass
+    return v
+
+
+def plot_seeds(task: str, reward: str) -> Path | None:
+    """Every seed's eval success under both door rules against env steps, one figure."""
+    from hindex_repr.io import atomic_savefig, new_figure
+
+    files = sorted(RESULTS.glob(f"dapg_state_{task}_{reward}_s*_metrics.csv"))
+    if not files:
+        return None
+    fig, ax = new_figure(1, 1, figsize=(7, 4))
+    for i, f in enumerate(files):
+        m = read_metrics(f)
+        seed = f.stem.split("_s")[-1].removesuffix("_metrics")
+        steps = [r["env_steps"] / 1e6 for r in m]
+        ax.plot(
+            steps, [100 * r["eval_success"] for r in m], color=f"C{i}", label=f"seed {seed}: paper rule (> 1.4 rad)"
+        )
+        if "eval_success_mj_envs" in m[0]:
+            ax.plot(steps, [100 * r["eval_success_mj_envs"] for r in m], color=f"C{i}", ls="--", alpha=0.7,
+                    label=f"seed {seed}: mj_envs rule (>= 1.35 rad)")  # fmt: skip
+    ax.axhline(90, color="grey", lw=0.8, ls=":")
+    ax.set(xlabel="env steps (M)", ylabel="eval success (%, 25 episodes)", ylim=(-2, 102),
+           title=f"State DAPG on {task} ({reward} reward), CG from 0 and terminal horizon")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    return atomic_savefig(fig, RESULTS / f"dapg_state_{task}_{reward}_seeds.png", dpi=110)
+
+
 def merge_rows(path: Path, new: list[dict]) -> list[dict]:
     """The rows already in ``path`` (other task/reward/seed/defaults) followed by ``new``."""
     key = ("task", "reward", "seed", "defaults")
@@ -130,7 +181,7 @@ def merge_rows(path: Path, new: list[dict]) -> list[dict]:
             old = [{**r, "defaults": r.get("defaults") or "before-fidelity"} for r in csv.DictReader(f)]
     fresh = {tuple(str(r[k]) for k in key) for r in new}
     cols = list(new[0])
-    kept = [{c: r.get(c, "") for c in cols} for r in old if tuple(str(r.get(k, "")) for k in key) not in fresh]
+    kept = [{c: _number(r.get(c, "")) for c in cols} for r in old if tuple(str(r.get(k, "")) for k in key) not in fresh]
     return sorted(kept + new, key=lambda r: (r["task"], r["defaults"], int(r["seed"])))
 
 

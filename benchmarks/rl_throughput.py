@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results
 
 from hindex_repr import load_encoder
+from hindex_repr.backends import openvino_available
 from hindex_rl.algos import GaussianMLPPolicy
 from hindex_rl.envs.adroit import _camera_env_class, _sim_class
 from hindex_rl.features import CombinedFeatures, EncoderFeatures, ProprioFeatures
@@ -72,14 +73,10 @@ def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
     }
 
 
-def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype) -> dict:
+def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype, backend: str = "torch") -> dict:
     spec = get_task(task)
-    feats = CombinedFeatures(
-        {
-            "pixels": EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=dtype),
-            "proprio": ProprioFeatures(spec.proprio_dim),
-        }
-    )
+    pixels = EncoderFeatures(load_encoder(encoder_name, weights=None), dtype=dtype, backend=backend)
+    feats = CombinedFeatures({"pixels": pixels, "proprio": ProprioFeatures(spec.proprio_dim)})
     policy = GaussianMLPPolicy(feats.features_dim, spec.act_dim)
     sampler = Sampler(
         spec,
@@ -92,15 +89,24 @@ def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch
     _, times = sampler.sample(policy, list(range(100, 100 + workers)), noise=torch.Generator().manual_seed(1))
     wall = time.perf_counter() - t0
     sampler.close()
+    frames = np.random.default_rng(0).integers(0, 256, (workers, 256, 256, 3), dtype=np.uint8)
+    pixels.encode_frames(frames)  # warm
+    t1 = time.perf_counter()
+    for _ in range(5):
+        pixels.encode_frames(frames)
+    encoder_only = 5 * workers / (time.perf_counter() - t1)
     return {
         "pipeline": "batched (persistent fast renderer, one encoder batch per step)",
         "workers": workers,
+        "backend": backend,
         "dtype": str(dtype).replace("torch.", ""),
         "env_steps_per_s": times.steps / wall,
         "render_and_physics_s": times.env,
         "encode_s": times.features,
         "policy_s": times.policy,
         "steps": times.steps,
+        "encoder_only_frames_per_s": encoder_only,
+        "closeness_to_limit": times.steps / wall / encoder_only,
     }
 
 
@@ -126,8 +132,10 @@ def main() -> None:
     torch.manual_seed(0)
     ref = reference_loop(args.task, args.encoder, args.steps)
     rows = [ref]
-    for dtype in (torch.float32, torch.bfloat16):
-        rows.append(batched(args.task, args.encoder, args.steps, args.workers, dtype))
+    backends = ["torch", "openvino"] if openvino_available() else ["torch"]
+    for backend in backends:
+        for dtype in (torch.float32, torch.bfloat16):
+            rows.append(batched(args.task, args.encoder, args.steps, args.workers, dtype, backend))
     for r in rows:
         r["speedup_vs_reference"] = r["env_steps_per_s"] / ref["env_steps_per_s"]
         print(r, flush=True)
@@ -140,6 +148,10 @@ def main() -> None:
             f"bf16 feature drift vs fp32 (mean relative L2, same frames): {drift:.4f}",
             "speedup_vs_reference: ratio of env-steps/s to the reference row of this run.",
             "Times are totals over the measured steps (seconds).",
+            "closeness_to_limit: end-to-end env-steps/s over the encoder-only frames/s of the same backend at the "
+            "same batch (1.0: the env, renderer and policy cost nothing).",
+            "backend openvino: load_encoder(..., backend='openvino'); bfloat16 there is OpenVINO's bf16 inference "
+            "precision (the torch copy stays fp32).",
         ],
     )
     print(f"wrote {md}")

@@ -35,6 +35,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "render_quality": (["full"], "full"),
     "device": (["cpu"], "cpu"),
     "bf16": ([], True),
+    "encoder_backend": (["openvino"], "openvino"),
     "policy_hidden": (["32", "16"], [32, 16]),
     "min_log_std": (["-2.5"], -2.5),
     "bc_epochs": (["2"], 2),
@@ -108,7 +109,7 @@ def _dry_run(app, argv: list[str], capsys) -> dict:
 def test_every_train_flag_reaches_the_config(field, capsys, tmp_path) -> None:
     words, expected = TRAIN_VALUES[field]
     base = ["train", "--task", "door", "--out", str(tmp_path / "r")]
-    if field in ("weights", "adapter", "bf16"):
+    if field in ("weights", "adapter", "bf16", "encoder_backend"):
         base += ["--obs", "encoder:rrl"]  # encoder-only settings are refused with obs=state
     default = _dry_run(RL_APP, base, capsys)[field]
     got = _dry_run(RL_APP, [*base, _flag(field), *words], capsys)[field]

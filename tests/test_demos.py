@@ -73,11 +73,19 @@ def test_restricted_pickle_reads_arrays_and_refuses_code(tmp_path) -> None:
     assert not marker.exists()
 
 
-def test_expert_demos_replay_bit_exactly_and_succeed(shared_data) -> None:
+def test_expert_demos_replay_exactly_and_succeed(shared_data) -> None:
+    """Bit-exact under the MuJoCo that recorded them (4.0.1). MuJoCo 4.1 changes the last bits
+    of some sums (~1e-17 on the first steps), and the contact-rich rollout amplifies them (up to
+    ~0.8 on a coordinate by step 200), so across versions the check is: the first steps agree to
+    1e-12 and the replay still meets the success rule."""
+    import mujoco
+
     ds = demos.load("door", "expert")
     for d in ds.demos[:3]:
         ep = demos.replay("door", d, render=False)
-        np.testing.assert_array_equal(ep.states[:-1], d.observations)
+        if mujoco.__version__ == "4.0.1":
+            np.testing.assert_array_equal(ep.states[:-1], d.observations)
+        np.testing.assert_allclose(ep.states[:5], d.observations[:5], rtol=0, atol=1e-12)
         assert ep.success and ep.goal.sum() > 25
 
 

@@ -6,6 +6,8 @@ An encoder owns its preprocessing, so frames of any size and layout go in and
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -44,6 +46,8 @@ class Encoder(nn.Module):
         self.adapter: str | None = None
         """Where the BN adapter applied on top of the base weights came from, if any."""
         self.adapter_sha256: str | None = None
+        self._backend: Any = None
+        self._backend_info: dict[str, Any] = {"backend": "torch", "reason": "default"}
 
     @property
     def name(self) -> str:
@@ -67,8 +71,28 @@ class Encoder(nn.Module):
         return apply_preprocess(x, self.cfg.preprocess)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Preprocessed input (N, 3, S, S) -> features (N, feature_dim), float32."""
+        """Preprocessed input (N, 3, S, S) -> features (N, feature_dim), float32; through the
+        installed inference backend (``hindex_repr.backends``) when no gradient is needed."""
+        if self._backend is not None and not torch.is_grad_enabled() and x.dtype == torch.float32:
+            return self._backend(x).to(x.device)
+        return self.torch_forward(x)
+
+    def torch_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The reference torch forward pass (what every backend is checked against)."""
         return self.trunk(x).float()
+
+    def backend_info(self) -> dict[str, Any]:
+        """Which inference backend runs this encoder's no-grad passes, and why."""
+        return dict(self._backend_info)
+
+    def detach_backend(self, reason: str | None = None) -> None:
+        """Run torch from now on (the backend's compiled weights no longer match, or on request)."""
+        if self._backend is not None and reason:
+            import warnings
+
+            warnings.warn(f"{self.name}: {reason}; the openvino backend is detached, torch runs", stacklevel=2)
+        self._backend = None
+        self._backend_info = {"backend": "torch", "reason": reason or "detached"}
 
     def encode(self, images: ImageBatch, batch_size: int = 64, *, layout: Layout = "auto") -> torch.Tensor:
         """Preprocess + forward under ``torch.inference_mode``, ``batch_size`` images at a time."""
@@ -105,5 +129,5 @@ class ResNetEncoder(Encoder):
         x = t.maxpool(t.relu(t.bn1(t.conv1(x))))
         return t.layer4(t.layer3(t.layer2(t.layer1(x))))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def torch_forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.flatten(self.trunk.avgpool(self.forward_spatial(x)), 1).float()

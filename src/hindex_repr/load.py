@@ -8,6 +8,7 @@ from typing import Literal
 
 import torch
 
+from .backends import Backend, Precision
 from .encoder import Encoder, ResNetEncoder
 from .errors import WeightsNotFoundError
 from .registry import EncoderEntry, get_entry
@@ -23,6 +24,8 @@ def load_encoder(
     device: torch.device | str | None = None,
     adapter: str | os.PathLike[str] | None = None,
     task: str | None = None,
+    backend: Backend = "torch",
+    precision: Precision = "fp32",
 ) -> Encoder:
     """Build a zoo encoder and load its weights.
 
@@ -43,6 +46,11 @@ def load_encoder(
         task: shorthand for the task's stage-2 weights: the adapter
             ``$HINDEX_HOME/adapters/<name>/<task>.safetensors`` if present, else the released
             checkpoint ``$HINDEX_HOME/downloads/<name>/<task>.pth``.
+        backend: ``"torch"`` (reference), ``"openvino"`` (fast CPU inference, the
+            ``openvino`` extra; converted once and cached by the weights' fingerprint) or
+            ``"auto"`` (openvino on CPU when installed). See ``hindex_repr.backends``;
+            ``encoder.backend_info()`` says which runs.
+        precision: the backend's precision, ``"fp32"`` or ``"bf16"`` (openvino only).
 
     Returns:
         The encoder in ``eval()`` mode with gradients disabled.
@@ -56,7 +64,7 @@ def load_encoder(
 
             load_adapter(enc, Path(str(adapter)).expanduser())
             enc.adapter = str(adapter)
-        return enc
+        return _with_backend(enc, backend, precision)
     entry = get_entry(name)
     cfg = entry.cfg
     if task is not None and adapter is None:
@@ -84,7 +92,19 @@ def load_encoder(
         load_adapter(enc, path)
         enc.adapter = ref
     enc.requires_grad_(False)
-    return enc.to(device or "cpu").eval()
+    return _with_backend(enc.to(device or "cpu").eval(), backend, precision)
+
+
+def _with_backend(enc: Encoder, backend: Backend, precision: Precision) -> Encoder:
+    if precision != "fp32" and backend == "torch":
+        raise ValueError(
+            "precision='bf16' is the openvino backend's; for torch cast the encoder (enc.to(torch.bfloat16))"
+        )
+    if backend == "torch":
+        return enc
+    from .backends import accelerate
+
+    return accelerate(enc, backend, precision)
 
 
 def _resolve(entry: EncoderEntry, weights: WeightsArg, *, composing: bool) -> Weights | None:

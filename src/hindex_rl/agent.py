@@ -30,6 +30,7 @@ def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = Non
         ema_scope=cfg.ema_scope or spec.defaults.ema_scope,
         device=dev,
         dtype=torch.bfloat16 if cfg.bf16 else torch.float32,
+        backend=cfg.encoder_backend,
     )
 
 

@@ -91,6 +91,9 @@ class TrainConfig:
     """Encoder device (default: cuda if available, else cpu)."""
     bf16: bool = False
     """Cast the encoder to bfloat16 (faster; features drift slightly from fp32)."""
+    encoder_backend: Literal["torch", "openvino", "auto"] = "torch"
+    """Inference backend of the encoder: 'torch' (the reference), 'openvino' (fast CPU inference,
+    the openvino extra) or 'auto' (openvino on CPU when installed). EMA-BN runs in torch."""
     policy_hidden: tuple[int, ...] = (256, 256)
     """Policy MLP hidden sizes (tanh)."""
     min_log_std: float = -3.0
@@ -210,6 +213,10 @@ class TrainConfig:
             need(self.adapter is None, f"adapter={self.adapter!r} needs an encoder: pass --obs encoder:<name>")
             need(self.weights == "official", f"weights={self.weights!r} needs an encoder: pass --obs encoder:<name>")
             need(not self.bf16, "bf16 casts the encoder: pass --obs encoder:<name>")
+            need(
+                self.encoder_backend == "torch",
+                f"encoder_backend={self.encoder_backend!r} needs an encoder: pass --obs encoder:<name>",
+            )
         need(self.iterations is None or self.iterations >= 0, f"iterations={self.iterations}: must be >= 0")
         need(
             self.trajectories is None or self.trajectories >= 1,

@@ -87,6 +87,7 @@ class EncoderFeatures(FeaturesExtractor):
         dtype: torch.dtype = torch.float32,
         batch_size: int = 64,
         channels_last: bool = True,
+        backend: str = "torch",
     ) -> None:
         super().__init__()
         from hindex_repr import Encoder
@@ -108,8 +109,18 @@ class EncoderFeatures(FeaturesExtractor):
             # and the fingerprint says so (ema_bn_layers = 0).
             convert_to_ema_bn(self.encoder, self.momentum, scope=ema_scope, allow_empty=True)
         self.ema_scope = ema_scope
-        self.dtype, self.batch_size = dtype, batch_size
+        self.batch_size = batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        self.backend = {"backend": "torch", "reason": "requested"}
+        if backend != "torch" and isinstance(encoder, Encoder):
+            from hindex_repr.backends import accelerate
+
+            # the backend takes fp32 input and runs at its own precision; the torch copy stays fp32
+            accelerate(encoder, backend, "bf16" if dtype == torch.bfloat16 else "fp32")  # type: ignore[arg-type]
+            self.backend = encoder.backend_info()
+            if self.backend["backend"] != "torch":
+                dtype = torch.float32
+        self.dtype = dtype
         self.encoder.to(dtype=dtype, memory_format=self.memory_format)
         self.device = next(self.encoder.parameters()).device
         self.frame_dim = int(getattr(encoder, "feature_dim", 0)) or self._probe_dim()
@@ -182,6 +193,7 @@ class EncoderFeatures(FeaturesExtractor):
             "ema_scope": self.ema_scope,
             "ema_bn_layers": len(self.ema_layers()),
             "dtype": str(self.dtype).replace("torch.", ""),
+            "backend": {k: v for k, v in self.backend.items() if k in ("backend", "precision", "reason")},
         }
 
 
@@ -283,6 +295,7 @@ def make_features(
     ema_scope: str = "all",
     device: str | None = None,
     dtype: torch.dtype = torch.float32,
+    backend: str = "torch",
 ) -> CombinedFeatures:
     """``"state"`` or ``"encoder:<name>"`` (any of ``hindex_repr.list_encoders()``) for ``task``.
 
@@ -308,7 +321,9 @@ def make_features(
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
     return CombinedFeatures(
         {
-            "pixels": EncoderFeatures(enc, keys=keys, momentum=momentum, ema_scope=ema_scope, dtype=dtype),
+            "pixels": EncoderFeatures(
+                enc, keys=keys, momentum=momentum, ema_scope=ema_scope, dtype=dtype, backend=backend
+            ),
             "proprio": ProprioFeatures(spec.proprio_dim),
         }
     )

@@ -90,6 +90,8 @@ def convert_to_ema_bn(
         else:
             setattr(parent, name, EmaBatchNorm2d.from_bn(child, momentum))
         count += 1
+    if count and momentum > 0 and getattr(model, "_backend", None) is not None:
+        model.detach_backend("EMA-BN statistics change every batch (the compiled model would serve stale ones)")
     if count == 0 and not allow_empty:
         raise ValueError(
             f"{type(root).__name__} has no BatchNorm2d layers to convert (ViT encoders use "

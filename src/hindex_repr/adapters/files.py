@@ -143,6 +143,10 @@ def load_adapter(model: nn.Module, path: str | os.PathLike[str], *, check_base: 
     if isinstance(model, Encoder):
         model.adapter = str(path)
         model.adapter_sha256 = file_digest(_file_of(path))
+        if model._backend is not None:  # its compiled weights are the old ones: convert again
+            from ..backends import accelerate
+
+            accelerate(model, "openvino", model.backend_info()["precision"])
     return meta
 
 
