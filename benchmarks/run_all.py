@@ -42,6 +42,7 @@ QUICK = {
     ],
     "env_throughput": ["--tasks", "door", "--steps", "100"],
     "stage2_throughput": ["--perceptual", "pixel", "--iters", "2"],
+    "backend_throughput": ["--encoders", "rrl", "mvp", "--batches", "8", "--min-time", "0.5"],
     "rl_throughput": ["--steps", "30"],
     "import_time": ["--repeats", "3"],
 }
@@ -72,10 +73,15 @@ def summary(ran: dict[str, float], folder: Path) -> list[tuple[str, str, str]]:
         for r in rows("stage2_throughput", folder):
             if r["mode"] != "fp32":
                 add("stage 2", f"{r['mode']} / fp32 iterations/s (batch {r['batch']})", r["speedup_vs_fp32"])
+    if "backend_throughput" in ran:
+        for r in rows("backend_throughput", folder):
+            if r["backend"] != "torch_fp32":
+                what = f"{r['encoder']} batch {r['batch']}: {r['backend']} / torch fp32 images/s"
+                add("backend", what, r["speedup_vs_torch_fp32"])
     if "rl_throughput" in ran:
         for r in rows("rl_throughput", folder):
             if float(r["speedup_vs_reference"]) != 1.0:
-                what = f"{r['pipeline']} {r['dtype']} x{r['workers']} / reference env-steps/s"
+                what = f"batched, {r.get('backend') or 'torch'} {r['dtype']} x{r['workers']} / reference env-steps/s"
                 add("RL sampling", what, r["speedup_vs_reference"])
     if "import_time" in ran:
         t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time", folder)}
