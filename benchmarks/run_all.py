@@ -44,6 +44,7 @@ QUICK = {
     "stage2_throughput": ["--perceptual", "pixel", "--iters", "2"],
     "backend_throughput": ["--encoders", "rrl", "mvp", "--batches", "8", "--min-time", "0.5"],
     "rl_throughput": ["--steps", "30"],
+    "pipeline_overlap": ["--steps", "20"],
     "import_time": ["--repeats", "3"],
 }
 FULL: dict[str, list[str]] = {k: [] for k in QUICK}
@@ -83,6 +84,10 @@ def summary(ran: dict[str, float], folder: Path) -> list[tuple[str, str, str]]:
             if float(r["speedup_vs_reference"]) != 1.0:
                 what = f"batched, {r.get('backend') or 'torch'} {r['dtype']} x{r['workers']} / reference env-steps/s"
                 add("RL sampling", what, r["speedup_vs_reference"])
+    if "pipeline_overlap" in ran:
+        for r in rows("pipeline_overlap", folder)[1:]:
+            what = f"{r['layout']}, {r['groups']} x {r['envs_per_group']} envs / one batch per step env-steps/s"
+            add("overlap", what, r["vs_one_group"])
     if "import_time" in ran:
         t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time", folder)}
         add("import", "`import hindex_rl` / `import torch` wall time", t["import hindex_rl"] / t["import torch"])

@@ -111,7 +111,7 @@ class EncoderFeatures(FeaturesExtractor):
         self.ema_scope = ema_scope
         self.batch_size = batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
-        self.backend = {"backend": "torch", "reason": "requested"}
+        self.backend = encoder.backend_info() if isinstance(encoder, Encoder) else {"backend": "torch"}
         if backend != "torch" and isinstance(encoder, Encoder):
             from hindex_repr.backends import accelerate
 
