@@ -109,9 +109,15 @@ def main() -> None:
     md.write_text(md.read_text() + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")
 
 
+def first_row(rows: list[dict[str, float]], key: str, level: float = 0.9) -> dict[str, float] | None:
+    """The first metrics row whose ``key`` is >= ``level``, or None."""
+    return next((r for r in rows if r.get(key, -1.0) >= level), None)
+
+
 def first_at_least(rows: list[dict[str, float]], key: str, level: float = 0.9) -> int | str:
     """The first iteration whose ``key`` is >= ``level``, or ``not reached``."""
-    return next((int(r["iteration"]) for r in rows if r.get(key, -1.0) >= level), "not reached")
+    r = first_row(rows, key, level)
+    return int(r["iteration"]) if r else "not reached"
 
 
 def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, float]]) -> dict:
@@ -128,7 +134,7 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
         "best_success": max(r["eval_success"] for r in m),
         "first_iteration_>=90%": first_at_least(m, "eval_success"),
         "first_>=90%_mj_envs": first_at_least(m, alt) if alt in m[0] else "n/a",
-        "steps_at_first_>=90%": next((int(r["env_steps"]) for r in m if r["eval_success"] >= 0.9), ""),
+        "steps_at_first_>=90%": int(r["env_steps"]) if (r := first_row(m, "eval_success")) else "",
         "iterations_run": int(m[-1]["iteration"]),
         "env_steps": int(m[-1]["env_steps"]),
         "wall_min": m[-1]["wall_s"] / 60,

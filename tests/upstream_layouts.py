@@ -20,13 +20,18 @@ def resnet50_trunk_state(seed: int) -> dict[str, torch.Tensor]:
     torch.manual_seed(seed)
     net = torchvision.models.resnet50(weights=None)
     net.fc = nn.Identity()
+    randomise_bn(net)
+    return {k: v.clone() for k, v in net.state_dict().items()}
+
+
+def randomise_bn(net: nn.Module) -> None:
+    """Give every BatchNorm non-trivial statistics and affine parameters (in place)."""
     for m in net.modules():
         if isinstance(m, nn.BatchNorm2d):
             m.running_mean.uniform_(-0.1, 0.1)
             m.running_var.uniform_(0.5, 1.5)
             m.weight.data.uniform_(0.5, 1.5)
             m.bias.data.uniform_(-0.1, 0.1)
-    return {k: v.clone() for k, v in net.state_dict().items()}
 
 
 def vit_state(seed: int, *, embed_dim: int, num_heads: int) -> dict[str, torch.Tensor]:
@@ -174,12 +179,7 @@ def write_penn_joint(path: Path, seed: int = 7, *, data_parallel: bool = True) -
     non-trivial BN statistics) whose tensors the file holds."""
     torch.manual_seed(seed)
     rep = TTPReplica()
-    for m in rep.modules():
-        if isinstance(m, nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.1, 0.1)
-            m.running_var.uniform_(0.5, 1.5)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.1, 0.1)
+    randomise_bn(rep)
     raw = {f"pose_net.{k}": v for k, v in resnet50_trunk_state(seed).items()}
     raw.update(rep.state_dict())
     prefix = "module." if data_parallel else ""

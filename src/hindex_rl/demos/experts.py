@@ -35,19 +35,13 @@ class ExpertPolicy:
         with np.load(path, allow_pickle=False) as z:
             if "fc0_weight" in z.files:
                 n = sum(1 for k in z.files if k.startswith("fc") and k.endswith("_weight"))
-                return cls(
-                    weights=tuple(z[f"fc{i}_weight"] for i in range(n)),
-                    biases=tuple(z[f"fc{i}_bias"] for i in range(n)),
-                    in_shift=z["in_shift"],
-                    in_scale=z["in_scale"],
-                    out_shift=z["out_shift"],
-                    out_scale=z["out_scale"],
-                    log_std=z["log_std_val"],
-                )
-            n = int(z["n_layers"])
+                w, b = [f"fc{i}_weight" for i in range(n)], [f"fc{i}_bias" for i in range(n)]
+            else:
+                n = int(z["n_layers"])
+                w, b = [f"W{i}" for i in range(n)], [f"b{i}" for i in range(n)]
             return cls(
-                weights=tuple(z[f"W{i}"] for i in range(n)),
-                biases=tuple(z[f"b{i}"] for i in range(n)),
+                weights=tuple(z[k] for k in w),
+                biases=tuple(z[k] for k in b),
                 in_shift=z["in_shift"],
                 in_scale=z["in_scale"],
                 out_shift=z["out_shift"],

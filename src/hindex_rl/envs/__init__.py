@@ -8,7 +8,8 @@ from . import gl
 
 gl.configure()  # before mujoco is imported anywhere below
 
-from .adroit import AdroitEnv, camera_key  # noqa: E402
+from ..tasks.spec import camera_key  # noqa: E402
+from .adroit import AdroitEnv  # noqa: E402
 from .dexmv import DexMVEnv  # noqa: E402
 from .factory import make  # noqa: E402
 from .render import RenderConfig  # noqa: E402

@@ -7,21 +7,15 @@ from __future__ import annotations
 
 import functools
 import importlib
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
-import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium import spaces
 
-from hindex_repr.errors import ConfigError
-
-from ..tasks.spec import CameraSpec, TaskSpec, camera_key, get_task
-from . import gl
+from ..tasks.spec import CameraSpec, TaskSpec
 from .cameras import model_with_cameras
-from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
-
-ObsMode = Literal["pixels", "state"]
+from .render import Quality
+from .task_env import ObsMode, TaskEnv
 
 
 def _sim_class(path: str) -> type:
@@ -63,7 +57,7 @@ def _camera_env_class(base: type) -> type:
     return WithCameras
 
 
-class AdroitEnv(gym.Env):
+class AdroitEnv(TaskEnv):
     """An Adroit task as the paper ran it.
 
     Observations: ``obs="state"`` gives gymnasium-robotics' state vector; ``obs="pixels"``
@@ -92,18 +86,7 @@ class AdroitEnv(gym.Env):
         background: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        self.task_spec: TaskSpec = get_task(task)
-        spec = self.task_spec
-        if obs not in ("pixels", "state"):
-            raise ConfigError(f"obs must be 'pixels' or 'state', not {obs!r}")
-        if reward not in spec.rewards:
-            raise ConfigError(f"reward {reward!r} is not one of {spec.name}'s rewards {list(spec.rewards)}")
-        if max_episode_steps is not None and max_episode_steps < 1:
-            raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        if camera is not None and cameras:
-            raise ConfigError("give camera= or cameras=, not both")
-        self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
-        self.horizon = max_episode_steps or spec.horizon
+        spec = self._init_task(task, obs, reward, max_episode_steps, camera, cameras)
         cls = _camera_env_class(_sim_class(spec.sim.env_class))
         self.background = background
         self.sim = cls(
@@ -114,76 +97,29 @@ class AdroitEnv(gym.Env):
             height=height,
         )
         self.model, self.data = self.sim.model, self.sim.data
-        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
-        self.render_config = RenderConfig(
-            width=width,
-            height=height,
-            cameras=self.cameras,
-            quality=resolve_quality(quality),
-            gl_backend=gl.backend_in_use(),
-        )
-        apply_quality(self.model, self.render_config.quality)
-        self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
-        self.renderer = self.renderers[0]
-        self.render_mode = render_mode
-        self.action_space = self.sim.action_space
-        state_space = self.sim.observation_space
-        if obs == "state":
-            self.observation_space = state_space
-        else:
-            frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
-            self.observation_space = spaces.Dict(
-                {
-                    **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
-                    "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
-                    "state": state_space,
-                }
-            )
-        self._t = 0
-        self._goal_steps = 0
-        self._alt_steps = dict.fromkeys(spec.alt_goals, 0)
+        self._init_rendering(width, height, quality, render_mode)
+        self._init_spaces(self.sim.action_space, self.sim.observation_space, width, height)
 
     # --- gymnasium API -------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         state, info = self.sim.reset(seed=seed, options=options)
-        self._t, self._goal_steps = 0, 0
-        self._alt_steps = dict.fromkeys(self.task_spec.alt_goals, 0)
-        return self._observe(state), {**info, "goal_steps": 0, **{f"goal_steps_{k}": 0 for k in self._alt_steps}}
+        return self._observe(state), {**info, **self._reset_goals()}
 
     def step(self, action):
         state, dense, _, _, inner = self.sim.step(action)
-        goal = bool(self.task_spec.goal(self.sim))
-        self._goal_steps += goal
-        for name, (_, alt_goal) in self.task_spec.alt_goals.items():
-            self._alt_steps[name] += bool(alt_goal(self.sim))
-        self._t += 1
+        goals = self._count_goals(self.sim)
         reward_fn = self.task_spec.rewards[self.reward_mode]
         reward = dense if reward_fn is None else reward_fn(self.sim)
         fell = self.task_spec.fell
         terminated = bool(fell(self.sim)) if fell is not None else False
         truncated = self._t >= self.horizon and not terminated
-        info = {
-            "success": bool(inner["success"]),  # gymnasium-robotics' own per-step flag
-            "goal_achieved": goal,
-            "goal_steps": self._goal_steps,
-            "episode_success": self.task_spec.episode_success(self._goal_steps),
-            **{f"goal_steps_{k}": v for k, v in self._alt_steps.items()},
-        }
+        info = {"success": bool(inner["success"]), **goals}  # success: gymnasium-robotics' own per-step flag
         return self._observe(state), float(reward), terminated, truncated, info
 
-    def render(self) -> np.ndarray:
-        """The first camera's current frame, uint8 (H, W, 3)."""
-        return self.renderer.render(self.data)
-
-    def render_all(self) -> dict[str, np.ndarray]:
-        """Every camera's current frame, keyed as in the observation."""
-        return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
-
     def close(self) -> None:
-        for r in self.renderers:
-            r.close()
+        super().close()
         self.sim.close()
 
     # --- state access (demos, replay) ------------------------------------------------------

@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 from typing import Any, ClassVar
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
@@ -20,10 +19,10 @@ from gymnasium import spaces
 from hindex_repr.errors import ConfigError
 
 from ..tasks import dexmv as tasks
-from ..tasks.spec import CameraSpec, TaskSpec, camera_key, get_task
-from . import gl
+from ..tasks.spec import CameraSpec, TaskSpec
 from .dexmv_assets import scene_model
-from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
+from .render import Quality
+from .task_env import TaskEnv
 
 FRAME_SKIP = 5
 """Physics steps per action (0.002 s each: control at 100 Hz, dexmv-sim's ``control_freq``)."""
@@ -36,7 +35,7 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     return i
 
 
-class DexMVEnv(gym.Env):
+class DexMVEnv(TaskEnv):
     """A DexMV task as the paper ran it (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -59,17 +58,9 @@ class DexMVEnv(gym.Env):
         background: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        spec = self.task_spec = get_task(task)
+        spec = self._init_task(task, obs, reward, max_episode_steps, camera, cameras)
         if spec.suite != "dexmv":
             raise ConfigError(f"{spec.name} is an {spec.suite} task, not a DexMV one; use hindex_rl.envs.make")
-        if obs not in ("pixels", "state"):
-            raise ConfigError(f"obs must be 'pixels' or 'state', not {obs!r}")
-        if reward not in spec.rewards:
-            raise ConfigError(f"reward {reward!r} is not one of {spec.name}'s rewards {list(spec.rewards)}")
-        if max_episode_steps is not None and max_episode_steps < 1:
-            raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
-        if camera is not None and cameras:
-            raise ConfigError("give camera= or cameras=, not both")
         if extra_cameras:
             raise ConfigError("extra_cameras is not supported for DexMV scenes (they have zeroview, frontview, "
                               "backview and sideview)")  # fmt: skip
@@ -81,8 +72,6 @@ class DexMVEnv(gym.Env):
                     f"DexMV has 10 unseen backgrounds (H-InDex's arenas): background 0..9, got {background}"
                 )
             arena = background + 1
-        self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
-        self.horizon = max_episode_steps or spec.horizon
         self.arena = arena
         self.model = scene_model(spec.sim.scene, assets_dir, arena=arena)
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
@@ -91,29 +80,9 @@ class DexMVEnv(gym.Env):
         self._lookup_ids()
         ctrl = self.model.actuator_ctrlrange
         self.act_mid, self.act_rng = ctrl.mean(axis=1), 0.5 * (ctrl[:, 1] - ctrl[:, 0])
-        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
-        self.render_config = RenderConfig(
-            width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
-            gl_backend=gl.backend_in_use(),
-        )  # fmt: skip
-        apply_quality(self.model, self.render_config.quality)
-        self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
-        self.renderer = self.renderers[0]
-        self.render_mode = render_mode
-        self.action_space = spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
-        state_space = spaces.Box(-np.inf, np.inf, (spec.state_dim,), np.float64)
-        if obs == "state":
-            self.observation_space = state_space
-        else:
-            frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
-            self.observation_space = spaces.Dict(
-                {
-                    **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
-                    "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
-                    "state": state_space,
-                }
-            )
-        self._t = self._goal_steps = 0
+        self._init_rendering(width, height, quality, render_mode)
+        action_space = spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
+        self._init_spaces(action_space, spaces.Box(-np.inf, np.inf, (spec.state_dim,), np.float64), width, height)
 
     def _lookup_ids(self) -> None:
         m, sim = self.model, self.task_spec.sim
@@ -130,10 +99,10 @@ class DexMVEnv(gym.Env):
         # contacts the rewards count: the object's named collision geoms against the hand's named geoms
         hand_root = _id(m, mujoco.mjtObj.mjOBJ_BODY, "forearm")
         named = [i for i in range(m.ngeom) if m.geom(i).name]
-        self._obj_geoms = {
-            i for i in named if m.geom_bodyid[i] == self.obj_body and m.geom(i).name.startswith("collision")
-        }
-        self._hand_geoms = {i for i in named if m.body_rootid[m.geom_bodyid[i]] == hand_root}
+        self._obj_geoms = np.array(
+            [i for i in named if m.geom_bodyid[i] == self.obj_body and m.geom(i).name.startswith("collision")]
+        )
+        self._hand_geoms = np.array([i for i in named if m.body_rootid[m.geom_bodyid[i]] == hand_root])
         self._target_home = m.body_pos[self.target_body].copy() if sim.kind == "relocate" else None
 
     # --- gymnasium API -------------------------------------------------------------------
@@ -147,8 +116,7 @@ class DexMVEnv(gym.Env):
         else:
             self._randomise()
         mujoco.mj_forward(self.model, self.data)
-        self._t = self._goal_steps = 0
-        return self._observe(), {"goal_steps": 0, "goal_measurement": tasks.goal_measurement(self)}
+        return self._observe(), {**self._reset_goals(), "goal_measurement": tasks.goal_measurement(self)}
 
     def _randomise(self) -> None:
         """The release's ``_reset_internal`` ranges (``hindex_rl.tasks.dexmv``)."""
@@ -172,37 +140,14 @@ class DexMVEnv(gym.Env):
         self.data.ctrl[:] = self.act_mid + a * self.act_rng
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
         reward = float(self.task_spec.rewards[self.reward_mode](self))
-        measurement = tasks.goal_measurement(self)
-        goal = bool(self.task_spec.goal(self))
-        self._goal_steps += goal
-        self._t += 1
-        info = {
-            "goal_achieved": goal,
-            "goal_measurement": measurement,
-            "goal_steps": self._goal_steps,
-            "episode_success": self.task_spec.episode_success(self._goal_steps),
-        }
+        info = {**self._count_goals(self), "goal_measurement": tasks.goal_measurement(self)}
         return self._observe(), reward, False, self._t >= self.horizon, info
 
     def in_contact(self) -> bool:
         """Whether any hand geom touches the object (dexmv-sim's ``check_contact``)."""
-        for c in self.data.contact[: self.data.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if (g1 in self._obj_geoms and g2 in self._hand_geoms) or (g2 in self._obj_geoms and g1 in self._hand_geoms):
-                return True
-        return False
-
-    def render(self) -> np.ndarray:
-        """The first camera's current frame, uint8 (H, W, 3)."""
-        return self.renderer.render(self.data)
-
-    def render_all(self) -> dict[str, np.ndarray]:
-        """Every camera's current frame, keyed as in the observation."""
-        return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
-
-    def close(self) -> None:
-        for r in self.renderers:
-            r.close()
+        pairs = self.data.contact.geom[: self.data.ncon]
+        obj, hand = np.isin(pairs, self._obj_geoms), np.isin(pairs, self._hand_geoms)
+        return bool(np.any((obj[:, 0] & hand[:, 1]) | (obj[:, 1] & hand[:, 0])))
 
     # --- state access (demos, replay) ------------------------------------------------------
 

@@ -2,7 +2,7 @@
 
 The asset folder holds dexmv-sim's models migrated for MuJoCo 4 (``adroit/``, ``arenas/``,
 ``objects/``, ``textures/``, ``experts/``; ``hindex_rl.envs.dexmv_fetch`` makes one from the
-upstream archive); scenes are built from them, or read from a prebuilt ``scenes/``. It is looked
+upstream archive); scenes are built from them (``hindex_rl.envs.dexmv_scenes``). It is looked
 up in ``assets_dir=``, ``$HINDEX_DEXMV_ASSETS``, ``$HINDEX_DATA_DIR/dexmv`` and
 ``$HINDEX_HOME/dexmv``, in that order.
 """
@@ -10,7 +10,6 @@ up in ``assets_dir=``, ``$HINDEX_DEXMV_ASSETS``, ``$HINDEX_DATA_DIR/dexmv`` and
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import mujoco
@@ -44,11 +43,11 @@ def _has_components(root: Path) -> bool:
     return all((root / d).is_dir() for d in ("adroit", "arenas", "objects"))
 
 
-def find_assets(assets_dir: str | os.PathLike[str] | None = None, *, scene: str | None = None) -> Path:
-    """The first asset folder holding the components (or, failing that, ``scenes/<scene>.xml``)."""
+def find_assets(assets_dir: str | os.PathLike[str] | None = None) -> Path:
+    """The first asset folder holding the components (``adroit/``, ``arenas/``, ``objects/``)."""
     roots = asset_roots(assets_dir)
     for root in roots:
-        if _has_components(root) or (scene and (root / "scenes" / f"{scene}.xml").is_file()):
+        if _has_components(root):
             return root
     raise DexMVAssetsNotFoundError(
         f"no DexMV assets in {[str(r) for r in roots]}; the DexMV tasks need dexmv-sim's models migrated to "
@@ -59,27 +58,10 @@ def find_assets(assets_dir: str | os.PathLike[str] | None = None, *, scene: str 
 
 
 def scene_model(scene: str, assets_dir: str | os.PathLike[str] | None = None, *, arena: int = 0) -> mujoco.MjModel:
-    """The compiled scene, built from the components (``hindex_rl.envs.dexmv_scenes``), or the
-    folder's prebuilt ``scenes/<scene>.xml`` where it has no components. ``arena`` k in 1..10
-    uses ``arenas/table_arena_k.xml`` (H-InDex's ``arena_id``: the table's textures change)."""
+    """The compiled scene, built from the components (``hindex_rl.envs.dexmv_scenes``); ``arena``
+    k in 1..10 uses ``arenas/table_arena_k.xml`` (H-InDex's ``arena_id``: the table's textures)."""
     if not isinstance(arena, int) or not 0 <= arena <= ARENAS:
         raise ConfigError(f"arena must be an integer 0..{ARENAS} (0: the original table), got {arena!r}")
-    root = find_assets(assets_dir, scene=scene)
-    if _has_components(root):
-        from .dexmv_scenes import build_scene
+    from .dexmv_scenes import build_scene
 
-        return build_scene(scene, root, arena=arena)
-    path = root / "scenes" / f"{scene}.xml"
-    spec = mujoco.MjSpec.from_file(str(path))
-    if arena:
-        arena_xml = root / "arenas" / f"table_arena_{arena}.xml"
-        if not arena_xml.is_file():
-            raise DexMVAssetsNotFoundError(f"arena {arena} needs {arena_xml}, which is missing from the asset folder")
-        for tex in ET.parse(arena_xml).getroot().iter("texture"):
-            name, file = tex.get("name"), tex.get("file")
-            if name and file:
-                spec.texture(name).file = file  # both files sit one folder below the asset root
-    try:
-        return spec.compile()
-    except ValueError as exc:
-        raise DataError(f"DexMV scene {path} does not compile with mujoco {mujoco.__version__}: {exc}") from exc
+    return build_scene(scene, find_assets(assets_dir), arena=arena)

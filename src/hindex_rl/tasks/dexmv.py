@@ -107,12 +107,16 @@ def goal_measurement(env) -> float:
     return float(particles_in_tank(env).mean())
 
 
+def _over_tank(p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Which points lie above the table inside the tank's xy footprint (grown by ``margin``)."""
+    half, centre = np.asarray(POUR_TANK_SIZE[:2]) / 2 + margin, np.asarray(POUR_TANK_POS)
+    return np.all((p[:, :2] < centre + half) & (p[:, :2] > centre - half), axis=1) & (p[:, 2] > 0)
+
+
 def particles_in_tank(env) -> np.ndarray:
     """Which water particles are inside the tank (the release's ``check_success_particles``)."""
     p = env.data.xpos[env.particle_bodies]
-    half, centre = np.asarray(POUR_TANK_SIZE[:2]) / 2, np.asarray(POUR_TANK_POS)
-    xy = np.all((p[:, :2] < centre + half) & (p[:, :2] > centre - half), axis=1)
-    return xy & (p[:, 2] < POUR_TANK_SIZE[2] / 2) & (p[:, 2] > 0)
+    return _over_tank(p) & (p[:, 2] < POUR_TANK_SIZE[2] / 2)
 
 
 def _particles_in_mug(env) -> np.ndarray:
@@ -124,10 +128,7 @@ def _particles_in_mug(env) -> np.ndarray:
 
 
 def _particles_above_tank(env, margin: float = 0.01) -> np.ndarray:
-    p = env.data.xpos[env.particle_bodies]
-    half, centre = np.asarray(POUR_TANK_SIZE[:2]) / 2, np.asarray(POUR_TANK_POS)
-    xy = np.all((p[:, :2] < centre + half + margin) & (p[:, :2] > centre - half - margin), axis=1)
-    return xy & (p[:, 2] > 0)
+    return _over_tank(env.data.xpos[env.particle_bodies], margin)
 
 
 def relocate_reward(env) -> float:

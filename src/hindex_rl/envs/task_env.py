@@ -1,0 +1,117 @@
+"""``TaskEnv``: what every suite's env shares, so each suite writes only its simulator.
+
+Argument checks, the cameras and their persistent renderers, the pixel observation space,
+``render`` / ``render_all`` / ``close``, and the goal-step bookkeeping behind the success rules
+(the paper's and the task's ``alt_goals``). A suite's env calls ``_init_task``,
+``_init_rendering`` and ``_init_spaces`` from its constructor, ``_reset_goals`` on reset and
+``_count_goals`` after each step.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from hindex_repr.errors import ConfigError
+
+from ..tasks.spec import TaskSpec, camera_key, get_task
+from . import gl
+from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
+
+ObsMode = Literal["pixels", "state"]
+
+
+class TaskEnv(gym.Env):
+    """Base of ``AdroitEnv`` and ``DexMVEnv`` (see the module docstring)."""
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    model: mujoco.MjModel
+    data: mujoco.MjData
+
+    def _init_task(
+        self, task: str | TaskSpec, obs: str, reward: str, max_episode_steps: int | None,
+        camera: str | None, cameras: tuple[str, ...] | None,
+    ) -> TaskSpec:  # fmt: skip
+        """Check the arguments every suite takes; set ``task_spec``, the modes and the horizon."""
+        spec = self.task_spec = get_task(task)
+        if obs not in ("pixels", "state"):
+            raise ConfigError(f"obs must be 'pixels' or 'state', not {obs!r}")
+        if reward not in spec.rewards:
+            raise ConfigError(f"reward {reward!r} is not one of {spec.name}'s rewards {list(spec.rewards)}")
+        if max_episode_steps is not None and max_episode_steps < 1:
+            raise ConfigError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        if camera is not None and cameras:
+            raise ConfigError("give camera= or cameras=, not both")
+        self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
+        self.horizon = max_episode_steps or spec.horizon
+        self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
+        self._reset_goals()
+        return spec
+
+    def _init_rendering(self, width: int, height: int, quality: Quality, render_mode: str | None) -> None:
+        """One persistent renderer per camera of ``self.model`` (the first is ``render()``'s)."""
+        self.render_config = RenderConfig(
+            width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
+            gl_backend=gl.backend_in_use(),
+        )  # fmt: skip
+        apply_quality(self.model, self.render_config.quality)
+        self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
+        self.renderer = self.renderers[0]
+        self.render_mode = render_mode
+
+    def _init_spaces(self, action_space: spaces.Space, state_space: spaces.Space, width: int, height: int) -> None:
+        """The state space, or the pixel dict: a frame per camera, ``proprio`` and ``state``."""
+        self.action_space = action_space
+        if self.obs_mode == "state":
+            self.observation_space = state_space
+            return
+        frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
+        self.observation_space = spaces.Dict(
+            {
+                **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
+                "proprio": spaces.Box(-np.inf, np.inf, (self.task_spec.proprio_dim,), np.float32),
+                "state": state_space,
+            }
+        )
+
+    # --- success-rule bookkeeping ------------------------------------------------------------
+
+    def _reset_goals(self) -> dict[str, int]:
+        """Zero the step and goal counters; returns the reset ``info`` entries."""
+        self._t, self._goal_steps = 0, 0
+        self._alt_steps = dict.fromkeys(self.task_spec.alt_goals, 0)
+        return {"goal_steps": 0, **{f"goal_steps_{k}": 0 for k in self._alt_steps}}
+
+    def _count_goals(self, target: Any) -> dict[str, Any]:
+        """Advance one step and count the goals (evaluated on ``target``, what the task's goal
+        functions read); returns the step's ``info`` entries."""
+        spec = self.task_spec
+        goal = bool(spec.goal(target))
+        self._goal_steps += goal
+        for name, (_, alt_goal) in spec.alt_goals.items():
+            self._alt_steps[name] += bool(alt_goal(target))
+        self._t += 1
+        return {
+            "goal_achieved": goal,
+            "goal_steps": self._goal_steps,
+            "episode_success": spec.episode_success(self._goal_steps),
+            **{f"goal_steps_{k}": v for k, v in self._alt_steps.items()},
+        }
+
+    # --- rendering -----------------------------------------------------------------------------
+
+    def render(self) -> np.ndarray:
+        """The first camera's current frame, uint8 (H, W, 3)."""
+        return self.renderer.render(self.data)
+
+    def render_all(self) -> dict[str, np.ndarray]:
+        """Every camera's current frame, keyed as in the observation."""
+        return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
+
+    def close(self) -> None:
+        for r in self.renderers:
+            r.close()
