@@ -62,18 +62,49 @@ def test_converted_models_are_cached_by_the_weights_fingerprint(tmp_path) -> Non
         assert _rel(enc(x), other(x)) < 1e-5
 
 
-def test_ema_bn_detaches_the_backend_and_runs_in_torch() -> None:
-    from hindex_repr.adapters import convert_to_ema_bn
+@pytest.mark.parametrize("scope", ["all", "stem"])
+def test_ema_bn_runs_exactly_on_the_backend(scope) -> None:
+    """The functional export: fp32 features and statistics equal the torch EMA path after N
+    batches (1e-5), paused batches leave the statistics alone, and the model converted once
+    serves every later batch (its statistics are inputs, not constants)."""
+    from hindex_repr.adapters import convert_to_ema_bn, ema_bn_layers, ema_bn_paused, revert_ema_bn
+    from hindex_repr.backends import accelerate
 
-    enc = load_encoder("rrl", weights=None, backend="openvino")
-    with pytest.warns(UserWarning, match="EMA-BN statistics change every batch"):
-        convert_to_ema_bn(enc, momentum=0.1)
-    assert enc.backend_info()["backend"] == "torch"
-    bn = enc.trunk.bn1
-    before = bn.running_mean.clone()
+    from .upstream_layouts import randomise_bn
+
+    ref = load_encoder("rrl", weights=None)
+    randomise_bn(ref)
+    fast = load_encoder("rrl", weights=None)
+    fast.load_state_dict(ref.state_dict())
+    convert_to_ema_bn(ref, 0.1, scope=scope)
+    accelerate(fast, "openvino")
+    convert_to_ema_bn(fast, 0.1, scope=scope)  # converts again, EMA layers now functional
+    info = fast.backend_info()
+    assert info["backend"] == "openvino" and info["ema_bn_layers"] == (53 if scope == "all" else 1)
+    start = ema_bn_layers(fast)[0].running_var.clone()
+    g = torch.Generator().manual_seed(1)
+    for n in (3, 1, 4, 2, 5):
+        x = torch.rand(n, 3, 224, 224, generator=g)
+        with torch.no_grad():
+            assert _rel(fast(x), ref(x)) < 1e-5
+    for a, b in zip(ema_bn_layers(ref), ema_bn_layers(fast), strict=True):
+        assert _rel(b.running_mean, a.running_mean) < 1e-5 and _rel(b.running_var, a.running_var) < 1e-5
+        assert int(b.num_batches_tracked) == int(a.num_batches_tracked) == 5
+    moved = ema_bn_layers(fast)[0].running_var.clone()
+    assert not torch.equal(moved, start)
+    with ema_bn_paused(ref), ema_bn_paused(fast), torch.no_grad():  # m = 0 fed: normalise, no update
+        assert _rel(fast(x), ref(x)) < 1e-5
+    assert torch.equal(ema_bn_layers(fast)[0].running_var, moved)
+    again = load_encoder("rrl", weights=None)
+    again.load_state_dict(ref.state_dict())
+    convert_to_ema_bn(again, 0.1, scope=scope)
+    assert not accelerate(again, "openvino").backend_info()["converted_now"]  # other statistics, same model
+    revert_ema_bn(fast)  # frozen again: constants in a plain compiled model
+    assert fast.backend_info()["ema_bn_layers"] == 0
+    frozen = fast.trunk.bn1.running_var.clone()
     with torch.no_grad():
-        enc(torch.rand(4, 3, 224, 224))
-    assert not torch.equal(before, bn.running_mean)  # statistics moved: torch ran EMA-BN
+        fast(x)
+    assert torch.equal(fast.trunk.bn1.running_var, frozen)
 
 
 def test_backend_requests_that_cannot_run_say_why(monkeypatch) -> None:

@@ -30,6 +30,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "adapter": (["my_adapter.safetensors"], "my_adapter.safetensors"),
     "momentum": (["0.25"], 0.25),
     "workers": (["3"], 3),
+    "env_groups": (["2"], 2),
     "cameras": (["fixed", "top"], ["fixed", "top"]),
     "size": (["96"], 96),
     "render_quality": (["full"], "full"),
@@ -111,6 +112,8 @@ def test_every_train_flag_reaches_the_config(field, capsys, tmp_path) -> None:
     base = ["train", "--task", "door", "--out", str(tmp_path / "r")]
     if field in ("weights", "adapter", "bf16", "encoder_backend"):
         base += ["--obs", "encoder:rrl"]  # encoder-only settings are refused with obs=state
+    if field == "env_groups":
+        base += ["--workers", "4"]  # groups must divide the workers
     default = _dry_run(RL_APP, base, capsys)[field]
     got = _dry_run(RL_APP, [*base, _flag(field), *words], capsys)[field]
     assert got == expected and got != default

@@ -10,8 +10,10 @@ import pytest
 import torch
 
 from hindex_repr import load_encoder
+from hindex_repr.errors import ConfigError
 from hindex_repr.rundir import validate_run_dir
 from hindex_rl import demos, load_run
+from hindex_rl.algos.policy import GaussianMLPPolicy
 from hindex_rl.cli import main
 from hindex_rl.config import TrainConfig
 from hindex_rl.features import CombinedFeatures, EncoderFeatures, ProprioFeatures
@@ -107,6 +109,39 @@ def test_batched_encoding_equals_per_frame(rendering) -> None:
     assert batch.shape == (4, 2072)
     np.testing.assert_allclose(batch, single, rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(batch[:, 2048:], proprio)
+
+
+def _episodes(obs: str, workers: int, groups: int) -> list:
+    from hindex_rl.features import make_features
+    from hindex_rl.sampler import Sampler
+
+    torch.manual_seed(0)  # the same random encoder and policy for every layout
+    feats = make_features(obs, "door", weights=None) if obs != "state" else make_features("state", "door")
+    policy = GaussianMLPPolicy(feats.features_dim, 28)
+    kw = {"width": 48, "height": 48, "max_episode_steps": 4}
+    sampler = Sampler("door", feats, workers=workers, groups=groups, env_kwargs=kw)
+    try:
+        return sampler.sample(policy, [3, 4, 5], noise=torch.Generator().manual_seed(9))[0]
+    finally:
+        sampler.close()
+
+
+def test_pipelined_sampler_samples_what_the_unpipelined_one_does(rendering) -> None:
+    """Two pipelined groups of 2 workers encode the same batches as one group of 2 does, so
+    they sample the same trajectories bit for bit; noise is per episode, so 1 worker (other
+    batch sizes) differs only by float rounding."""
+    piped, plain = _episodes("encoder:rrl", 4, 2), _episodes("encoder:rrl", 2, 1)
+    assert len(piped) == len(plain) == 3
+    for a, b in zip(piped, plain, strict=True):
+        np.testing.assert_array_equal(a.obs, b.obs)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.rewards, b.rewards)
+    assert not np.array_equal(plain[0].actions, plain[1].actions)  # the noise is live, per episode
+    for a, b in zip(_episodes("state", 1, 1), _episodes("state", 4, 2), strict=True):
+        np.testing.assert_allclose(a.actions, b.actions, atol=1e-6)
+        np.testing.assert_allclose(a.rewards, b.rewards, atol=1e-6)
+    with pytest.raises(ConfigError, match="divide workers"):
+        TrainConfig(task="door", workers=3, env_groups=2).resolve()
 
 
 def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_demos, monkeypatch) -> None:

@@ -41,9 +41,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Every choice a preset sets; a value given explicitly (not None) always wins."""
 
-RESUMABLE = frozenset({"iterations", "workers", "device"})
-"""Settings a resumed run may change: more iterations, another worker count or device.
-(Another worker count changes which action noise each episode draws from then on.)"""
+RESUMABLE = frozenset({"iterations", "workers", "env_groups", "device"})
+"""Settings a resumed run may change: more iterations, another worker count, pipeline or device.
+(Each episode draws its noise from its own generator, so these change trajectories only by the
+float rounding of other batch sizes.)"""
 
 
 @dataclass
@@ -80,6 +81,9 @@ class TrainConfig:
     """EMA-BN momentum m (default: the task's paper value; 0 = frozen BatchNorm)."""
     workers: int = 1
     """Parallel environment workers (the encoder stays in the main process)."""
+    env_groups: int = 1
+    """Pipeline the workers in this many groups: one group's frames are encoded while the others
+    step and render (must divide workers). Pays only with cores to spare; 1 = one batch per step."""
     cameras: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--camera",))] = ()
     """Camera(s) to render, features concatenated in this order (default: the task's paper
     cameras, e.g. relocate's vil_camera, cam2, cam3 as the release rendered them)."""
@@ -93,7 +97,7 @@ class TrainConfig:
     """Cast the encoder to bfloat16 (faster; features drift slightly from fp32)."""
     encoder_backend: Literal["torch", "openvino", "auto"] = "torch"
     """Inference backend of the encoder: 'torch' (the reference), 'openvino' (fast CPU inference,
-    the openvino extra) or 'auto' (openvino on CPU when installed). EMA-BN runs in torch."""
+    the openvino extra) or 'auto' (openvino on CPU when installed). EMA-BN runs on it exactly."""
     policy_hidden: tuple[int, ...] = (256, 256)
     """Policy MLP hidden sizes (tanh)."""
     min_log_std: float = -3.0
@@ -224,6 +228,11 @@ class TrainConfig:
         )
         need(self.eval_episodes >= 0, f"eval_episodes={self.eval_episodes}: must be >= 0")
         need(self.workers >= 1, f"workers={self.workers}: must be >= 1")
+        need(
+            self.env_groups >= 1 and self.workers % self.env_groups == 0,
+            f"env_groups={self.env_groups}: must be >= 1 and divide workers={self.workers} "
+            "(e.g. --workers 4 --env-groups 2)",
+        )
         need(
             self.momentum is None or 0.0 <= self.momentum <= 1.0,
             f"momentum={self.momentum}: must be in [0, 1]",

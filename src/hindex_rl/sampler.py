@@ -3,16 +3,32 @@
 Each step, the observations of all workers are turned into policy inputs in one batch
 (one encoder call), the policy acts for all of them at once, and the vector env steps.
 Episode seeds are given explicitly, so a resumed run reproduces an uninterrupted one.
+
+Exploration noise is drawn per episode: each episode gets its own generator, seeded from the
+run's noise generator in episode order. So what an episode samples depends on its seed and its
+place in the list, not on how episodes are spread over workers, rounds or pipeline groups
+(state observations: bit-identical for any ``workers`` and ``groups``, ``tests/test_rl_algos.py``).
+
+``groups=G`` pipelines the workers in G groups: while group A's frames are encoded and its
+actions chosen, the other groups' workers step and render (``step_async``/``step_wait``). It
+pays where env workers and the encoder do not compete for the same cores (more cores than
+workers plus encoder threads, GPU rendering); on a 2-core CPU it is slower
+(``benchmarks/results/pipeline_overlap.md``). Each group's frames are one encoder batch, so
+with EMA-BN (momentum > 0) the statistics see batches of ``workers / G`` frames: the same
+trajectories as unpipelined only for frozen features.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+
+from hindex_repr.errors import ConfigError
 
 from .algos.policy import GaussianMLPPolicy
 from .features import CombinedFeatures
@@ -56,7 +72,8 @@ class SampleTimes:
 
 
 class Sampler:
-    """Rolls out a policy on ``workers`` copies of a task, features extracted in one batch."""
+    """Rolls out a policy on ``workers`` copies of a task, in ``groups`` pipelined groups, each
+    group's features extracted in one batch (``groups=1``: one batch for all, per step)."""
 
     def __init__(
         self,
@@ -64,21 +81,29 @@ class Sampler:
         features: CombinedFeatures,
         *,
         workers: int = 1,
+        groups: int = 1,
         env_kwargs: dict | None = None,
     ) -> None:
         from .envs import make_vector
 
+        if groups < 1 or workers % groups:
+            raise ConfigError(f"groups={groups} must be >= 1 and divide workers={workers} (equal groups)")
         self.spec = get_task(task)
-        self.features, self.workers = features, workers
-        self.envs = make_vector(self.spec, workers, features.obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
+        self.features, self.workers, self.groups = features, workers, groups
+        per = workers // groups
+        self.envs = [
+            make_vector(self.spec, per, features.obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
+            for _ in range(groups)
+        ]
         self.act_dim = self.spec.act_dim
 
     def env_config(self) -> dict:
         """The env's own description of what it renders and rewards (for config.json)."""
-        return self.envs.call("config")[0]
+        return self.envs[0].call("config")[0]
 
     def close(self) -> None:
-        self.envs.close()
+        for envs in self.envs:
+            envs.close()
 
     def sample(
         self,
@@ -87,20 +112,52 @@ class Sampler:
         *,
         noise: torch.Generator | None,
     ) -> tuple[list[Trajectory], SampleTimes]:
-        """One episode per seed; ``noise=None`` acts with the mean (evaluation)."""
+        """One episode per seed; ``noise=None`` acts with the mean (evaluation). Episode i's
+        noise comes from a generator seeded by the i-th draw from ``noise``."""
         n = self.workers
+        gens: list[torch.Generator | None] = [None] * len(seeds)
+        if noise is not None:
+            draws = torch.randint(0, 2**62, (len(seeds),), generator=noise).tolist()
+            gens = [torch.Generator().manual_seed(int(d)) for d in draws]
         trajs: list[Trajectory] = []
         times = SampleTimes()
         for r in range(0, len(seeds), n):
-            batch_seeds = seeds[r : r + n]
-            padded = batch_seeds + [batch_seeds[-1] + 7_919 * (j + 1) for j in range(n - len(batch_seeds))]
-            trajs += self._round(policy, padded, noise, times)[: len(batch_seeds)]
+            real = seeds[r : r + n]
+            # padding episodes (a last, short round) act with the mean and are dropped
+            padded = real + [real[-1] + 7_919 * (j + 1) for j in range(n - len(real))]
+            padded_gens = gens[r : r + n] + [None] * (n - len(real))
+            trajs += self._round(policy, padded, padded_gens, times)[: len(real)]
         return trajs, times
 
-    def _round(self, policy, seeds, noise, times: SampleTimes) -> list[Trajectory]:
-        n = self.workers
+    def _round(self, policy, seeds, gens, times: SampleTimes) -> list[Trajectory]:
+        per = self.workers // self.groups
+        runs = [
+            self._group(envs, policy, seeds[g * per : (g + 1) * per], gens[g * per : (g + 1) * per], times)
+            for g, envs in enumerate(self.envs)
+        ]
+        results: list[list[Trajectory] | None] = [None] * len(runs)
+        active = list(range(len(runs)))
+        while active:  # round robin: each group encodes and acts, then its workers step meanwhile
+            for g in list(active):
+                try:
+                    next(runs[g])
+                except StopIteration as stop:
+                    results[g] = stop.value
+                    active.remove(g)
+        return [t for group in results for t in group]  # type: ignore[union-attr]
+
+    def _group(self, envs, policy, seeds, gens, times: SampleTimes) -> Generator[None, None, list[Trajectory]]:
+        """One group's episodes; yields while its workers step (so other groups can encode)."""
+        n = len(seeds)
+        asynchronous = hasattr(envs, "step_async")
         t0 = time.perf_counter()
-        obs, _ = self.envs.reset(seed=seeds)
+        if asynchronous:
+            envs.reset_async(seed=seeds)
+            yield
+            t0 = time.perf_counter()
+            obs, _ = envs.reset_wait()
+        else:
+            obs, _ = envs.reset(seed=seeds)
         times.env += time.perf_counter() - t0
         buf_o: list[list] = [[] for _ in range(n)]
         buf_a: list[list] = [[] for _ in range(n)]
@@ -110,19 +167,30 @@ class Sampler:
         truncated = np.zeros(n, bool)
         goal_steps = np.zeros(n, int)
         alt_steps = {name: np.zeros(n, int) for name in self.spec.alt_goals}
+        zero = torch.zeros(self.act_dim)
         while not done.all():
             t0 = time.perf_counter()
             feats_t = self.features(obs)
             feats = feats_t.numpy()
             t1 = time.perf_counter()
-            eps = None if noise is None else torch.randn((n, self.act_dim), generator=noise)
-            act = policy.act(feats_t, eps).numpy()
+            eps = None
+            if any(g is not None for g in gens):
+                eps = torch.stack([
+                    torch.randn(self.act_dim, generator=g) if g is not None and not done[i] else zero
+                    for i, g in enumerate(gens)
+                ])  # fmt: skip
+            act = policy.act(feats_t, eps).numpy().astype(np.float32)
             t2 = time.perf_counter()
-            obs, rew, term, trunc, info = self.envs.step(act.astype(np.float32))
-            t3 = time.perf_counter()
             times.features += t1 - t0
             times.policy += t2 - t1
-            times.env += t3 - t2
+            if asynchronous:
+                envs.step_async(act)
+                yield  # the other groups encode while these workers step and render
+                t2 = time.perf_counter()  # env time: what this group is waited on
+                obs, rew, term, trunc, info = envs.step_wait()
+            else:
+                obs, rew, term, trunc, info = envs.step(act)
+            times.env += time.perf_counter() - t2
             for i in np.flatnonzero(~done):
                 buf_o[i].append(feats[i])
                 buf_a[i].append(act[i])

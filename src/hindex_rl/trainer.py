@@ -52,8 +52,8 @@ class Trainer:
     """One DAPG run writing into the run folder ``out``.
 
     ``mode``: ``"new"`` refuses a folder that holds a run; ``"resume"`` continues from its
-    checkpoint (the stored config must match; only ``iterations``, ``workers`` and ``device``
-    may change); ``"overwrite"`` replaces it. The folder is locked while the trainer lives.
+    checkpoint (the stored config must match; only ``iterations``, ``workers``, ``env_groups``
+    and ``device`` may change); ``"overwrite"`` replaces it. The folder is locked while the trainer lives.
     """
 
     def __init__(self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True) -> None:
@@ -77,7 +77,9 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.features = build_features(cfg, self.spec)
         self.env_kwargs = env_kwargs(cfg)
-        self.sampler = Sampler(self.spec, self.features, workers=cfg.workers, env_kwargs=self.env_kwargs)
+        self.sampler = Sampler(
+            self.spec, self.features, workers=cfg.workers, groups=cfg.env_groups, env_kwargs=self.env_kwargs
+        )
         self.alt_success: dict[str, float] = {}
         self.demos = self._demo_data()
         self.policy = build_policy(cfg, self.spec, self.features.features_dim, demo_actions=self.demos.act)

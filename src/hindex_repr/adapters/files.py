@@ -143,10 +143,9 @@ def load_adapter(model: nn.Module, path: str | os.PathLike[str], *, check_base: 
     if isinstance(model, Encoder):
         model.adapter = str(path)
         model.adapter_sha256 = file_digest(_file_of(path))
-        if model._backend is not None:  # its compiled weights are the old ones: convert again
-            from ..backends import accelerate
+        from ..backends import refresh_backend
 
-            accelerate(model, "openvino", model.backend_info()["precision"])
+        refresh_backend(model)  # a compiled model holds the old weights: convert again
     return meta
 
 

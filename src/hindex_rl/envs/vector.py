@@ -41,6 +41,6 @@ def make_vector(
     if context not in mp.get_all_start_methods():
         raise ConfigError(f"start method {context!r} is not available here: {mp.get_all_start_methods()}")
     fns = [functools.partial(make, task, obs, **kwargs) for _ in range(num_envs)]
-    if not asynchronous or num_envs == 1:
+    if not asynchronous:
         return gym.vector.SyncVectorEnv(fns)
     return gym.vector.AsyncVectorEnv(fns, context=context, shared_memory=True)
