@@ -42,9 +42,8 @@ QUICK = {
     ],
     "env_throughput": ["--tasks", "door", "--steps", "100"],
     "stage2_throughput": ["--perceptual", "pixel", "--iters", "2"],
-    "backend_throughput": ["--encoders", "rrl", "mvp", "--batches", "8", "--min-time", "0.5"],
-    "rl_throughput": ["--steps", "30"],
-    "pipeline_overlap": ["--steps", "20"],
+    "backend_throughput": ["--encoders", "rrl", "mvp", "--batches", "8", "--min-time", "0.5", "--ema-batches", "3"],
+    "rl_throughput": ["--steps", "20", "--layouts", "2:1", "2:2"],
     "import_time": ["--repeats", "3"],
 }
 FULL: dict[str, list[str]] = {k: [] for k in QUICK}
@@ -77,17 +76,19 @@ def summary(ran: dict[str, float], folder: Path) -> list[tuple[str, str, str]]:
     if "backend_throughput" in ran:
         for r in rows("backend_throughput", folder):
             if r["backend"] != "torch_fp32":
-                what = f"{r['encoder']} batch {r['batch']}: {r['backend']} / torch fp32 images/s"
+                ema = f", EMA-BN {r['ema_bn']}" if r.get("ema_bn") else ""
+                what = f"{r['encoder']} batch {r['batch']}{ema}: {r['backend']} / torch fp32 images/s"
                 add("backend", what, r["speedup_vs_torch_fp32"])
     if "rl_throughput" in ran:
         for r in rows("rl_throughput", folder):
-            if float(r["speedup_vs_reference"]) != 1.0:
-                what = f"batched, {r.get('backend') or 'torch'} {r['dtype']} x{r['workers']} / reference env-steps/s"
-                add("RL sampling", what, r["speedup_vs_reference"])
-    if "pipeline_overlap" in ran:
-        for r in rows("pipeline_overlap", folder)[1:]:
-            what = f"{r['layout']}, {r['groups']} x {r['envs_per_group']} envs / one batch per step env-steps/s"
-            add("overlap", what, r["vs_one_group"])
+            if r["pipeline"].startswith("reference"):
+                continue
+            layout = f"{r['workers']} workers" + (f" in {r['groups']} groups" if r["groups"] != "1" else "")
+            ema = f", EMA-BN {r['ema_bn']}" if r["ema_bn"] else ""
+            what = f"{r['pipeline']}, {r['backend']} {r['dtype']}, {layout}{ema} / reference env-steps/s"
+            add("RL sampling", what, r["speedup_vs_reference"])
+            if r["pipeline"] == "pipelined":
+                add("overlap", what.replace("/ reference", "/ batched, same workers"), r["vs_batched_same_workers"])
     if "import_time" in ran:
         t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time", folder)}
         add("import", "`import hindex_rl` / `import torch` wall time", t["import hindex_rl"] / t["import torch"])

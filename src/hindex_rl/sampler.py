@@ -13,7 +13,7 @@ place in the list, not on how episodes are spread over workers, rounds or pipeli
 actions chosen, the other groups' workers step and render (``step_async``/``step_wait``). It
 pays where env workers and the encoder do not compete for the same cores (more cores than
 workers plus encoder threads, GPU rendering); on a 2-core CPU it is slower
-(``benchmarks/results/pipeline_overlap.md``). Each group's frames are one encoder batch, so
+(``benchmarks/results/rl_throughput.md``, the pipelined rows). Each group's frames are one encoder batch, so
 with EMA-BN (momentum > 0) the statistics see batches of ``workers / G`` frames: the same
 trajectories as unpipelined only for frozen features.
 """
