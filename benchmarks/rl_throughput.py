@@ -149,7 +149,7 @@ def main() -> None:
     ap.add_argument("--task", default="door")
     ap.add_argument("--encoder", default="rrl")
     ap.add_argument("--steps", type=int, default=40, help="env steps per worker")
-    ap.add_argument("--layouts", nargs="+", default=["2:1", "2:2", "4:2"], help="WORKERS:GROUPS (1 group: batched)")
+    ap.add_argument("--layouts", nargs="+", default=["2:1", "4:1", "2:2", "4:2"], help="WORKERS:GROUPS (1: batched)")
     ap.add_argument("--backends", nargs="+", default=["torch", "openvino"], choices=["torch", "openvino"])
     ap.add_argument("--ema", type=float, default=0.01, help="EMA-BN momentum of the EMA rows (0: none)")
     args = ap.parse_args()

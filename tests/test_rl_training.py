@@ -121,7 +121,7 @@ def _episodes(obs: str, workers: int, groups: int) -> list:
     kw = {"width": 48, "height": 48, "max_episode_steps": 4}
     sampler = Sampler("door", feats, workers=workers, groups=groups, env_kwargs=kw)
     try:
-        return sampler.sample(policy, [3, 4, 5], noise=torch.Generator().manual_seed(9))[0]
+        return sampler.sample(policy, [3, 4, 5, 6, 7], noise=torch.Generator().manual_seed(9))[0]
     finally:
         sampler.close()
 
@@ -131,7 +131,7 @@ def test_pipelined_sampler_samples_what_the_unpipelined_one_does(rendering) -> N
     they sample the same trajectories bit for bit; noise is per episode, so 1 worker (other
     batch sizes) differs only by float rounding."""
     piped, plain = _episodes("encoder:rrl", 4, 2), _episodes("encoder:rrl", 2, 1)
-    assert len(piped) == len(plain) == 3
+    assert len(piped) == len(plain) == 5  # the last round of 4 has one real episode: group 2 sits out
     for a, b in zip(piped, plain, strict=True):
         np.testing.assert_array_equal(a.obs, b.obs)
         np.testing.assert_array_equal(a.actions, b.actions)

@@ -126,14 +126,15 @@ class Sampler:
             # padding episodes (a last, short round) act with the mean and are dropped
             padded = real + [real[-1] + 7_919 * (j + 1) for j in range(n - len(real))]
             padded_gens = gens[r : r + n] + [None] * (n - len(real))
-            trajs += self._round(policy, padded, padded_gens, times)[: len(real)]
+            trajs += self._round(policy, padded, padded_gens, times, len(real))[: len(real)]
         return trajs, times
 
-    def _round(self, policy, seeds, gens, times: SampleTimes) -> list[Trajectory]:
+    def _round(self, policy, seeds, gens, times: SampleTimes, n_real: int) -> list[Trajectory]:
         per = self.workers // self.groups
-        runs = [
+        runs = [  # a group holding only padding episodes sits the round out
             self._group(envs, policy, seeds[g * per : (g + 1) * per], gens[g * per : (g + 1) * per], times)
             for g, envs in enumerate(self.envs)
+            if g * per < n_real
         ]
         results: list[list[Trajectory] | None] = [None] * len(runs)
         active = list(range(len(runs)))
