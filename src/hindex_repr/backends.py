@@ -40,6 +40,8 @@ from .io import hindex_home, tensors_digest
 Backend = Literal["torch", "openvino", "auto"]
 Precision = Literal["fp32", "bf16"]
 BACKENDS = ("torch", "openvino", "auto")
+EXPORT_VERSION = 2
+"""Version of the export code (part of the fingerprint): a change to what is exported converts again."""
 
 
 def openvino_available() -> bool:
@@ -62,7 +64,7 @@ def fingerprint(encoder: torch.nn.Module, precision: Precision) -> str:
     h = hashlib.sha256()
     h.update(tensors_digest({k: v for k, v in encoder.state_dict().items() if k not in skip}).encode())
     h.update(f"|{type(encoder).__name__}|{encoder.cfg.name}|{encoder.input_size}|{precision}|".encode())
-    h.update(("ema:" + ",".join(ema) + "|").encode())
+    h.update(f"ema:{','.join(ema)}|export:{EXPORT_VERSION}|".encode())
     h.update(openvino.__version__.encode())
     return h.hexdigest()
 
@@ -203,17 +205,22 @@ class _TracedEmaBN(torch.nn.Module):
         self.layer, self.index, self.io = layer, index, io
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # Every per-channel quantity stays (1, C, 1, 1): reductions with keepdim and broadcasts of
+        # that shape keep OpenVINO's CPU plugin in its blocked layout (flat (C,) vectors cost
+        # layout reorders around every layer: 1.7x slower in bf16, measured). Two-pass variance
+        # (var_mean), as torch computes it: E[x^2] - E[x]^2 would be faster but can cancel.
         k, layer = self.index, self.layer
-        m = self.io["momenta"][k]
-        mean0, var0 = self.io["stats"][2 * k], self.io["stats"][2 * k + 1]
+        m = self.io["momenta"][k].reshape(1, 1, 1, 1)
+        mean0 = self.io["stats"][2 * k].reshape(1, -1, 1, 1)
+        var0 = self.io["stats"][2 * k + 1].reshape(1, -1, 1, 1)
         xf = x.float()
-        var, mean = torch.var_mean(xf, dim=(0, 2, 3), correction=0)
+        var, mean = torch.var_mean(xf, dim=(0, 2, 3), correction=0, keepdim=True)
         new_mean = mean0 * (1 - m) + mean * m
         new_var = var0 * (1 - m) + var * m
-        self.io["out"][k] = (new_mean, new_var)
-        scale = layer.weight * torch.rsqrt(new_var + layer.eps)
-        shift = layer.bias - new_mean * scale
-        return (xf * scale[None, :, None, None] + shift[None, :, None, None]).to(x.dtype)
+        self.io["out"][k] = (new_mean.reshape(-1), new_var.reshape(-1))
+        scale = layer.weight.reshape(1, -1, 1, 1) * torch.rsqrt(new_var + layer.eps)
+        shift = layer.bias.reshape(1, -1, 1, 1) - new_mean * scale
+        return (xf * scale + shift).to(x.dtype)
 
 
 def resolve_backend(backend: Backend, device: torch.device | str | None) -> tuple[str, str]:
