@@ -6,15 +6,16 @@ Episode seeds are given explicitly, so a resumed run reproduces an uninterrupted
 
 Exploration noise is drawn per episode: each episode gets its own generator, seeded from the
 run's noise generator in episode order. So what an episode samples depends on its seed and its
-place in the list, not on how episodes are spread over workers, rounds or pipeline groups
-(state observations: bit-identical for any ``workers`` and ``groups``, ``tests/test_rl_algos.py``).
+place in the list, not on how episodes are spread over workers, rounds or pipeline groups:
+the same group size gives bit-identical trajectories, another batch size differs only by float
+rounding (``tests/test_rl_training.py``).
 
 ``groups=G`` pipelines the workers in G groups: while group A's frames are encoded and its
 actions chosen, the other groups' workers step and render (``step_async``/``step_wait``). It
 pays where env workers and the encoder do not compete for the same cores (more cores than
 workers plus encoder threads, GPU rendering); on a 2-core CPU it is slower
-(``benchmarks/results/rl_throughput.md``, the pipelined rows). Each group's frames are one encoder batch, so
-with EMA-BN (momentum > 0) the statistics see batches of ``workers / G`` frames: the same
+(``benchmarks/results/rl_throughput.md``, the pipelined rows). Each group's frames are one
+encoder batch, so with EMA-BN (momentum > 0) the statistics see batches of ``workers / G`` frames: the same
 trajectories as unpipelined only for frozen features.
 """
 
@@ -169,13 +170,14 @@ class Sampler:
         goal_steps = np.zeros(n, int)
         alt_steps = {name: np.zeros(n, int) for name in self.spec.alt_goals}
         zero = torch.zeros(self.act_dim)
+        noisy = any(g is not None for g in gens)
         while not done.all():
             t0 = time.perf_counter()
             feats_t = self.features(obs)
             feats = feats_t.numpy()
             t1 = time.perf_counter()
             eps = None
-            if any(g is not None for g in gens):
+            if noisy:
                 eps = torch.stack([
                     torch.randn(self.act_dim, generator=g) if g is not None and not done[i] else zero
                     for i, g in enumerate(gens)

@@ -90,10 +90,10 @@ def convert_to_ema_bn(
         else:
             setattr(parent, name, EmaBatchNorm2d.from_bn(child, momentum))
         count += 1
-    if count and getattr(model, "_backend", None) is not None:
+    if count:
         from ..backends import refresh_backend
 
-        refresh_backend(model)  # the compiled model takes the EMA layers' statistics as inputs now
+        refresh_backend(model)  # a compiled model takes the EMA layers' statistics as inputs now
     if count == 0 and not allow_empty:
         raise ValueError(
             f"{type(root).__name__} has no BatchNorm2d layers to convert (ViT encoders use "
@@ -112,10 +112,9 @@ def revert_ema_bn(model: nn.Module) -> nn.Module:
             bn.num_batches_tracked = child.num_batches_tracked
             bn.train(child.training)
             setattr(parent, name, bn)
-    if getattr(model, "_backend", None) is not None:
-        from ..backends import refresh_backend
+    from ..backends import refresh_backend
 
-        refresh_backend(model)  # frozen statistics again: constants in the compiled model
+    refresh_backend(model)  # frozen statistics again: constants in a compiled model
     return model
 
 
