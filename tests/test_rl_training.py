@@ -265,3 +265,37 @@ def test_run_folder_refuses_reuse_and_changed_resume(tmp_path, tiny_demos) -> No
     assert [int(r["iteration"]) for r in rows(out / "metrics.csv")] == [0, 1, 2]
     train(small(tiny_demos, iterations=1), out, mode="overwrite", progress=False)
     assert [int(r["iteration"]) for r in rows(out / "metrics.csv")] == [0, 1]
+
+
+RESUME_TASKS = ["door", "hammer", "pen", "relocate", "relocate_mug"]
+
+
+@pytest.mark.parametrize("task", RESUME_TASKS)
+def test_resume_is_exact_on_every_task(task, tmp_path, shared_data, monkeypatch) -> None:
+    """Killed after iteration 1 and resumed, a run logs exactly what the uninterrupted run logs.
+
+    Hammer once drifted by an ulp per step after a resume (the policy's parameters were views
+    into the NPG step's flat vector, aligned differently from freshly loaded ones)."""
+    from hindex_rl.tasks import get_task
+
+    if get_task(task).suite == "dexmv" and not (shared_data / "dexmv" / "scenes").is_dir():
+        pytest.skip("DexMV assets not in ../shared/data/dexmv")
+    cfg = TrainConfig(
+        task=task, obs="state", demos="expert", num_demos=1, iterations=3, trajectories=2,
+        eval_episodes=1, horizon=10, bc_epochs=1,
+    )  # fmt: skip
+    straight = rows(train(cfg, tmp_path / "a", progress=False))
+    original = Trainer.rl_iteration
+    calls = {"n": 0}
+
+    def killed_at_second(self):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt("simulated kill")
+        return original(self)
+
+    monkeypatch.setattr(Trainer, "rl_iteration", killed_at_second)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "b", progress=False)
+    monkeypatch.setattr(Trainer, "rl_iteration", original)
+    assert rows(train(cfg, tmp_path / "b", mode="resume", progress=False)) == straight

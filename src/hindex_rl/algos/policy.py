@@ -82,7 +82,21 @@ class GaussianMLPPolicy(nn.Module):
         return nn.utils.parameters_to_vector(self.parameters()).detach().clone()
 
     def set_flat_params(self, flat: torch.Tensor) -> None:
-        nn.utils.vector_to_parameters(flat, self.parameters())
+        """Copy ``flat`` into the parameters, in place.
+
+        In place, not ``nn.utils.vector_to_parameters``: that rebinds every parameter to a view
+        into ``flat`` at an arbitrary offset, and BLAS kernels round differently for differently
+        aligned weights, so a run resumed from a checkpoint (freshly allocated parameters) drifted
+        from the uninterrupted one by an ulp per step (seen on hammer, 2% by iteration 40).
+        """
+        with torch.no_grad():
+            offset = 0
+            for p in self.parameters():
+                n = p.numel()
+                p.copy_(flat[offset : offset + n].view_as(p))
+                offset += n
+        if offset != flat.numel():
+            raise ValueError(f"flat parameter vector has {flat.numel()} values, the policy {offset}")
         self.clamp_log_std()
 
 
