@@ -38,6 +38,7 @@ def main() -> None:
     ap.add_argument("--min-time", type=float, default=2.0, help="seconds per measurement")
     ap.add_argument("--ema", type=float, default=0.01, help="EMA-BN momentum of the EMA rows (0: none)")
     ap.add_argument("--ema-batches", type=int, default=8, help="batches before the EMA drift is measured")
+    ap.add_argument("--stem", default="backend_throughput", help="results file name (e.g. one per CPU kind)")
     args = ap.parse_args()
     rows = []
     for name in args.encoders:
@@ -76,7 +77,7 @@ def main() -> None:
     for r in rows:
         r["speedup_vs_torch_fp32"] = r["images_per_s"] / fp32[(r["encoder"], r["batch"], r.get("ema_bn", ""))]
     md = write_results(
-        "backend_throughput",
+        args.stem,
         rows,
         "Encoder inference backends (random weights, one run)",
         notes=[

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import os
-import platform
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -32,10 +31,9 @@ def machine() -> str:
     """One line naming the hardware the numbers come from."""
     if torch.cuda.is_available():
         return f"{torch.cuda.get_device_name()} (CUDA), torch {torch.__version__}"
-    return (
-        f"CPU {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
-        f"torch {torch.__version__}"
-    )
+    from hindex_repr.hardware import machine_line
+
+    return f"CPU {machine_line()}, torch {torch.__version__}"
 
 
 def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[str] = ()) -> Path:

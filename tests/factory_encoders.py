@@ -31,3 +31,18 @@ class TinyCnn(nn.Module):
 
 def tiny_cnn() -> nn.Module:
     return TinyCnn()
+
+
+def undeclared_cnn() -> nn.Module:
+    """A factory encoder that does not say whether it is pretrained (no ``pretrained`` attribute)."""
+    net = TinyCnn()
+    net.__class__ = type("UndeclaredCnn", (nn.Module,), {"feature_dim": 16, "preprocess": TinyCnn.preprocess,
+                                                         "forward": TinyCnn.forward})  # fmt: skip
+    return net
+
+
+def raising_factory() -> nn.Module:
+    raise RuntimeError("checkpoint server down")
+
+
+not_callable = 42

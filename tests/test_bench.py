@@ -86,7 +86,8 @@ def test_local_and_ray_sweeps_give_the_same_table(shared_data, tmp_path) -> None
         run_sweep(cfg, tmp_path / backend, progress=False)
         build_report(tmp_path / backend)
         tables.append((tmp_path / backend / "report" / "success_table.csv").read_text())
-    assert tables[0] == tables[1] and tables[0].startswith("task,encoder,n_seeds,success_mean,success_std")
+    head = "task,encoder,statistic,n_seeds,seeds,success_mean,success_std"
+    assert tables[0] == tables[1] and tables[0].startswith(head)
 
 
 # --- report numbers on synthetic run folders ---------------------------------------------------
@@ -131,7 +132,7 @@ def test_success_table_and_normalisation_from_hand_sums(synthetic) -> None:
     assert rows[("door", "a")]["success_std"] == pytest.approx(0.0)
     # pen/a: seed 1 has two rows only -> (0.2+0.3)/2 = 0.25; seed 0 -> 0.5
     assert rows[("pen", "a")]["success_mean"] == pytest.approx(0.375)
-    assert rows[("pen", "a")]["success_std"] == pytest.approx(statistics.pstdev([0.5, 0.25]))
+    assert rows[("pen", "a")]["success_std"] == pytest.approx(statistics.stdev([0.5, 0.25]))
     b_pen = [(1.0 + 1.0 + 0.9) / 3, (0.8 + 0.6 + 0.7) / 3]
     assert rows[("pen", "b")]["success_mean"] == pytest.approx(sum(b_pen) / 2)
     assert rows[("pen", "b")]["n_seeds"] == 2

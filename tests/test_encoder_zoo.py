@@ -52,6 +52,19 @@ def test_resnet_family_matches_torchvision_reference(name, upstream_files) -> No
     torch.testing.assert_close(spatial.mean((2, 3)), enc(x), rtol=1e-6, atol=1e-6)
 
 
+def test_rrl34_matches_torchvision_resnet34(upstream_files) -> None:
+    path, sd = upstream_files["rrl34"]
+    enc = load_encoder("rrl34", weights=path)
+    assert enc.pretrained and enc.feature_dim == 512
+    ref = torchvision.models.resnet34(weights=None)
+    ref.fc = nn.Identity()
+    ref.load_state_dict(sd, strict=True)
+    x = torch.rand(2, 3, 224, 224)
+    with torch.no_grad():
+        torch.testing.assert_close(enc(x), ref.eval()(x), rtol=0, atol=0)
+        assert enc.forward_spatial(x).shape == (2, 512, 7, 7)
+
+
 def mae_reference_features(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """The upstream (VC-1 / MVP) forward: pos-embed, cls token, blocks, norm, class token."""
     tokens = net.patch_embed(x) + net.pos_embed[:, 1:, :]

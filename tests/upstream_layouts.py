@@ -62,6 +62,20 @@ def write_rrl(path: Path, seed: int = 0) -> dict[str, torch.Tensor]:
     return sd
 
 
+def write_rrl34(path: Path, seed: int = 7) -> dict[str, torch.Tensor]:
+    """torchvision ``resnet34-b627a593.pth``: plain dict, ImageNet fc, no num_batches_tracked."""
+    torch.manual_seed(seed)
+    net = torchvision.models.resnet34(weights=None)
+    net.fc = nn.Identity()
+    randomise_bn(net)
+    sd = {k: v.clone() for k, v in net.state_dict().items()}
+    raw = {k: v for k, v in sd.items() if not k.endswith("num_batches_tracked")}
+    raw["fc.weight"] = torch.randn(1000, 512)
+    raw["fc.bias"] = torch.randn(1000)
+    torch.save(raw, path)
+    return sd
+
+
 def write_r3m(path: Path, seed: int = 1, *, hub_layout: bool = False) -> dict[str, torch.Tensor]:
     """R3M Drive ``model.pt`` (``{'r3m': {'module.convnet.*', language heads}}``) or the HF bin."""
     sd = resnet50_trunk_state(seed)
@@ -219,6 +233,7 @@ def write_mvp(path: Path, seed: int = 5) -> dict[str, torch.Tensor]:
 
 WRITERS = {
     "rrl": (write_rrl, "resnet50-0676ba61.pth"),
+    "rrl34": (write_rrl34, "resnet34-b627a593.pth"),
     "r3m": (write_r3m, "model.pt"),
     "frankmocap_hand": (write_frankmocap, "pose_shape_best.pth"),
     "hindex": (write_hindex, "door.pth"),

@@ -136,8 +136,13 @@ def _convert(encoder: torch.nn.Module, layers: list) -> Any:
     example = torch.zeros(2, 3, size, size)
     was_training = encoder.training
     encoder.eval()
+    import warnings
+
     try:
-        with torch.no_grad():
+        # OpenVINO's converter traces with torch.jit, which warns that jit is deprecated: not the
+        # user's concern, and not what they can act on.
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=FutureWarning, module=r"torch\.jit")
             if not layers:
                 return ov.convert_model(_TorchForward(encoder), example_input=example, input=[(-1, 3, size, size)])
             wrapper = _FunctionalEmaForward(encoder, layers)

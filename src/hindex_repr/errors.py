@@ -40,6 +40,10 @@ class DataError(HindexError, ValueError):
     """An input file that cannot be used: truncated, the wrong kind, missing keys, wrong shapes."""
 
 
+class DownloadError(HindexError, OSError):
+    """A download that could not be made (no network, host unreachable, HTTP error)."""
+
+
 class ConfigError(HindexError, ValueError):
     """A configuration value outside what is accepted (each message names value and fix)."""
 

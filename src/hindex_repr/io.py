@@ -277,17 +277,23 @@ def download_url(url: str, dst: Path, source: Source | None = None, timeout: flo
     hashers: dict[str, Any] = {"sha256": hashlib.sha256()}
     hashers.setdefault(algo, hashlib.new(algo))
     try:
-        req = urllib.request.Request(url, headers={"User-Agent": "hindex"})
-        with os.fdopen(fd, "wb") as f, urllib.request.urlopen(req, timeout=timeout) as resp:
-            total = int(resp.headers.get("Content-Length") or 0) or None
-            with tqdm(total=total, unit="B", unit_scale=True, desc=dst.name, leave=False) as bar:
-                for chunk in iter(lambda: resp.read(1 << 20), b""):
-                    f.write(chunk)
-                    for h in hashers.values():
-                        h.update(chunk)
-                    bar.update(len(chunk))
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            req = urllib.request.Request(url, headers={"User-Agent": "hindex"})
+            with os.fdopen(fd, "wb") as f, urllib.request.urlopen(req, timeout=timeout) as resp:
+                total = int(resp.headers.get("Content-Length") or 0) or None
+                with tqdm(total=total, unit="B", unit_scale=True, desc=dst.name, leave=False) as bar:
+                    for chunk in iter(lambda: resp.read(1 << 20), b""):
+                        f.write(chunk)
+                        for h in hashers.values():
+                            h.update(chunk)
+                        bar.update(len(chunk))
+                f.flush()
+                os.fsync(f.fileno())
+        except (urllib.error.URLError, OSError) as exc:  # no network, DNS, HTTP status, timeout
+            from .errors import DownloadError
+
+            why = getattr(exc, "reason", None) or getattr(exc, "strerror", None) or exc
+            raise DownloadError(f"cannot download {url} ({why}); check the network, or fetch it elsewhere") from None
         if source is not None and source.checksum is not None:
             expected = source.checksum[1]
             actual = hashers[algo].hexdigest()

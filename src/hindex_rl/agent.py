@@ -29,9 +29,28 @@ def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = Non
         momentum=cfg.momentum or 0.0,
         ema_scope=cfg.ema_scope or spec.defaults.ema_scope,
         device=dev,
-        dtype=torch.bfloat16 if cfg.bf16 else torch.float32,
+        dtype=torch.bfloat16 if use_bf16(cfg, dev) else torch.float32,
         backend=cfg.encoder_backend,
     )
+
+
+def use_bf16(cfg: TrainConfig, device: str) -> bool:
+    """Whether the encoder runs in bfloat16: ``precision='auto'`` where ``device`` has native bf16;
+    ``--bf16`` / ``precision='bf16'`` too, except that without native bf16 it warns (one line) and
+    runs fp32, since emulated bf16 is many times slower than fp32 (0.06x on an AVX2-only CPU)."""
+    if cfg.obs == "state":
+        return False
+    want = "bf16" if cfg.bf16 else cfg.precision
+    if want == "fp32":
+        return False
+    from hindex_repr.hardware import native_bf16
+
+    native, why = native_bf16(device)
+    if want == "bf16" and not native:
+        import warnings
+
+        warnings.warn(f"bf16 asked for, but {why}: running fp32 (emulated bf16 is far slower)", stacklevel=2)
+    return native
 
 
 def build_policy(
@@ -40,7 +59,12 @@ def build_policy(
     """The Gaussian MLP policy; its log-std starts at log(std of the demo actions) when given."""
     init_log_std = np.maximum(np.log(demo_actions.std(0) + 1e-8), cfg.min_log_std) if demo_actions is not None else 0.0
     return GaussianMLPPolicy(
-        features_dim, spec.act_dim, cfg.policy_hidden, init_log_std=init_log_std, min_log_std=cfg.min_log_std
+        features_dim,
+        spec.act_dim,
+        cfg.policy_hidden,
+        init_log_std=init_log_std,
+        min_log_std=cfg.min_log_std,
+        activation=cfg.policy_activation,
     )
 
 

@@ -72,13 +72,23 @@ class TrainArgs:
 
 
 def _run_train(args: TrainArgs, *, bc_only: bool) -> int:
+    import dataclasses
+
     from .trainer import train
 
     mode = args.run.mode
+    cfg = dataclasses.replace(args.config, learner="bc") if bc_only else args.config
     if args.run.dry_run:
-        print(json.dumps(args.config.resolved().to_json(), indent=2, sort_keys=True))
+        print(json.dumps(cfg.resolved().to_json(), indent=2, sort_keys=True))
         return 0
-    metrics = train(args.config, args.run.out, mode=mode, bc_only=bc_only)
+    if cfg.weights == "random" and cfg.obs != "state":
+        import sys
+
+        print(
+            f"{cfg.obs}: RANDOM WEIGHTS (not pretrained): the numbers measure the pipeline, not the representation",
+            file=sys.stderr,
+        )
+    metrics = train(cfg, args.run.out, mode=mode)
     print(f"wrote {metrics} and {args.run.out / 'learning_curve.png'}")
     return 0
 
@@ -302,12 +312,13 @@ class SweepArgs:
 def cmd_sweep(args: SweepArgs) -> int:
     import logging
 
-    from .bench import build_report, enumerate_trials, run_sweep
+    from .bench import enumerate_trials, run_sweep
 
     if args.dry_run:
         print(
             json.dumps(
-                [{"name": t.name, "config": t.config.to_json()} for t in enumerate_trials(args.config)], indent=2
+                [{"name": t.name, "config": t.config.resolved().to_json()} for t in enumerate_trials(args.config)],
+                indent=2,
             )
         )
         return 0
@@ -323,9 +334,23 @@ def cmd_sweep(args: SweepArgs) -> int:
     print(f"; skipped {', '.join(doc['skipped_encoders'])}" if doc["skipped_encoders"] else "")
     for enc, why in doc["skipped_encoders"].items():
         print(f"  skipped {enc}: {why}")
+    for name, t in doc["trials"].items():
+        if t["status"] != "done":
+            print(f"  {t['status']} {name}: {t.get('error', '')}")
     if args.report and "done" in status:
-        print(f"wrote {build_report(args.out)}")
+        print(f"wrote {_report(args.out, None)}")
     return 0 if status.count("done") == len(status) else 1
+
+
+def _report(sweep: Path, out: Path | None) -> Path:
+    """Build the report and print every run folder it left out (and why) on the console."""
+    from .bench import build_report
+
+    notes: list[str] = []
+    path = build_report(sweep, out, notes_out=notes)
+    for n in notes:
+        print(f"  {n}")
+    return path
 
 
 @dataclass
@@ -339,10 +364,55 @@ class ReportArgs:
 
 
 def cmd_report(args: ReportArgs) -> int:
-    from .bench import build_report
-
-    print(f"wrote {build_report(args.sweep, args.out)}")
+    print(f"wrote {_report(args.sweep, args.out)}")
     return 0
+
+
+@dataclass
+class VerifyArgs:
+    """Hold a sweep's numbers against the published ones: a Welch test and a verdict per cell."""
+
+    sweep: tyro.conf.Positional[Path]
+    """Sweep folder."""
+    against: Literal["hindex-paper", "cortexbench", "rrl-logs"] | None = None
+    """Reference set (default: the one published under the sweep's protocol)."""
+
+
+def cmd_verify(args: VerifyArgs) -> int:
+    """Exit 0 when every compared cell agrees, 1 when any is below, above or too few seeds, 2 on bad input."""
+    from hindex_repr.io import read_json
+
+    from .bench.references import REFERENCE_SETS, against_published
+    from .bench.report import check_cells, collect_runs
+
+    sweep_file = args.sweep / "sweep.json"
+    if not sweep_file.is_file():
+        raise ConfigError(f"{args.sweep} has no sweep.json; give a folder written by `hindex-rl sweep`")
+    doc = read_json(sweep_file, what="sweep file")
+    runs, notes = collect_runs(args.sweep, set(doc.get("trials", {})))
+    for n in notes:
+        print(f"  {n}")
+    if not runs:
+        raise ConfigError(f"{args.sweep} holds no finished trials to compare; run the sweep first")
+    check_cells(runs)
+    protocol = doc.get("protocol")
+    if args.against and REFERENCE_SETS[args.against].protocol != protocol:
+        want = REFERENCE_SETS[args.against].protocol
+        raise ConfigError(
+            f"{args.against} was published under protocol {want!r}, this sweep ran {protocol!r}: different "
+            f"protocols are never compared; run `hindex-rl sweep --protocol {want} ...`"
+        )
+    cmp = against_published(runs, protocol, args.against)
+    if not cmp.rows:
+        known = ", ".join(f"{n} ({rs.protocol})" for n, rs in REFERENCE_SETS.items())
+        raise ConfigError(
+            f"nothing to compare: no published cell matches this sweep's protocol {protocol!r} and its "
+            f"tasks/encoders; references: {known}"
+        )
+    print("\n".join(cmp.table()))
+    counts = {v: sum(r["verdict"] == v for r in cmp.rows) for v in dict.fromkeys(r["verdict"] for r in cmp.rows)}
+    print(f"{cmp.reference}: " + ", ".join(f"{n} {v}" for v, n in counts.items()))
+    return cmp.exit_code
 
 
 APP = App(
@@ -355,6 +425,7 @@ APP = App(
         Verb("eval", EvalArgs, cmd_eval, "evaluate a run's policy (optionally write an mp4)"),
         Verb("sweep", SweepArgs, cmd_sweep, "benchmark encoders x tasks x seeds (local pool or Ray)"),
         Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
+        Verb("verify", VerifyArgs, cmd_verify, "compare a sweep with the published numbers (Welch test per cell)"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
         Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
         Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),

@@ -53,6 +53,12 @@ class TrainConfig:
 
     task: Annotated[str, tyro.conf.arg(constructor_factory=_task_choices)] = "door"
     """Task (any of `hindex-rl tasks`)."""
+    learner: Literal["dapg", "bc"] = "dapg"
+    """'dapg' (BC, then DAPG iterations) or 'bc' (behaviour cloning on frozen features only, with
+    evaluations every --bc-eval-every epochs): `hindex-rl bc` sets it."""
+    protocol: Annotated[str | None, tyro.conf.Suppress] = None
+    """The named protocol of record these settings came from (`hindex-rl sweep --protocol`); None
+    for settings given by hand. Recorded with the run, so runs of different protocols never mix."""
     obs: str = "state"
     """Policy input: 'state' (privileged simulator state) or 'encoder:<name>' (features of the
     camera frames + proprioception), e.g. encoder:hindex, encoder:timm:resnet18, encoder:pkg.mod:factory."""
@@ -94,7 +100,11 @@ class TrainConfig:
     device: str | None = None
     """Encoder device (default: cuda if available, else cpu)."""
     bf16: bool = False
-    """Cast the encoder to bfloat16 (faster; features drift slightly from fp32)."""
+    """Run the encoder in bfloat16 (faster where the hardware has native bf16: AMX / AVX-512 BF16
+    CPUs, recent GPUs; elsewhere a warning and fp32). Same as --precision bf16."""
+    precision: Literal["fp32", "bf16", "auto"] = "fp32"
+    """Encoder precision: 'fp32', 'bf16' (as --bf16) or 'auto' (bf16 only where it is native,
+    silently; what the run actually used is in config.json's features.backend)."""
     encoder_backend: Literal["torch", "openvino", "auto"] = "torch"
     """Inference backend of the encoder: 'torch' (the reference), 'openvino' (fast CPU inference,
     the openvino extra) or 'auto' (openvino on CPU when installed). EMA-BN runs on it exactly."""
@@ -108,6 +118,11 @@ class TrainConfig:
     """Behaviour-cloning minibatch size."""
     bc_lr: float = 1e-3
     """Behaviour-cloning Adam learning rate."""
+    bc_eval_every: int = 0
+    """With learner 'bc': also evaluate after every this-many BC epochs (CortexBench: 5), one
+    metrics row each, so the best-during-training statistic can be reported; 0 = only at the end."""
+    policy_activation: Literal["tanh", "relu"] = "tanh"
+    """Policy MLP nonlinearity: 'tanh' (mjrl's Gaussian MLP, DAPG) or 'relu' (CortexBench's BC MLP)."""
     vf_hidden: tuple[int, ...] = (128, 128)
     """Value-baseline MLP hidden sizes (ReLU)."""
     vf_lr: float = 1e-3
@@ -217,6 +232,7 @@ class TrainConfig:
             need(self.adapter is None, f"adapter={self.adapter!r} needs an encoder: pass --obs encoder:<name>")
             need(self.weights == "official", f"weights={self.weights!r} needs an encoder: pass --obs encoder:<name>")
             need(not self.bf16, "bf16 casts the encoder: pass --obs encoder:<name>")
+            need(self.precision == "fp32", f"precision={self.precision!r} needs an encoder: pass --obs encoder:<name>")
             need(
                 self.encoder_backend == "torch",
                 f"encoder_backend={self.encoder_backend!r} needs an encoder: pass --obs encoder:<name>",
@@ -250,6 +266,11 @@ class TrainConfig:
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
         need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
+        need(self.bc_eval_every >= 0, f"bc_eval_every={self.bc_eval_every}: must be >= 0")
+        need(
+            self.bc_eval_every == 0 or self.learner == "bc",
+            f"bc_eval_every={self.bc_eval_every} needs --learner bc (DAPG evaluates after every iteration)",
+        )
         need(self.bc_batch_size >= 1 and self.vf_batch_size >= 1, "bc_batch_size and vf_batch_size must be >= 1")
         need(self.cg_iters >= 1, f"cg_iters={self.cg_iters}: must be >= 1")
         need(all(h >= 1 for h in (*self.policy_hidden, *self.vf_hidden)), "hidden sizes must be >= 1")

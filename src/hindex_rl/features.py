@@ -188,6 +188,7 @@ class EncoderFeatures(FeaturesExtractor):
             "weights_sha256": getattr(enc, "weights_sha256", None),
             "weights_digest": self.weights_digest,
             "pretrained": getattr(enc, "pretrained", None),
+            "pretraining_declared": getattr(enc, "pretrained_known", True),
             "adapter_sha256": getattr(enc, "adapter_sha256", None),
             "momentum": self.momentum,
             "ema_scope": self.ema_scope,
@@ -327,6 +328,18 @@ def make_features(
             "proprio": ProprioFeatures(spec.proprio_dim),
         }
     )
+
+
+def weights_label(features: Mapping[str, Any]) -> str:
+    """What a run's encoder weights are, from its features fingerprint (``config.json``'s
+    ``features``; the one record every label reads): 'none' (state), 'pretrained', 'RANDOM
+    WEIGHTS', or 'user encoder, pretraining not declared' (a factory without ``pretrained``)."""
+    pix = (features.get("extractors") or {}).get("pixels")
+    if not pix:
+        return "none"
+    if pix.get("pretraining_declared") is False or pix.get("pretrained") is None:
+        return "user encoder, pretraining not declared"
+    return "pretrained" if pix["pretrained"] else "RANDOM WEIGHTS"
 
 
 def cached_features(

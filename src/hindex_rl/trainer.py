@@ -8,6 +8,7 @@ A run writes a run folder of the house contract (``hindex_repr.rundir``): ``conf
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from hindex_repr.rundir import RunDir, StartMode, check_writable
 from .agent import build_features, build_policy, load_agent_state, policy_state
 from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
 from .config import RESUMABLE, TrainConfig
-from .features import cached_features
+from .features import cached_features, weights_label
 from .metrics import COLUMNS, TensorBoardLog, plot_learning_curve
 from .sampler import Sampler, ends_terminal, evaluate_policy
 
@@ -181,35 +182,58 @@ class Trainer:
 
     # --- phases ----------------------------------------------------------------------------
 
-    def behaviour_cloning(self) -> dict:
+    def behaviour_cloning(self, log=None) -> dict:
+        """BC on the demos, then an evaluation (row ``iteration`` 0). With ``learner='bc'`` and
+        ``bc_eval_every = k``, also an evaluation after every k-th epoch, each logged through
+        ``log(row)`` with ``iteration`` = epochs trained; the last row is returned."""
+        cfg = self.cfg
         t0 = time.perf_counter()
-        g = torch.Generator().manual_seed(self.cfg.seed + 2)
+        g = torch.Generator().manual_seed(cfg.seed + 2)
+        every = cfg.bc_eval_every if cfg.learner == "bc" else 0
+        last_epoch = cfg.bc_epochs
+        rows: list[dict] = []
+
+        def row(epochs: int, loss: float, t_update: float) -> dict:
+            t1 = time.perf_counter()
+            ret, succ = self.evaluate()
+            return {
+                "iteration": epochs if every else 0,
+                "env_steps": 0,
+                "eval_return": ret,
+                "eval_success": succ,
+                **self.alt_success,
+                "bc_loss": loss,
+                "t_update": t_update,
+                "t_eval": time.perf_counter() - t1,
+            }
+
+        def on_epoch(epochs: int, loss: float) -> None:
+            if every and epochs % every == 0 and epochs < last_epoch:
+                self._check_finite("behaviour cloning", loss)
+                r = row(epochs, loss, time.perf_counter() - t0)
+                r["wall_s"] = round(self.wall + time.perf_counter() - t0, 3)
+                rows.append(r)
+                if log is not None:
+                    log(r)
+
         losses = behaviour_clone(
             self.policy,
             self.demos.obs,
             self.demos.act,
-            epochs=self.cfg.bc_epochs,
-            batch_size=self.cfg.bc_batch_size,
-            lr=self.cfg.bc_lr,
+            epochs=cfg.bc_epochs,
+            batch_size=cfg.bc_batch_size,
+            lr=cfg.bc_lr,
             generator=g,
-            minibatches=self.cfg.minibatches,
+            minibatches=cfg.minibatches,
+            on_epoch=on_epoch,
         )
+        loss = losses[-1] if losses else float("nan")
         self._check_finite("behaviour cloning", losses[-1] if losses else 0.0)
-        t1 = time.perf_counter()
-        ret, succ = self.evaluate()
+        final = row(last_epoch, loss, time.perf_counter() - t0 - sum(r["t_eval"] for r in rows))
         self.wall += time.perf_counter() - t0
-        self.iteration = 0
-        return {
-            "iteration": 0,
-            "env_steps": 0,
-            "eval_return": ret,
-            "eval_success": succ,
-            **self.alt_success,
-            "wall_s": round(self.wall, 3),
-            "bc_loss": losses[-1] if losses else float("nan"),
-            "t_update": t1 - t0,
-            "t_eval": time.perf_counter() - t1,
-        }
+        final["wall_s"] = round(self.wall, 3)
+        self.iteration = final["iteration"]
+        return final
 
     def rl_iteration(self) -> dict:
         k = self.iteration  # 0-based DAPG iteration index
@@ -314,10 +338,11 @@ class Trainer:
 
     # --- the whole run ---------------------------------------------------------------------
 
-    def run(self, *, bc_only: bool = False) -> Path:
-        """BC (unless resumed past it), then DAPG to ``cfg.iterations``; returns metrics.csv."""
+    def run(self) -> Path:
+        """BC (unless resumed past it), then DAPG to ``cfg.iterations`` (learner 'dapg'); returns
+        metrics.csv."""
         try:
-            return self._run(bc_only)
+            return self._run(self.cfg.learner == "bc")
         finally:
             self.close()
 
@@ -339,7 +364,7 @@ class Trainer:
         row: dict = {}
         try:
             if self.iteration < 0:
-                row = self.behaviour_cloning()
+                row = self.behaviour_cloning(log=lambda r: (log.log(r), tb.log(r)))
                 log.log(row)
                 tb.log(row)
                 self.save()
@@ -359,9 +384,10 @@ class Trainer:
             bar.close()
             tb.close()
         metrics = self.out / "metrics.csv"
-        pix = self.features.pixels
-        random = pix is not None and pix.fingerprint()["pretrained"] is False
-        title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (", RANDOM WEIGHTS" if random else "")
+        label = weights_label(self.features.fingerprint())
+        title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (
+            f", {label}" if label not in ("none", "pretrained") else ""
+        )
         plot_learning_curve(metrics, self.out / "learning_curve.png", title)
         from hindex_repr.rundir import read_metrics
 
@@ -393,5 +419,9 @@ def env_kwargs(cfg: TrainConfig) -> dict:
 def train(
     cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", bc_only: bool = False, progress: bool = True
 ) -> Path:
-    """Run (or resume, or overwrite) DAPG as configured; returns the path of ``metrics.csv``."""
-    return Trainer(cfg, out, mode=mode, progress=progress).run(bc_only=bc_only)
+    """Run (or resume, or overwrite) DAPG as configured; returns the path of ``metrics.csv``.
+
+    ``bc_only`` is ``learner='bc'`` (what ``hindex-rl bc`` runs)."""
+    if bc_only:
+        cfg = dataclasses.replace(cfg, learner="bc")
+    return Trainer(cfg, out, mode=mode, progress=progress).run()

@@ -1,7 +1,7 @@
-"""ResNet-50 encoders: rrl (ImageNet), r3m (Ego4D), frankmocap_hand (stage 1) and hindex (stage 2).
-
-All four share torchvision's ResNet-50 trunk (``fc`` = Identity, 2048-d pooled output);
-they differ only in where the weights come from and how the upstream file lays them out.
+"""ResNet encoders: rrl (ImageNet), r3m (Ego4D), frankmocap_hand (stage 1) and hindex (stage 2),
+all on torchvision's ResNet-50 trunk (``fc`` = Identity, 2048-d pooled output), and rrl34 (the
+ImageNet ResNet-34 of RRL's own runs, 512-d). They differ only in where the weights come from and
+how the upstream file lays them out.
 """
 
 from __future__ import annotations
@@ -53,6 +53,31 @@ RRL = EncoderCfg(
     notes="torchvision IMAGENET1K_V1 weights (not V2/DEFAULT), as RRL used them.",
 )
 register_encoder(RRL, filter_torchvision, aliases=("imagenet", "resnet50"))(build_resnet50_trunk)
+
+
+def build_resnet34_trunk(cfg: EncoderCfg) -> nn.Module:
+    """torchvision ResNet-34 with the classifier removed (outputs the 512-d pooled feature)."""
+    net = torchvision.models.resnet34(weights=None)
+    net.fc = nn.Identity()
+    return net
+
+
+RRL34 = EncoderCfg(
+    name="rrl34",
+    architecture="resnet34",
+    feature_dim=512,
+    input_size=224,
+    sources=(Source("url", "https://download.pytorch.org/models/resnet34-b627a593.pth", sha256="b627a593"),),
+    license="BSD-3-Clause (torchvision weights; ImageNet terms of use apply)",
+    paper="Shah & Kumar, RRL: Resnet as representation for Reinforcement Learning, ICML 2021",
+    spatial=True,
+    notes=(
+        "torchvision IMAGENET1K_V1 ResNet-34: the encoder of RRL's committed runs "
+        "(experiment_logs/RRL/*/job_config.json: encoder_type resnet34), for like-for-like "
+        "comparisons with RRL's logs; H-InDex's 'RRL' baseline is the ResNet-50 `rrl`."
+    ),
+)
+register_encoder(RRL34, filter_torchvision, aliases=("resnet34",))(build_resnet34_trunk)
 
 
 # --- r3m ---------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 
@@ -19,6 +21,7 @@ def behaviour_clone(
     lr: float = 1e-3,
     generator: torch.Generator | None = None,
     minibatches: str = "epochs",
+    on_epoch: Callable[[int, float], None] | None = None,
 ) -> list[float]:
     """Train the policy mean on demo pairs; returns the mean loss of each epoch.
 
@@ -41,5 +44,7 @@ def behaviour_clone(
             total += loss.item() * len(idx)
             count += len(idx)
         losses.append(total / count)
+        if on_epoch is not None:
+            on_epoch(len(losses), losses[-1])
     policy.clamp_log_std()
     return losses

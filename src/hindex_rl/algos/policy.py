@@ -27,8 +27,13 @@ class GaussianMLPPolicy(nn.Module):
         *,
         init_log_std: float | np.ndarray = 0.0,
         min_log_std: float = -3.0,
+        activation: str = "tanh",
     ) -> None:
         super().__init__()
+        acts = {"tanh": torch.tanh, "relu": torch.relu}
+        if activation not in acts:
+            raise ValueError(f"activation={activation!r}: use one of {sorted(acts)}")
+        self.activation = acts[activation]
         sizes = [obs_dim, *hidden, act_dim]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         with torch.no_grad():
@@ -60,7 +65,7 @@ class GaussianMLPPolicy(nn.Module):
         """Action mean."""
         h = (obs - self.in_shift) / (self.in_scale + 1e-8)
         for layer in self.layers[:-1]:
-            h = torch.tanh(layer(h))
+            h = self.activation(layer(h))
         return self.layers[-1](h) * self.out_scale + self.out_shift
 
     def log_likelihood(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:

@@ -7,14 +7,38 @@ No scheduler of our own: ``concurrent.futures`` locally, Ray's tasks beyond one 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import signal
+import socket
+import threading
+from collections.abc import Callable, Iterator
 from typing import Any
 
 Job = dict[str, Any]
 Outcome = dict[str, Any]
+RAY_CONNECT_TIMEOUT_S = 30.0
+"""How long joining a Ray cluster may take before the sweep gives up with one line."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM (what ``kill``, ``timeout`` and schedulers send) raises
+    ``KeyboardInterrupt`` like Ctrl-C, so the same clean-up runs: trial processes are stopped and
+    trials stay resumable. Outside the main thread it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_local(
@@ -34,10 +58,22 @@ def run_local(
             on_done(fn(job))
         return
     ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(max_workers=parallel, mp_context=ctx) as pool:
-        futures = {pool.submit(fn, job): job for job in jobs}
-        for fut in as_completed(futures):
-            on_done(fut.result())
+    pool = ctx.Pool(processes=parallel, initializer=_ignore_sigint, maxtasksperchild=1)
+    try:
+        for result in pool.imap_unordered(fn, jobs):
+            on_done(result)
+        pool.close()
+    except BaseException:
+        pool.terminate()  # SIGTERM to every worker: a trial stops at once, resumable from its checkpoint
+        raise
+    finally:
+        pool.join()
+
+
+def _ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the sweep, which stops them (a worker interrupted mid-task
+    would otherwise hang the pool)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_ray(
@@ -60,7 +96,9 @@ def run_ray(
     address = address or os.environ.get("RAY_ADDRESS")
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(
+        check_ray_address(address)
+        _ray_init(
+            ray,
             address=address,
             include_dashboard=False,
             log_to_driver=False,
@@ -78,3 +116,40 @@ def run_ray(
     finally:
         if started_here:
             ray.shutdown()
+
+
+def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Raise ``ConfigError`` in one line, within ``timeout`` seconds, when ``address`` (``host:port``,
+    ``ray://host:port``) does not accept a connection; ``None``, ``local`` and ``auto`` pass (Ray
+    starts or finds its own)."""
+    from hindex_repr.errors import ConfigError
+
+    if not address or address in ("local", "auto"):
+        return
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"ray address {address!r}: expected host:port (e.g. 127.0.0.1:6379), 'auto' or 'local'")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ConfigError(
+            f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one with `ray start --head`, "
+            "or unset RAY_ADDRESS / drop --ray-address to run on a Ray instance started here"
+        ) from None
+
+
+def _ray_init(ray: Any, address: str | None, **kwargs: Any) -> None:
+    """``ray.init``, with a cluster that cannot be joined (``auto`` and none running, a dead head)
+    turned into one ``ConfigError`` line."""
+    from hindex_repr.errors import ConfigError
+
+    try:
+        ray.init(address=address, **kwargs)
+    except (ConnectionError, TimeoutError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(
+            f"cannot join the Ray cluster at {address or 'auto'} ({first}); start one with `ray start --head`, "
+            "or unset RAY_ADDRESS / drop --ray-address to run on a Ray instance started here"
+        ) from None

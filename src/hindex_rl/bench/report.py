@@ -21,14 +21,21 @@ import csv
 import json
 import platform
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .protocols import STATISTICS
+
 LAST_K = 3
-"""A seed's score: the mean eval_success over its last this-many logged evaluations."""
+"""The ``last3`` statistic: the mean eval_success over a run's last this-many logged evaluations."""
+SELECTION_FLAG = 0.10
+"""A cell whose ``best`` statistic exceeds its ``last3`` mean by more than this is flagged
+("best-of-training selection")."""
+CELL_KEYS_IGNORED = frozenset({"seed", "workers", "env_groups", "device", "extra"})
+"""Config keys in which the runs of one table cell may differ."""
 
 
 @dataclass(frozen=True)
@@ -39,57 +46,121 @@ class RunRecord:
     task: str
     encoder: str
     seed: int
-    random_weights: bool
+    weights: str
+    """What the run's encoder weights are: 'pretrained', 'RANDOM WEIGHTS', 'user encoder, pretraining
+    not declared', or 'none' (the state reference): ``weights_label`` of its config.json."""
     done: bool
     steps: np.ndarray
     success: np.ndarray
     returns: np.ndarray
+    config: dict = field(default_factory=dict)
+    train_success: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The learning curve's x: env steps (DAPG) or BC epochs (learner 'bc')."""
+    statistic: str = "last3"
+    """The statistic of the run's protocol (``score``)."""
+
+    @property
+    def random_weights(self) -> bool:
+        return self.weights == "RANDOM WEIGHTS"
+
+    def stat(self, name: str) -> float:
+        """A seed's score under a named statistic (``hindex_rl.bench.protocols.STATISTICS``)."""
+        if name == "final":
+            return float(self.success[-1])
+        if name == "last3":
+            return float(np.mean(self.success[-LAST_K:]))
+        if name == "best":
+            return float(np.max(self.success))
+        if name == "train_rollouts":
+            return float(self.train_success[-1]) if len(self.train_success) else float("nan")
+        raise ValueError(f"unknown statistic {name!r}")
 
     @property
     def score(self) -> float:
-        """Mean eval success over the last ``LAST_K`` logged evaluations (fewer if fewer)."""
-        return float(np.mean(self.success[-LAST_K:]))
+        """The seed's score under its protocol's statistic."""
+        return self.stat(self.statistic)
 
     @property
     def final_return(self) -> float:
         return float(self.returns[-1])
 
 
-def collect_runs(root: str | Path) -> tuple[list[RunRecord], list[str]]:
-    """Every valid RL run folder below ``root`` (and notes on the folders left out)."""
+def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list[RunRecord], list[str]]:
+    """Every valid RL run folder below ``root`` (and notes on the folders left out, each with its
+    reason). ``trials``: the run folder names that belong (a sweep's grid); others are left out."""
     from hindex_repr.errors import RunDirError
     from hindex_repr.rundir import read_metrics, validate_run_dir
+
+    from ..features import weights_label
+    from .protocols import get_protocol
 
     runs, notes = [], []
     for cfg_path in sorted(Path(root).glob("*/config.json")):
         folder = cfg_path.parent
+        if trials is not None and folder.name not in trials:
+            notes.append(f"left out {folder.name}: not a trial of this sweep's grid (sweep.json)")
+            continue
         try:
             summary = validate_run_dir(folder, "rl")
-        except RunDirError as exc:
-            notes.append(f"left out {folder.name}: {exc}")
+            rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
+        except (RunDirError, ValueError, KeyError) as exc:
+            from hindex_repr.cli_app import one_line
+
+            notes.append(f"left out {folder.name}: {one_line(exc)}")
             continue
-        rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
         if not rows:
             notes.append(f"left out {folder.name}: no evaluations logged yet")
             continue
         c = summary.config
-        pix = summary.document.get("features", {}).get("extractors", {}).get("pixels", {})
+        bc = c.get("learner") == "bc"
+        protocol = c.get("protocol") or ("bc" if bc else "dapg")
+        try:
+            statistic = get_protocol(protocol).statistic
+        except Exception:
+            statistic = "last3"
         runs.append(
             RunRecord(
                 path=folder,
                 task=c["task"],
                 encoder="state" if c["obs"] == "state" else c["obs"].split(":", 1)[1],
                 seed=int(c["seed"]),
-                random_weights=pix.get("pretrained") is False,
+                weights=weights_label(summary.document.get("features", {})),
                 done=summary.done is not None,
                 steps=np.array([r["env_steps"] for r in rows]),
                 success=np.array([r["eval_success"] for r in rows]),
                 returns=np.array([r["eval_return"] for r in rows]),
+                config=c,
+                train_success=np.array([r["train_success"] for r in rows if "train_success" in r]),
+                x=np.array([r["iteration"] if bc else r["env_steps"] for r in rows]),
+                statistic=statistic,
             )
         )
         if summary.done is None:
             notes.append(f"{folder.name} is unfinished (iteration {summary.last_iteration}); its latest rows are used")
     return runs, notes
+
+
+def check_cells(runs: list[RunRecord]) -> None:
+    """Raise ``ConfigError`` when the runs of one (task, encoder) cell were made with settings that
+    differ in anything but the seed (and worker layout): averaging them would mix experiments."""
+    from hindex_repr.errors import ConfigError
+    from hindex_repr.rundir import config_changes
+
+    first: dict[tuple[str, str], RunRecord] = {}
+    for r in runs:
+        ref = first.setdefault((r.task, r.encoder), r)
+        if ref is r:
+            continue
+        a = {k: v for k, v in ref.config.items() if k not in CELL_KEYS_IGNORED}
+        b = {k: v for k, v in r.config.items() if k not in CELL_KEYS_IGNORED}
+        changes = config_changes(a, b)
+        if changes:
+            raise ConfigError(
+                f"runs {ref.path.name} and {r.path.name} of cell ({r.task}, {r.encoder}) were made with other "
+                f"settings ({'; '.join(changes[:4])}): their scores cannot be averaged; re-run one with the "
+                "other's settings (hindex-rl sweep --overwrite) or report them from separate folders"
+            )
 
 
 def _order(runs: list[RunRecord]) -> tuple[list[str], list[str]]:
@@ -121,25 +192,40 @@ def generalization_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
 
 
 def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
-    """Rows ``task, encoder, n_seeds, success_mean, success_std`` (std over seeds, population)."""
-    groups: dict[tuple[str, str], list[float]] = defaultdict(list)
+    """Rows ``task, encoder, statistic, n_seeds, seeds, success_mean, success_std, iqm`` (the
+    protocol's statistic: mean, std over seeds with ddof=1 (None for one seed), interquartile mean
+    over seeds) and, beside it, the unbiased ``final`` and ``last3`` means and ``best``, and
+    ``selection_flag`` when best exceeds last3 by more than 10 points."""
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
-        groups[(r.task, r.encoder)].append(r.score)
+        groups[(r.task, r.encoder)].append(r)
     tasks, encoders = _order(runs)
     rows = []
     for t in tasks:
         for e in encoders:
-            s = groups.get((t, e))
-            if s:
-                rows.append(
-                    {
-                        "task": t,
-                        "encoder": e,
-                        "n_seeds": len(s),
-                        "success_mean": float(np.mean(s)),
-                        "success_std": float(np.std(s)),
-                    }
-                )
+            rs = groups.get((t, e))
+            if not rs:
+                continue
+            s = [r.score for r in rs]
+            mean = {k: float(np.mean([r.stat(k) for r in rs])) for k in ("final", "last3", "best")}
+            from scipy.stats import trim_mean
+
+            rows.append(
+                {
+                    "task": t,
+                    "encoder": e,
+                    "statistic": rs[0].statistic,
+                    "n_seeds": len(s),
+                    "seeds": " ".join(str(r.seed) for r in rs),
+                    "success_mean": float(np.mean(s)),
+                    "success_std": float(np.std(s, ddof=1)) if len(s) > 1 else None,
+                    "iqm": float(trim_mean(s, 0.25)),
+                    "final_mean": mean["final"],
+                    "last3_mean": mean["last3"],
+                    "best_mean": mean["best"],
+                    "selection_flag": mean["best"] - mean["last3"] > SELECTION_FLAG,
+                }
+            )
     return rows
 
 
@@ -172,8 +258,9 @@ def normalized_scores(runs: list[RunRecord]) -> tuple[dict[str, dict[str, list[f
 def bootstrap_ci(values: np.ndarray, *, reps: int = 2000, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
     """Percentile bootstrap CI of the mean over the first axis (seeds)."""
     values = np.asarray(values, dtype=float)
-    if len(values) < 2:
-        return values.mean(0), values.mean(0)
+    if len(values) < 2:  # one seed: no spread to resample, so no interval
+        nan = np.full(values.shape[1:], np.nan) if values.ndim > 1 else float("nan")
+        return nan, nan
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(values), (reps, len(values)))
     means = values[idx].mean(axis=1)
@@ -194,6 +281,9 @@ def score_matrices(runs: list[RunRecord]) -> tuple[dict[str, np.ndarray], list[s
         counts = {len(p) for p in per_task}
         if 0 in counts or len(counts) != 1:
             notes.append(f"{e}: not in the aggregate statistics (seeds per task {[len(p) for p in per_task]})")
+            continue
+        if counts == {1}:
+            notes.append(f"{e}: not in the aggregate statistics (one seed per task: no interval can be estimated)")
             continue
         mats[e] = np.array([[p[s] for s in sorted(p)] for p in per_task]).T
     return mats, tasks, notes
@@ -238,26 +328,37 @@ def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> P
     from hindex_repr.io import atomic_savefig, new_figure
 
     tasks, encoders = _order(runs)
-    if all(len(r.steps) < 2 for r in runs):
-        return None  # BC protocol: one evaluation per run, no curve
-    fig, axes = new_figure(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    if all(len(r.x) < 2 for r in runs):
+        return None  # one evaluation per run: no curve
+    bc = all(r.config.get("learner") == "bc" for r in runs)
+    fig, axes = new_figure(1, len(tasks), figsize=(4.2 * len(tasks), 3.0 + 0.22 * len(encoders)), squeeze=False)
+    handles = {}
     for ax, t in zip(axes[0], tasks, strict=True):
         for k, e in enumerate(encoders):
             rs = [r for r in runs if r.task == t and r.encoder == e]
             if not rs:
                 continue
-            n = min(len(r.steps) for r in rs)
-            x = rs[0].steps[:n] / 1e6
+            n = min(len(r.x) for r in rs)
+            x = rs[0].x[:n] if bc else rs[0].x[:n] / 1e6
             y = np.stack([100 * r.success[:n] for r in rs])
             lo, hi = bootstrap_ci(y)
             color = f"C{k}"
-            ax.plot(x, y.mean(0), color=color, label=f"{e} ({len(rs)})")
-            ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
-        ax.set(title=t, xlabel="env steps (M)", ylabel="eval success (%)", ylim=(-3, 103))
+            (line,) = ax.plot(x, y.mean(0), color=color, marker="o" if n < 12 else None, ms=3)
+            handles[e] = (line, len(rs))
+            if len(rs) > 1:
+                ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+        ax.set(title=t, xlabel="BC epochs" if bc else "env steps (M)", ylabel="eval success (%)", ylim=(-3, 103))
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=8, title="encoder (seeds)", title_fontsize=8)
-    fig.suptitle(f"eval success, mean over seeds, shaded: 95% bootstrap CI{note}", fontsize=9)
-    fig.tight_layout()
+    fig.legend(
+        [h for h, _ in handles.values()],
+        [f"{_wrap(e, 60)} ({n} seeds)" for e, (_, n) in handles.items()],
+        loc="lower center",
+        ncol=min(3, len(handles)),
+        fontsize=8,
+        frameon=False,
+    )
+    fig.suptitle(f"eval success, mean over seeds, shaded: 95% bootstrap CI (2+ seeds){note}", fontsize=9)
+    fig.tight_layout(rect=(0, 0.08 + 0.05 * ((len(handles) - 1) // 3), 1, 1))
     atomic_savefig(fig, path, dpi=110)
     return path
 
@@ -271,17 +372,19 @@ def plot_normalized_scores(
     for e, per_task in norm.items():
         task_means = [float(np.nanmean(v)) for v in per_task.values()]
         rows.append({"encoder": e, "normalized_score": float(np.nanmean(task_means)), "n_tasks": len(task_means)})
-    fig, ax = new_figure(figsize=(1.2 + 1.1 * len(rows), 3.4))
+    names = [r["encoder"] for r in rows]
+    fig, ax = new_figure(figsize=(max(5.0, 1.2 + 1.1 * len(rows)), 3.6))
     ax.bar(range(len(rows)), [r["normalized_score"] for r in rows], color=[f"C{i}" for i in range(len(rows))])
-    ax.set_xticks(range(len(rows)), [r["encoder"] for r in rows])
+    ax.set_xticks(range(len(rows)), [_wrap(n, 16) for n in names], fontsize=8)
     lowest = 0.0
     for i, per_task in enumerate(norm.values()):
         pts = [float(np.nanmean(v)) for v in per_task.values()]
         ax.scatter([i] * len(pts), pts, color="k", s=10, zorder=3)
         lowest = min([lowest, *[p for p in pts if np.isfinite(p)]])
     ax.set(
+        xlabel="encoder",
         ylabel="normalised score",
-        title=f"final return / best in task, mean over tasks (dots: tasks){note}",
+        title=f"final return / best in task,\nmean over tasks (dots: tasks){note}",
         ylim=(lowest - 0.05, 1.05),
     )
     ax.title.set_fontsize(9)
@@ -300,7 +403,9 @@ def plot_aggregates(
 
     if not stats:
         return []
-    fig, axes = new_figure(1, 2, figsize=(8, 0.6 + 0.45 * len(stats)), squeeze=False)
+    names = [_wrap(s["encoder"], 28) for s in stats]
+    width = max(len(line) for n in names for line in n.split("\n"))
+    fig, axes = new_figure(1, 2, figsize=(8 + 0.09 * width, 1.8 + 0.5 * len(stats)), squeeze=False)
     for ax, (key, lo, hi, title) in zip(
         axes[0],
         (("iqm", "iqm_lo", "iqm_hi", "IQM"), ("optimality_gap", "og_lo", "og_hi", "optimality gap")),
@@ -309,8 +414,13 @@ def plot_aggregates(
         for i, s in enumerate(stats):
             ax.plot([s[lo], s[hi]], [i, i], color=f"C{i}", lw=6, alpha=0.6, solid_capstyle="butt")
             ax.plot([s[key]], [i], "k|", ms=14)
-        ax.set_yticks(range(len(stats)), [s["encoder"] for s in stats])
-        ax.set(title=f"{title} of success (95% stratified bootstrap CI){note}", xlim=(-0.02, 1.02))
+        ax.set_yticks(range(len(stats)), names, fontsize=8)
+        ax.set(
+            title=f"{title} of seed success\n(95% stratified bootstrap CI){note}",
+            xlim=(-0.02, 1.02),
+            ylim=(-0.6, len(stats) - 0.4),
+            xlabel="success (fraction of evaluation episodes)",
+        )
         ax.title.set_fontsize(9)
         ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
@@ -321,20 +431,51 @@ def plot_aggregates(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         profiles, cis = rly.create_performance_profile(mats, taus, reps=500)
-    fig, ax = new_figure(figsize=(5, 3.4))
+    fig, ax = new_figure(figsize=(6, 3.8))
+    seen: dict[bytes, str] = {}
+    styles = ["-", "--", ":", "-."]
     for i, e in enumerate(mats):
-        ax.plot(taus, profiles[e], color=f"C{i}", label=e)
-        ax.fill_between(taus, cis[e][0], cis[e][1], color=f"C{i}", alpha=0.2, lw=0)
+        key = np.round(profiles[e], 6).tobytes()
+        same = seen.setdefault(key, e)
+        short = same if len(same) <= 18 else same[:17] + "…"
+        label = _wrap(e, 28) + (f"\n(same curve as {short})" if same != e else "")
+        ax.plot(taus, profiles[e], color=f"C{i}", ls=styles[i % 4], lw=2.2 - 0.3 * (i % 4), label=label)
+        ax.fill_between(taus, cis[e][0], cis[e][1], color=f"C{i}", alpha=0.15, lw=0)
     ax.set(
         xlabel="success threshold tau",
         ylabel="fraction of runs with score > tau",
         title=f"performance profiles of seed success{note}",
+        ylim=(-0.03, 1.03),
+        xlim=(0, 1),
     )
-    ax.legend(fontsize=8)
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     atomic_savefig(fig, profile_path, dpi=110)
     return [path, profile_path]
+
+
+def _wrap(text: str, width: int) -> str:
+    """``text`` broken onto lines of at most ``width`` characters (at ':', '.', '_', '-' where it can)."""
+    import re
+
+    parts = re.split(r"(?<=[:._\-/])", text)
+    lines, cur = [], ""
+    for p in parts:
+        while len(p) > width:
+            if cur:
+                lines.append(cur)
+                cur = ""
+            lines.append(p[:width])
+            p = p[width:]
+        if len(cur) + len(p) > width and cur:
+            lines.append(cur)
+            cur = p
+        else:
+            cur += p
+    lines.append(cur)
+    return "\n".join(x for x in lines if x)
 
 
 # --- the report ----------------------------------------------------------------------------------
@@ -354,7 +495,8 @@ def _write_csv(path: Path, rows: list[dict]) -> Path:
 
 
 def success_markdown(rows: list[dict]) -> str:
-    """The success table as markdown: mean +- std per task and encoder, best per task in bold."""
+    """The success table as markdown: the protocol's statistic, mean +- std (seeds) per task and
+    encoder (best per task in bold; one seed shows no spread), then the unbiased statistics."""
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     encoders = list(dict.fromkeys(r["encoder"] for r in rows))
     cell = {(r["task"], r["encoder"]): r for r in rows}
@@ -367,32 +509,63 @@ def success_markdown(rows: list[dict]) -> str:
             if r is None:
                 cells.append("–")
                 continue
-            text = f"{r['success_mean']:.2f} ± {r['success_std']:.2f} ({r['n_seeds']})"
-            cells.append(f"**{text}**" if r["success_mean"] == best else text)
+            if r["success_std"] is None:
+                text = f"{r['success_mean']:.2f} (1 seed: no spread)"
+            else:
+                text = f"{r['success_mean']:.2f} ± {r['success_std']:.2f} ({r['n_seeds']})"
+            text = f"**{text}**" if r["success_mean"] == best else text
+            cells.append(text + (" ⚑" if r["selection_flag"] else ""))
         lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    stats = sorted({r["statistic"] for r in rows})
+    lines += [
+        "",
+        f"Statistic: {', '.join(STATISTICS.get(x, x) for x in stats)} (mean ± sample std over seeds, seed count).",
+    ]
+    if any(r["selection_flag"] for r in rows):
+        lines.append(
+            f"⚑ best-of-training selection: the highest success during training exceeds the last-{LAST_K} "
+            f"mean by more than {100 * SELECTION_FLAG:.0f} points."
+        )
+    lines += ["", "| task | encoder | seeds | IQM over seeds | final | last-3 mean | best during training |"]
+    lines += ["|---|---|---|---|---|---|---|"]
+    lines += [
+        f"| {r['task']} | {r['encoder']} | {r['seeds']} | {r['iqm']:.2f} | {r['final_mean']:.2f} | "
+        f"{r['last3_mean']:.2f} | {r['best_mean']:.2f}{' ⚑' if r['selection_flag'] else ''} |"
+        for r in rows
+    ]
     return "\n".join(lines) + "\n"
 
 
-def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
-    """Write the report of every run folder under ``sweep_dir``; returns ``REPORT.md``'s path."""
+def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_out: list[str] | None = None) -> Path:
+    """Write the report of every run folder under ``sweep_dir``; returns ``REPORT.md``'s path.
+
+    With a ``sweep.json``, only the trials of its grid are read. Runs of one cell made with
+    different settings are refused (``check_cells``). ``notes_out`` receives the notes (run folders
+    left out and why) so a CLI can print them."""
     from hindex_repr.errors import RunDirError
     from hindex_repr.io import atomic_write_bytes, read_json
 
+    from .references import against_published
+
     sweep_dir = Path(sweep_dir)
     out = Path(out) if out is not None else sweep_dir / "report"
-    runs, notes = collect_runs(sweep_dir)
     sweep = read_json(sweep_dir / "sweep.json", what="sweep file") if (sweep_dir / "sweep.json").is_file() else {}
+    trials = set(sweep["trials"]) if sweep.get("trials") else None
+    runs, notes = collect_runs(sweep_dir, trials)
+    if notes_out is not None:
+        notes_out.extend(notes)
     if not runs:
         raise RunDirError(
             f"no finished RL run folders under {sweep_dir}; run `hindex-rl sweep ... --out {sweep_dir}` first"
         )
+    check_cells(runs)
     out.mkdir(parents=True, exist_ok=True)
     table = success_table(runs)
     _write_csv(out / "success_table.csv", table)
     atomic_write_bytes(out / "success_table.md", success_markdown(table).encode())
-    random_encoders = sorted(
-        {r.encoder for r in runs if r.random_weights} | set(sweep.get("random_weight_encoders", []))
-    )
+    labels = {r.encoder: r.weights for r in runs}
+    random_encoders = sorted(e for e, w in labels.items() if w == "RANDOM WEIGHTS")
+    undeclared = sorted(e for e, w in labels.items() if w.startswith("user encoder"))
     note = f"\nRANDOM WEIGHTS: {', '.join(random_encoders)}" if random_encoders else ""
     curves = plot_learning_curves(runs, out / "learning_curves.png", note)
     norm, norm_notes = normalized_scores(runs)
@@ -403,6 +576,9 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     stats = aggregate_statistics(mats)
     _write_csv(out / "aggregates.csv", stats)
     agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png", note)
+    published = against_published(runs, sweep.get("protocol") or runs[0].config.get("protocol"))
+    if published.rows:
+        _write_csv(out / "against_published.csv", published.rows)
 
     lib = sweep.get("library") or json.loads((runs[0].path / "config.json").read_text()).get("library", {})
     title = "# Benchmark report" + (" — RANDOM-WEIGHT ENCODERS, NOT A RESULT" if random_encoders else "")
@@ -410,18 +586,24 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     if random_encoders:
         md += [f"**{', '.join(random_encoders)} ran with random weights (not pretrained).** Their rows "
                "measure the pipeline, not the representation.", ""]  # fmt: skip
+    if undeclared:
+        md += [f"{', '.join(undeclared)}: user encoder, pretraining not declared (its factory sets no "
+               "`pretrained` attribute; see docs/sweeps.md).", ""]  # fmt: skip
+    protocol = sweep.get("protocol") or runs[0].config.get("protocol") or "?"
     md += [
-        f"- sweep: `{sweep_dir}`; protocol: {sweep.get('protocol', '?')}; runs: {len(runs)} "
-        f"({sum(r.done for r in runs)} finished)",
+        f"- sweep: `{sweep_dir}`; protocol: {protocol}; runs: {len(runs)} ({sum(r.done for r in runs)} finished)",
         f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
         f"- hindex {lib.get('hindex_version')}, commit {lib.get('git_commit') or 'unknown (not a git checkout)'}, "
         f"torch {lib.get('torch')}, python {lib.get('python')}",
-        f"- seed score: mean eval success over the last {LAST_K} logged evaluations",
+        f"- seed score: {STATISTICS.get(runs[0].statistic, runs[0].statistic)} (the protocol's statistic)",
     ]
     for enc, why in (sweep.get("skipped_encoders") or {}).items():
         md.append(f"- skipped {enc}: {why}")
+    for enc, why in (sweep.get("failed_encoders") or {}).items():
+        md.append(f"- failed {enc}: {why}")
     md += [f"- {n}" for n in notes + agg_notes]
     md += ["", "## Success", "", success_markdown(table), "Table: [success_table.csv](success_table.csv)", ""]
+    md += published.markdown()
     if curves:
         md += ["## Learning curves", "", "![learning curves](learning_curves.png)", ""]
     md += ["## Normalised score (the paper's Figure 1)", "", f"![normalised scores]({norm_png.name})", ""]

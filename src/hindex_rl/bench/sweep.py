@@ -23,10 +23,25 @@ import tyro
 from ..config import TrainConfig
 
 log = logging.getLogger("hindex_rl.sweep")
+GRID_KEYS = ("task", "obs", "seed", "learner", "protocol")
+"""TrainConfig fields a sweep sets per trial (from --tasks, --encoders, --seeds, --protocol)."""
+SAME_TRIAL_KEYS = frozenset({"iterations", "workers", "env_groups", "device"})
+"""Settings in which a finished trial may differ from the sweep's and still count as its trial
+(more iterations resume it; the rest do not change what it computes beyond float rounding)."""
 SWEEP_FORMAT = "hindex.sweep/1"
 SWEEP_FILE = "sweep.json"
 BACKGROUNDS = Path("eval") / "backgrounds.json"
 """Where a trial's unseen-scene evaluation lands inside its run folder."""
+
+
+@dataclass
+class SweepTrainConfig(TrainConfig):
+    """``TrainConfig`` as a sweep takes it: the fields the grid sets per trial are not flags."""
+
+    task: Annotated[str, tyro.conf.Suppress] = "door"
+    obs: Annotated[str, tyro.conf.Suppress] = "state"
+    seed: Annotated[int, tyro.conf.Suppress] = 0
+    learner: Annotated[Literal["dapg", "bc"], tyro.conf.Suppress] = "dapg"
 
 
 @dataclass
@@ -36,13 +51,18 @@ class SweepConfig:
     encoders: tuple[str, ...] = ("state",)
     """Encoders (comma- or space-separated): 'state' (the privileged-state reference), zoo names,
     timm:<model> or package.module:factory."""
-    tasks: tuple[str, ...] = ("door",)
-    """Tasks or suite names (comma- or space-separated), e.g. door,hammer or adroit."""
-    seeds: tuple[str, ...] = ("0",)
-    """Seeds (comma- or space-separated integers)."""
-    protocol: Literal["dapg", "bc"] = "dapg"
-    """'dapg' (the paper's: BC then DAPG) or 'bc' (frozen features + behaviour cloning, then the
-    evaluation episodes: the few-shot imitation protocol of VC-1 and R3M)."""
+    tasks: tuple[str, ...] = ()
+    """Tasks or suite names (comma- or space-separated), e.g. door,hammer or adroit (default: the
+    protocol's published tasks, else door)."""
+    seeds: tuple[str, ...] = ()
+    """Seeds (comma- or space-separated integers; default: the protocol's published seeds, else 0)."""
+    protocol: str = "dapg"
+    """A protocol of record (hindex_rl.bench.protocols; docs/sweeps.md): 'dapg' and 'bc' (the general
+    learners), 'hindex' (the paper's DAPG runs), 'cortexbench' (VC-1's Adroit BC protocol), 'rrl'
+    (RRL's logged runs), 'quick' (the main job's small BC protocol)."""
+    overwrite: bool = False
+    """Re-run (deleting them first) trials whose folders hold a run made with other settings;
+    without it such a sweep is refused with the differences named."""
     backend: Literal["local", "ray"] = "local"
     """'local' (this machine: trials one after another, or --parallel processes) or 'ray'."""
     parallel: int = 1
@@ -59,7 +79,7 @@ class SweepConfig:
     allow_random_weights: bool = False
     """Run encoders whose official weights are missing with random weights (smoke runs; every
     output says RANDOM WEIGHTS) instead of skipping them."""
-    train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
+    train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=SweepTrainConfig)
     """Settings of every trial (the same flags as `hindex-rl train`; task, obs and seed come from the grid)."""
 
     def grid(self) -> tuple[list[str], list[str], list[int]]:
@@ -71,18 +91,23 @@ class SweepConfig:
         def split(values: tuple[str, ...]) -> list[str]:
             return [v.strip() for item in values for v in str(item).split(",") if v.strip()]
 
+        from .protocols import get_protocol
+
+        protocol = get_protocol(self.protocol)
         default = TrainConfig()
-        moved = [k for k in ("task", "obs", "seed") if getattr(self.train, k) != getattr(default, k)]
+        moved = [k for k in GRID_KEYS if getattr(self.train, k) != getattr(default, k)]
         if moved:
-            raise ConfigError(f"a sweep sets {moved} per trial: use --tasks, --encoders and --seeds instead")
+            raise ConfigError(f"a sweep sets {moved} itself: use --tasks, --encoders, --seeds and --protocol instead")
         tasks: list[str] = []
-        for t in split(self.tasks):
+        for t in split(self.tasks) or list(protocol.tasks) or ["door"]:
             tasks += list_tasks(t) if t in list_suites() else [get_task(t).name]
         try:
-            seeds = [int(s) for s in split(self.seeds)]
+            seeds = [int(s) for s in split(self.seeds)] or list(protocol.seeds) or [0]
         except ValueError:
             raise ConfigError(f"seeds={self.seeds}: give integers, e.g. --seeds 0,1,2") from None
         encoders = split(self.encoders)
+        for e in encoders:
+            check_encoder_name(e)
         if not (tasks and seeds and encoders):
             raise ConfigError("a sweep needs at least one task, encoder and seed")
         if self.parallel < 1:
@@ -111,12 +136,20 @@ def slug(encoder: str) -> str:
     return encoder.replace(":", "-").replace("/", "-")
 
 
-def trial_config(base: TrainConfig, task: str, encoder: str, seed: int, weights: str | None = None) -> TrainConfig:
-    """A trial's TrainConfig: the sweep's settings with the grid's task, observation and seed."""
+def trial_config(
+    base: TrainConfig, task: str, encoder: str, seed: int, weights: str | None = None, protocol: str = "dapg"
+) -> TrainConfig:
+    """A trial's TrainConfig: the protocol's settings for ``task`` under the sweep's explicit ones,
+    with the grid's task, observation and seed."""
+    from .protocols import get_protocol
+
     obs = "state" if encoder == "state" else f"encoder:{encoder}"
-    cfg = dataclasses.replace(base, task=task, obs=obs, seed=seed)
+    base = TrainConfig.from_json(base.to_json())  # a plain TrainConfig (not the sweep's CLI view)
+    cfg = dataclasses.replace(get_protocol(protocol).train_config(base, task), task=task, obs=obs, seed=seed)
     if encoder == "state":
-        cfg = dataclasses.replace(cfg, weights="official", adapter=None, bf16=False)
+        cfg = dataclasses.replace(
+            cfg, weights="official", adapter=None, bf16=False, precision="fp32", encoder_backend="torch"
+        )
     elif weights is not None:
         cfg = dataclasses.replace(cfg, weights=weights)
     return cfg
@@ -130,48 +163,126 @@ def enumerate_trials(cfg: SweepConfig, weights: dict[str, str] | None = None) ->
     tasks, encoders, seeds = cfg.grid()
     kept = encoders if weights is None else [e for e in encoders if e in weights]
     return [
-        Trial(t, e, s, trial_config(cfg.train, t, e, s, (weights or {}).get(e)))
+        Trial(t, e, s, trial_config(cfg.train, t, e, s, (weights or {}).get(e), cfg.protocol))
         for t in tasks
         for e in kept
         for s in seeds
     ]
 
 
-def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> str | None:
-    """Why ``name``'s weights (as ``base`` asks for them) cannot be had here, or None."""
-    from hindex_repr import HindexError, load_encoder
+def check_encoder_name(name: str) -> None:
+    """Raise ``ConfigError`` unless ``name`` is 'state', a zoo name, ``timm:<model>`` with a model
+    timm knows, or a ``package.module:factory`` (imported later, per trial)."""
+    import re
 
-    if base.weights == "random":
+    from hindex_repr import list_encoders
+    from hindex_repr.errors import ConfigError
+
+    if name == "state" or name.lower() in list_encoders():
+        return
+    if name.startswith("timm:"):
+        import timm
+
+        if timm.is_model(name[5:]):
+            return
+        hint = f"; similar: {', '.join(timm.list_models(f'*{name[5:][:6]}*')[:5])}" if len(name) > 5 else ""
+        raise ConfigError(f"encoder {name!r}: timm has no such model{hint}")
+    if re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*", name):
+        return
+    import difflib
+
+    close = difflib.get_close_matches(name.lower(), list_encoders(), n=1)
+    raise ConfigError(
+        f"unknown encoder {name!r}"
+        + (f" (did you mean {close[0]!r}?)" if close else "")
+        + f"; use state, one of {', '.join(list_encoders())}, timm:<model> or package.module:factory"
+    )
+
+
+def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, str] | None:
+    """Whether ``name``'s weights (as ``base`` asks for them) can be had here: None if so, else
+    ``("missing", why)`` (official weights absent: skipped, or random with --allow-random-weights)
+    or ``("broken", why)`` (a user factory that cannot be imported or raises: its trials fail)."""
+    from hindex_repr import HindexError, load_encoder
+    from hindex_repr.cli_app import one_line
+    from hindex_repr.errors import UnknownEncoderError
+    from hindex_repr.external import is_external
+
+    if base.weights == "random" and not is_external(name):
         return None
+    weights = None if base.weights == "random" else base.weights
     try:
         if name == "hindex" and base.weights == "official" and base.adapter is None:
             for t in tasks:
                 load_encoder(name, task=t)
         else:
-            load_encoder(name, weights=base.weights, adapter=base.adapter)
+            load_encoder(name, weights=weights, adapter=base.adapter)
+    except UnknownEncoderError as exc:
+        return ("broken", one_line(exc))
     except HindexError as exc:
-        from hindex_repr.cli_app import one_line
-
-        return one_line(exc)
+        return ("broken" if is_factory(name) else "missing", one_line(exc))
+    except Exception as exc:  # a user's factory raised: its trials fail, the others run
+        if not is_factory(name):
+            raise
+        return ("broken", f"factory {name} raised {type(exc).__name__}: {one_line(exc)}")
     return None
+
+
+def is_factory(name: str) -> bool:
+    """``package.module:factory`` (a user's own encoder), not a zoo or timm name."""
+    return ":" in name and not name.startswith("timm:")
+
+
+def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
+    """What a sweep does with trial folder ``out`` for ``cfg``: ``("new" | "skip" | "resume" |
+    "overwrite" | "conflict", differences)``. A folder holding a run made with other settings is a
+    conflict (never skipped, never counted as this sweep's trial)."""
+    from hindex_repr.io import read_json
+    from hindex_repr.rundir import CHECKPOINT, CONFIG, DONE, config_changes
+
+    if not (out / CONFIG).is_file():
+        return ("overwrite" if out.exists() else "new"), []
+    try:
+        stored = read_json(out / CONFIG, what="run config").get("config", {})
+    except Exception as exc:  # unreadable: the trial cannot be trusted as this sweep's
+        return "conflict", [f"{CONFIG} unreadable ({exc})"]
+    new = cfg.resolved().to_json()
+    changes = [c for c in config_changes(stored, new) if c.split(":")[0] not in SAME_TRIAL_KEYS]
+    if (stored.get("iterations") or 0) > (new.get("iterations") or 0) and (out / DONE).is_file():
+        changes.append(f"iterations: {stored.get('iterations')} -> {new.get('iterations')}")
+    if changes:
+        return "conflict", changes
+    if (out / DONE).is_file() and stored.get("iterations") == new.get("iterations"):
+        return "skip", []
+    return ("resume" if (out / CHECKPOINT).is_file() else "overwrite"), []
 
 
 def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     """Run one trial (a plain dict, so it travels to pool workers and Ray); never raises for a
     bad trial: the outcome says done, failed (a HindexError: the reason) or crashed (a bug)."""
     from hindex_repr.errors import HindexError
-    from hindex_repr.rundir import CHECKPOINT, DONE, read_metrics
 
     from ..trainer import train
 
     out = Path(trial["out"])
-    cfg = TrainConfig.from_json(trial["config"])
     t0 = time.perf_counter()
-    skipped = (out / DONE).is_file()
-    mode = "resume" if (out / CHECKPOINT).is_file() else "overwrite" if out.exists() else "new"
+    if trial.get("error"):
+        return {"name": trial["name"], "status": "failed", "error": trial["error"], "wall_s": 0.0}
+    cfg = TrainConfig.from_json(trial["config"])
     try:
+        mode, changes = trial_state(out, cfg)
+        if mode == "conflict":
+            if not trial.get("overwrite"):
+                return {
+                    "name": trial["name"],
+                    "status": "failed",
+                    "error": f"{out} holds a run with other settings ({'; '.join(changes[:4])})",
+                    "wall_s": 0.0,
+                }
+            mode = "overwrite"
+        skipped = mode == "skip"
         if not skipped:
-            train(cfg, out, mode=mode, bc_only=trial["protocol"] == "bc", progress=False)
+            train(cfg, out, mode=mode, progress=False)  # type: ignore[arg-type]
         if trial.get("eval_backgrounds") and not (out / BACKGROUNDS).is_file():
             from hindex_repr.io import atomic_write_json
 
@@ -186,14 +297,10 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # a bug: keep the traceback beside the trial, go on with the sweep
         (out.parent / f"{trial['name']}.error.txt").write_text(traceback.format_exc())
         return {"name": trial["name"], "status": "crashed", "error": repr(exc), "wall_s": time.perf_counter() - t0}
-    row = read_metrics(out / "metrics.csv")[-1]
-    return {
-        "name": trial["name"],
-        "status": "done",
-        "skipped": skipped,
-        "wall_s": time.perf_counter() - t0,
-        **_final(out, row),
-    }
+    result = {"name": trial["name"], "status": "done", "skipped": skipped, **_final(out)}
+    if not skipped:
+        result["wall_s"] = time.perf_counter() - t0
+    return result
 
 
 def _final(out: Path, row: dict | None = None) -> dict[str, Any]:
@@ -204,18 +311,26 @@ def _final(out: Path, row: dict | None = None) -> dict[str, Any]:
 
 
 def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Path:
-    """Run (or continue) a sweep into ``out``; returns the path of ``sweep.json``."""
+    """Run (or continue) a sweep into ``out``; returns the path of ``sweep.json``.
+
+    Refused before any work (``ConfigError``): an unknown encoder, and trial folders holding runs
+    made with other settings (unless ``cfg.overwrite``). SIGTERM ends the sweep like Ctrl-C: its
+    trial processes are stopped and every trial stays resumable."""
     from filelock import FileLock, Timeout
     from tqdm.auto import tqdm
 
-    from hindex_repr.errors import RunDirError
-    from hindex_repr.io import atomic_write_json
-    from hindex_repr.rundir import check_writable, library_info
+    from hindex_repr.errors import ConfigError, RunDirError
+    from hindex_repr.io import atomic_write_json, read_json
+    from hindex_repr.rundir import CONFIG, check_writable, library_info
 
-    from .executors import run_local, run_ray
+    from .executors import run_local, run_ray, sigterm_as_interrupt
+    from .protocols import get_protocol
 
     tasks, encoders, seeds = cfg.grid()
+    protocol = get_protocol(cfg.protocol)
     out = Path(out)
+    if (out / CONFIG).is_file():
+        raise RunDirError(f"{out} is a run folder (it holds {CONFIG}), not a sweep folder; choose another --out")
     check_writable(out)
     out.mkdir(parents=True, exist_ok=True)
     lock = FileLock(str(out / ".sweep.lock"), timeout=0)
@@ -227,6 +342,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
         ) from None
     try:
         skipped: dict[str, str] = {}
+        broken: dict[str, str] = {}
         random_weights: list[str] = []
         weights: dict[str, str] = {"state": "official"}
         for enc in encoders:
@@ -235,27 +351,61 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
             why = check_encoder(enc, cfg.train, tasks)
             if why is None:
                 weights[enc] = cfg.train.weights
+            elif why[0] == "broken":
+                weights[enc] = cfg.train.weights
+                broken[enc] = why[1]
+                log.warning("%s cannot be built: %s (its trials fail; the others run)", enc, why[1])
             elif cfg.allow_random_weights:
                 weights[enc] = "random"
                 random_weights.append(enc)
-                log.warning("%s: official weights unavailable (%s); running with RANDOM WEIGHTS", enc, why)
+                log.warning("%s: official weights unavailable (%s); running with RANDOM WEIGHTS", enc, why[1])
             else:
-                skipped[enc] = why
-                log.warning("skipping %s: %s", enc, why)
+                skipped[enc] = why[1]
+                log.warning("skipping %s: %s", enc, why[1])
         if cfg.train.weights == "random":
-            random_weights = [e for e in encoders if e != "state"]
+            random_weights = [e for e in encoders if e != "state" and e not in broken]
         trials = enumerate_trials(cfg, weights)
+        if not cfg.overwrite:
+            conflicts = []
+            for t in trials:
+                if t.encoder in broken:
+                    continue
+                state, changes = trial_state(out / t.name, t.config)
+                if state == "conflict":
+                    conflicts.append(f"{t.name}: {'; '.join(changes[:3])}")
+            if conflicts:
+                more = f" (and {len(conflicts) - 2} more trials)" if len(conflicts) > 2 else ""
+                raise ConfigError(
+                    f"{out} holds trials run with other settings: {' | '.join(conflicts[:2])}{more}; pass "
+                    "--overwrite to re-run them, or choose a new --out"
+                )
+        previous = {}
+        if (out / SWEEP_FILE).is_file():
+            try:
+                previous = read_json(out / SWEEP_FILE, what="sweep file").get("trials", {})
+            except Exception:
+                previous = {}
         doc: dict[str, Any] = {
             "format": SWEEP_FORMAT,
             "grid": {"tasks": tasks, "encoders": encoders, "seeds": seeds},
             "protocol": cfg.protocol,
+            "protocol_record": protocol.to_json(),
+            "statistic": protocol.statistic,
             "backend": cfg.backend,
             "train": cfg.train.to_json(),
             "library": library_info(),
             "skipped_encoders": skipped,
+            "failed_encoders": broken,
             "random_weight_encoders": random_weights,
             "trials": {
-                t.name: {"task": t.task, "encoder": t.encoder, "seed": t.seed, "status": "pending"} for t in trials
+                t.name: {
+                    "task": t.task,
+                    "encoder": t.encoder,
+                    "seed": t.seed,
+                    "status": "pending",
+                    **{k: v for k, v in previous.get(t.name, {}).items() if k == "wall_s"},
+                }
+                for t in trials
             },
         }
         atomic_write_json(out / SWEEP_FILE, doc)
@@ -266,35 +416,45 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                 "config": t.config.to_json(),
                 "protocol": cfg.protocol,
                 "eval_backgrounds": cfg.eval_backgrounds,
+                "overwrite": cfg.overwrite,
+                "error": broken.get(t.encoder),
+                "state": "failed" if t.encoder in broken else trial_state(out / t.name, t.config)[0],
             }
             for t in trials
         ]
         bar = tqdm(total=len(jobs), desc="sweep", unit="trial", disable=not progress)
         started = time.perf_counter()
         finished = 0
+        worked = 0
 
         def on_done(result: dict[str, Any]) -> None:
-            nonlocal finished
+            nonlocal finished, worked
             finished += 1
+            worked += not result.get("skipped")
             doc["trials"][result["name"]].update({k: v for k, v in result.items() if k != "name"})
             atomic_write_json(out / SWEEP_FILE, doc)
             bar.update(1)
-            eta = (time.perf_counter() - started) / finished * (len(jobs) - finished)
             extra = (
                 f"success {result['eval_success']:.2f}"
                 if result.get("eval_success") is not None
                 else result.get("error", "")
             )
+            if result.get("skipped"):
+                log.info("[%d/%d] %s already done (%s)", finished, len(jobs), result["name"], extra)
+                return
+            eta = (time.perf_counter() - started) / max(worked, 1) * (len(jobs) - finished)
             log.info("[%d/%d] %s %s %s (ETA %.0f s)", finished, len(jobs), result["status"], result["name"], extra, eta)
 
         def on_start(job: dict[str, Any]) -> None:
-            log.info("start %s", job["name"])
+            if job["state"] not in ("failed", "skip"):
+                log.info("%s %s", "resume" if job["state"] == "resume" else "start", job["name"])
 
         try:
-            if cfg.backend == "ray":
-                run_ray(jobs, run_trial, on_done, address=cfg.ray_address, cpus=cfg.trial_cpus, gpus=cfg.trial_gpus)
-            else:
-                run_local(jobs, run_trial, on_done, parallel=cfg.parallel, on_start=on_start)
+            with sigterm_as_interrupt():
+                if cfg.backend == "ray":
+                    run_ray(jobs, run_trial, on_done, address=cfg.ray_address, cpus=cfg.trial_cpus, gpus=cfg.trial_gpus)
+                else:
+                    run_local(jobs, run_trial, on_done, parallel=cfg.parallel, on_start=on_start)
         finally:
             bar.close()
         return out / SWEEP_FILE

@@ -230,7 +230,8 @@ def _generate_expert(spec: TaskSpec) -> Path | None:
         return None
     dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
     dst.parent.mkdir(parents=True, exist_ok=True)
-    with FileLock(str(dst) + ".lock"):
+    lock_path = Path(str(dst) + ".lock")
+    with FileLock(str(lock_path)):
         if not dst.is_file():
             n = spec.defaults.num_demos
             print(f"generating {n} {spec.name} expert demos into {dst} (once)", file=sys.stderr)
@@ -241,6 +242,7 @@ def _generate_expert(spec: TaskSpec) -> Path | None:
                     f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
                 )
             save_demos(ds, dst)
+    lock_path.unlink(missing_ok=True)  # the file exists now: a later waiter sees it and does nothing
     return dst
 
 

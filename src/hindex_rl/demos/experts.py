@@ -17,6 +17,15 @@ from ..tasks.spec import TaskSpec, get_task
 from .dataset import Demo, DemoSet, data_dirs
 
 
+def bundled_data_dir() -> Path:
+    """The data shipped in the wheel: the four hand_dapg Adroit expert policies as pickle-free npz
+    (``adroit-experts/``, Apache-2.0, licence file beside them), so expert demos can be generated
+    on any machine, offline included."""
+    from importlib import resources
+
+    return Path(str(resources.files("hindex_rl") / "data"))
+
+
 @dataclass(frozen=True)
 class ExpertPolicy:
     """mjrl ``MLP``: tanh MLP with input/output shift-scale and a state-independent log-std."""
@@ -54,7 +63,7 @@ class ExpertPolicy:
         """The bundled expert for ``task`` (its ``demos.expert_policy`` paths) from the data folders
         and, for suites with an asset folder (DexMV), from there."""
         spec = get_task(task)
-        roots = data_dirs(data_dir) + list(getattr(spec.sim, "asset_roots", list)())
+        roots = data_dirs(data_dir) + list(getattr(spec.sim, "asset_roots", list)()) + [bundled_data_dir()]
         for d in roots:
             for rel in spec.demos.expert_policy:
                 if (d / rel).is_file():

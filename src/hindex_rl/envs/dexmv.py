@@ -20,7 +20,7 @@ from hindex_repr.errors import ConfigError
 
 from ..tasks import dexmv as tasks
 from ..tasks.spec import CameraSpec, TaskSpec
-from .dexmv_assets import scene_model
+from .dexmv_assets import assets_record, scene_model
 from .render import Quality
 from .task_env import TaskEnv
 
@@ -74,6 +74,7 @@ class DexMVEnv(TaskEnv):
             arena = background + 1
         self.arena = arena
         self.model = scene_model(spec.sim.scene, assets_dir, arena=arena)
+        self.assets = assets_record(assets_dir)
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
         self.data = mujoco.MjData(self.model)
@@ -183,6 +184,7 @@ class DexMVEnv(TaskEnv):
             "horizon": self.horizon,
             "frame_skip": FRAME_SKIP,
             "arena": self.arena,
+            "assets": self.assets,
             "render": self.render_config.as_dict(),
         }
 

@@ -31,7 +31,7 @@ def asset_roots(assets_dir: str | os.PathLike[str] | None = None) -> list[Path]:
     from hindex_repr import hindex_home
 
     roots = [Path(assets_dir)] if assets_dir else []
-    if os.environ.get("HINDEX_DEXMV_ASSETS"):
+    if os.environ.get("HINDEX_DEXMV_ASSETS", "").strip():
         roots.append(Path(os.environ["HINDEX_DEXMV_ASSETS"]))
     if os.environ.get("HINDEX_DATA_DIR"):
         roots.append(Path(os.environ["HINDEX_DATA_DIR"]) / "dexmv")
@@ -48,6 +48,7 @@ def find_assets(assets_dir: str | os.PathLike[str] | None = None) -> Path:
     roots = asset_roots(assets_dir)
     for root in roots:
         if _has_components(root):
+            _warn_if_fallback(root)
             return root
     raise DexMVAssetsNotFoundError(
         f"no DexMV assets in {[str(r) for r in roots]}; the DexMV tasks need dexmv-sim's models migrated to "
@@ -55,6 +56,32 @@ def find_assets(assets_dir: str | os.PathLike[str] | None = None) -> Path:
         "run `hindex-rl assets dexmv` to fetch and migrate them into $HINDEX_HOME/dexmv, or pass assets_dir=... / "
         "set HINDEX_DEXMV_ASSETS to such a folder"
     )
+
+
+_WARNED: set[str] = set()
+
+
+def _warn_if_fallback(chosen: Path) -> None:
+    """One warning when ``$HINDEX_DEXMV_ASSETS`` is set (or set empty) but another folder is used."""
+    import warnings
+
+    env = os.environ.get("HINDEX_DEXMV_ASSETS")
+    if env is None or (env.strip() and Path(env) == chosen) or env in _WARNED:
+        return
+    _WARNED.add(env)
+    why = "is empty" if not env.strip() else f"({env}) holds no adroit/, arenas/, objects/"
+    warnings.warn(f"HINDEX_DEXMV_ASSETS {why}; using the DexMV assets in {chosen}", stacklevel=3)
+
+
+def assets_record(assets_dir: str | os.PathLike[str] | None = None) -> dict[str, str | None]:
+    """The asset folder in use and the sha256 of its ``MANIFEST.json`` (None where it has none),
+    for run configs: two runs on different asset folders are told apart."""
+    import hashlib
+
+    root = find_assets(assets_dir)
+    manifest = root / "MANIFEST.json"
+    digest = hashlib.sha256(manifest.read_bytes()).hexdigest() if manifest.is_file() else None
+    return {"dir": str(root.resolve()), "manifest_sha256": digest}
 
 
 def scene_model(scene: str, assets_dir: str | os.PathLike[str] | None = None, *, arena: int = 0) -> mujoco.MjModel:

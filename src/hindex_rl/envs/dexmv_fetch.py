@@ -218,18 +218,40 @@ def migrate_dexmv_sim(repo: str | os.PathLike[str], out: str | os.PathLike[str],
     return manifest
 
 
+def _where_assets_are(archive: Path) -> str:
+    """The way on for a user who cannot download: assets already usable here, or what to fetch where."""
+    from .dexmv_assets import DexMVAssetsNotFoundError, find_assets
+
+    try:
+        have = find_assets()
+    except DexMVAssetsNotFoundError:
+        return (
+            f"download {ARCHIVE_URL} on a machine with network, save it as {archive} and run "
+            "`hindex-rl assets dexmv` again (or set HINDEX_DEXMV_ASSETS to a migrated asset folder)"
+        )
+    return f"usable DexMV assets are already in {have} (the DexMV tasks use them; nothing to fetch)"
+
+
 def fetch_dexmv_assets(dest: str | os.PathLike[str] | None = None) -> Path:
     """Download dexmv-sim (pinned commit) and H-InDex's arenas, migrate them into ``dest``
     (default ``$HINDEX_HOME/dexmv``), atomically: a failed fetch leaves no half folder."""
-    from hindex_repr.io import download_url, hindex_home, is_offline
+    from hindex_repr.errors import DownloadError
+    from hindex_repr.io import download_url, hindex_home, host_reachable, is_offline
 
     dest = Path(dest) if dest else hindex_home() / "dexmv"
-    if is_offline():
-        raise DataError(f"HINDEX_OFFLINE is set: cannot fetch {ARCHIVE_URL}; unset it or pass assets_dir=")
     cache = hindex_home() / "downloads" / "dexmv-sim"
     archive = cache / f"{DEXMV_SIM_COMMIT}.zip"
     if not archive.is_file():
-        download_url(ARCHIVE_URL, archive)
+        why = "HINDEX_OFFLINE is set" if is_offline() else None
+        if why is None and not host_reachable(ARCHIVE_URL):
+            why = "no network (its host is unreachable)"
+        if why is None:
+            try:
+                download_url(ARCHIVE_URL, archive)
+            except DownloadError as exc:
+                why = str(exc)
+        if why is not None:
+            raise DataError(f"cannot fetch the DexMV assets: {why}; " + _where_assets_are(archive)) from None
     with tempfile.TemporaryDirectory(dir=dest.parent if dest.parent.exists() else None) as tmp:
         tmp_path = Path(tmp)
         with zipfile.ZipFile(archive) as z:

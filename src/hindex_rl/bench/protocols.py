@@ -1,0 +1,266 @@
+"""Protocols of record: the field's published evaluation protocols as named, documented presets.
+
+A protocol is the whole recipe behind a number: the learner, every setting it changes, the
+tasks and seeds it was published on, and the statistic it reports. ``hindex-rl sweep
+--protocol NAME`` applies one; each trial's ``config.json`` records the protocol's name in
+``config.protocol`` (so runs of different protocols never mix in a table) and ``sweep.json``
+records the whole protocol. Values a user passes explicitly (any ``train`` flag that differs
+from ``TrainConfig``'s default) win over the protocol's.
+
+Statistics (what a seed's score is):
+
+- ``final``: eval success (mean action, the fixed evaluation seeds) at the last logged evaluation;
+- ``last3``: the mean of the last 3 logged evaluations;
+- ``best``: the highest evaluation success seen during training (CortexBench's
+  ``eval/highest_success``: an optimistic, selection-biased statistic);
+- ``train_rollouts``: the success rate of the stochastic training rollouts at the last iteration
+  (RRL's ``log.csv`` ``success_rate``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ..config import TrainConfig
+
+Statistic = Literal["final", "last3", "best", "train_rollouts"]
+STATISTICS: dict[str, str] = {
+    "final": "eval success at the last logged evaluation",
+    "last3": "mean eval success over the last 3 logged evaluations",
+    "best": "highest eval success seen during training",
+    "train_rollouts": "success rate of the stochastic training rollouts at the last iteration",
+}
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One named protocol: learner, settings, tasks, seeds, statistic and where they come from."""
+
+    name: str
+    summary: str
+    learner: Literal["dapg", "bc"]
+    statistic: Statistic
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    """``TrainConfig`` fields set for every task."""
+    per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """``TrainConfig`` fields set for one task (over ``settings``)."""
+    tasks: tuple[str, ...] = ()
+    """The tasks it was published on (the sweep's default ``--tasks``; empty: none fixed)."""
+    seeds: tuple[int, ...] = ()
+    """The seeds it was published with (empty: none fixed)."""
+    reference: str | None = None
+    """The published numbers it matches (``hindex_rl.bench.references``), or None."""
+    sources: tuple[str, ...] = ()
+    """Release files (and lines) every value above was read from."""
+    differences: tuple[str, ...] = ()
+    """Where this library's tasks or learner cannot match the original, in words."""
+
+    def train_config(self, base: TrainConfig, task: str) -> TrainConfig:
+        """``base`` with this protocol's values filled in for ``task``; fields of ``base`` that
+        differ from ``TrainConfig``'s defaults were set by the user and are kept."""
+        default = TrainConfig()
+        values = {**self.settings, **self.per_task.get(task, {})}
+        chosen = {k: v for k, v in values.items() if getattr(base, k) == getattr(default, k)}
+        return dataclasses.replace(base, **chosen, learner=self.learner, protocol=self.name)
+
+    def to_json(self) -> dict[str, Any]:
+        """The whole protocol as ``sweep.json`` records it."""
+        d = dataclasses.asdict(self)
+        d["statistic_text"] = STATISTICS[self.statistic]
+        return d
+
+
+_PROTOCOLS: dict[str, Protocol] = {}
+
+
+def register_protocol(p: Protocol) -> Protocol:
+    """Add a protocol (a name may be registered once); unknown ``TrainConfig`` fields are refused."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    bad = [k for m in (p.settings, *p.per_task.values()) for k in m if k not in known]
+    if bad or p.name in _PROTOCOLS or p.statistic not in STATISTICS:
+        raise ValueError(f"protocol {p.name!r}: unknown fields {bad}, duplicate name or bad statistic")
+    _PROTOCOLS[p.name] = p
+    return p
+
+
+def get_protocol(name: str) -> Protocol:
+    """The protocol called ``name``; unknown names raise ``ConfigError`` listing the valid ones."""
+    try:
+        return _PROTOCOLS[name]
+    except KeyError:
+        from hindex_repr.errors import ConfigError
+
+        raise ConfigError(f"unknown protocol {name!r}; protocols: {', '.join(_PROTOCOLS)}") from None
+
+
+def list_protocols() -> list[str]:
+    """Registered protocol names."""
+    return list(_PROTOCOLS)
+
+
+# --- the general learners ----------------------------------------------------------------------
+
+register_protocol(
+    Protocol(
+        "dapg",
+        "BC, then DAPG, with the task registry's per-task settings (the library's general learner)",
+        learner="dapg",
+        statistic="last3",
+    )
+)
+register_protocol(
+    Protocol(
+        "bc",
+        "behaviour cloning on frozen features (DAPG's BC initialisation: 5 epochs, batch 32, 2x256 "
+        "tanh policy), then one evaluation (the library's general imitation learner)",
+        learner="bc",
+        statistic="final",
+    )
+)
+
+# --- the paper ---------------------------------------------------------------------------------
+
+HINDEX_TASKS = (
+    "hammer", "door", "pen", "pour", "place_inside", "relocate_large_clamp", "relocate_foam_brick",
+    "relocate_sugar_box", "relocate_mug", "relocate_mustard_bottle", "relocate_tomato_soup_can",
+    "relocate_potted_meat_can",
+)  # fmt: skip
+
+register_protocol(
+    Protocol(
+        "hindex",
+        "the H-InDex paper's runs: DAPG at each task's env-step budget, 25 evaluation episodes",
+        learner="dapg",
+        statistic="final",
+        settings={"eval_episodes": 25},
+        tasks=HINDEX_TASKS,
+        seeds=(0, 1, 2),
+        reference="hindex-paper",
+        sources=(
+            "H-InDex paper, appendix table 'Success rates for main experiments' (budgets in the task names: "
+            "Hammer (2M), Door (4M), Pen (8M), ...); the registry's trajectories x iterations x horizon "
+            "equal them (tasks/adroit.py, tasks/dexmv.py, from stage3_RL/examples/config/*/*_dapg.yaml "
+            "rl_num_traj / rl_num_iter)",
+            "statistic: the release logs eval_success_rate of 'eval_rollouts' (25) mean-action episodes every "
+            "iteration (stage3_RL/mjrl/mjrl/utils/train_agent.py:114-125); the table reads it at the budget",
+            "seeds 0, 1, 2: the reference table's n_seeds / seeds columns",
+        ),
+        differences=(
+            "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files, newer "
+            "simulator); contact-rich replays move between MuJoCo versions",
+            "DexMV runs on the library's MuJoCo-4 migration of dexmv-sim",
+        ),
+    )
+)
+
+# --- CortexBench (VC-1) ------------------------------------------------------------------------
+
+register_protocol(
+    Protocol(
+        "cortexbench",
+        "CortexBench's Adroit imitation protocol (VC-1): frozen encoder + BC on 100 expert demos, "
+        "25 evaluation episodes every 5 epochs, highest success during training",
+        learner="bc",
+        statistic="best",
+        settings={
+            "demos": "expert",
+            "num_demos": 100,
+            "cameras": ("vil_camera",),
+            "policy_hidden": (256, 256, 256),
+            "policy_activation": "relu",
+            "bc_batch_size": 256,
+            "bc_lr": 1e-3,
+            "bc_epochs": 100,
+            "bc_eval_every": 5,
+            "eval_episodes": 25,
+        },
+        tasks=("pen", "relocate"),
+        seeds=(100, 200, 300),
+        reference="cortexbench",
+        sources=(
+            "facebookresearch/eai-vc cortexbench/mujoco_vc/visual_imitation/config/Adroit_BC_config.yaml: "
+            "camera vil_camera, epochs 100, eval_frequency 5, eval_num_traj 25, num_demos 100, "
+            "image 256x256, history_window 3, add_proprio True, bc_kwargs hidden_sizes (256, 256, 256), "
+            "nonlinearity relu, loss MSE, batch_size 256, lr 1e-3, dropout 0",
+            "cortexbench/mujoco_vc/visual_imitation/train_loop.py:154-207: eval when epoch % 5 == 0 and "
+            "epoch > 0 or at the last epoch; eval/highest_success is the running maximum",
+            "cortexbench/mujoco_vc/visual_imitation/launch_all_jobs.sh: env=pen-v0,relocate-v0 seed=100,200,300",
+            "cortexbench/mujoco_vc/src/mujoco_vc/supported_envs.py: pen-v0 and relocate-v0 are the Adroit suite",
+        ),
+        differences=(
+            "demos: CortexBench's adroit-expert-v1.0 files are not public here; the 100 expert demos are "
+            "rollouts of the hand_dapg expert policies (noisy, successful only), generated on first use",
+            "no 3-frame FLARE history: the policy sees the current frame's features (+ proprio)",
+            "policy input: standardised with the demos' mean/std, where CortexBench's BatchNormMLP puts a "
+            "BatchNorm1d layer in front of the MLP",
+            "evaluations after 5, 10, ..., 100 trained epochs (CortexBench: after 6, 11, ..., 96 and 100)",
+            "evaluation episodes reset with seeds eval_seed + i, not CortexBench's base_seed = the run seed",
+        ),
+    )
+)
+
+# --- RRL's own runs ----------------------------------------------------------------------------
+
+register_protocol(
+    Protocol(
+        "rrl",
+        "RRL's committed DAPG runs (ResNet-34 features + proprio): 300 iterations, 25 human demos, "
+        "statistic = success of the training rollouts at the last iteration",
+        learner="dapg",
+        statistic="train_rollouts",
+        settings={"iterations": 300, "eval_episodes": 25, "bc_epochs": 5, "bc_batch_size": 32, "reward": "v0"},
+        per_task={
+            "door": {"trajectories": 200, "cameras": ("top",)},
+            "hammer": {"trajectories": 200, "cameras": ("top",)},
+            "pen": {"trajectories": 400, "cameras": ("vil_camera",)},
+            "relocate": {"trajectories": 200, "policy_hidden": (512, 512)},
+        },
+        tasks=("door", "hammer", "pen", "relocate"),
+        seeds=(10, 11, 12),
+        reference="rrl-logs",
+        sources=(
+            "facebookresearch/RRL experiment_logs/RRL/{door,hammer,pen,relocate}-v0/*_seed{10,11,12}/"
+            "job_config.json: rl_num_iter 300, rl_num_traj 200 (pen 400), eval_rollouts 25, bc_epochs 5, "
+            "bc_batch_size 32, policy_size 256,256 (relocate 512,512), lam_0 0.01, lam_1 0.95, "
+            "rl_step_size 0.05, cam1 top (pen vil_camera; relocate bottom, top, left_cross), encoder resnet34",
+            "statistic: logs/log.csv success_rate at the last iteration (299; relocate seed 12 at 275)",
+        ),
+        differences=(
+            "relocate: RRL's cameras bottom, top and left_cross are not in gymnasium-robotics' model; the "
+            "registry's vil_camera, cam2, cam3 are used",
+            "the reference rows are the ResNet-34: compare with encoder rrl34",
+            "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port; rewards: mj_envs v0 dense (reward v0)",
+        ),
+    )
+)
+
+# --- the main job ------------------------------------------------------------------------------
+
+register_protocol(
+    Protocol(
+        "quick",
+        "a CortexBench-shaped BC protocol small enough for 2 CPU cores: 10 expert demos, 3x256 ReLU "
+        "policy, batch 256, 100 epochs, then 5 evaluation episodes, on door and hammer",
+        learner="bc",
+        statistic="final",
+        settings={
+            "demos": "expert",
+            "num_demos": 10,
+            "policy_hidden": (256, 256, 256),
+            "policy_activation": "relu",
+            "bc_batch_size": 256,
+            "bc_lr": 1e-3,
+            "bc_epochs": 100,
+            "eval_episodes": 5,
+            "encoder_backend": "auto",
+            "precision": "auto",
+        },
+        tasks=("door", "hammer"),
+        seeds=(0, 1, 2),
+        sources=("this library: sized to finish in about half an hour on 2 CPU cores (README, docs/sweeps.md)",),
+        differences=("not a published protocol: no reference numbers to compare with",),
+    )
+)

@@ -1,0 +1,218 @@
+"""Protocols of record, the published numbers, `hindex-rl verify`, and bf16 only where it is native."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from hindex_rl.bench import SweepConfig, build_report, get_protocol, load_references, run_sweep
+from hindex_rl.bench.references import REFERENCE_SETS
+from hindex_rl.cli import main
+from hindex_rl.config import TrainConfig
+from hindex_rl.tasks import get_task
+
+
+def test_the_hindex_protocol_runs_the_papers_budgets() -> None:
+    p = get_protocol("hindex")
+    refs = load_references("hindex-paper")
+    budgets = {r.task: r for r in refs}
+    assert sorted(budgets) == sorted(p.tasks) and p.seeds == (0, 1, 2)
+    table = {row["task"]: int(row["env_steps"]) for row in _csv("hindex_paper_success.csv")}
+    for task in p.tasks:
+        cfg = p.train_config(TrainConfig(), task)
+        spec = get_task(task)
+        d = spec.defaults
+        assert d.trajectories * d.iterations * spec.horizon == table[task], task
+        assert cfg.learner == "dapg" and cfg.protocol == "hindex"
+
+
+def _csv(name: str) -> list[dict]:
+    import csv
+    import io
+    from importlib import resources
+
+    text = resources.files("hindex_rl.bench").joinpath("published", name).read_text()
+    return list(csv.DictReader(io.StringIO(text)))
+
+
+def test_shipped_references_are_the_transcribed_files(shared_data) -> None:
+    from importlib import resources
+
+    for name in ("hindex_paper_success.csv", "cortexbench_adroit.csv", "rrl_logs_final_success.csv"):
+        shipped = resources.files("hindex_rl.bench").joinpath("published", name).read_text()
+        assert shipped == (shared_data.parent / "references" / name).read_text()
+    # the README's stated averages: unweighted means of the success rows (81.2 / 42.2 / 63.1 / 70.8 / 91.2)
+    means = {e: np.mean([r.mean for r in load_references("hindex-paper") if r.encoder == e]) for e in
+             ("rrl", "r3m", "mvp", "vc1", "hindex")}  # fmt: skip
+    assert [100 * v for v in means.values()] == pytest.approx([81.2, 42.2, 63.1, 70.8, 91.2], abs=0.051)
+
+
+def test_explicit_flags_win_over_the_protocol() -> None:
+    p = get_protocol("cortexbench")
+    cfg = p.train_config(TrainConfig(num_demos=3, bc_epochs=2), "pen")
+    assert (cfg.num_demos, cfg.bc_epochs, cfg.bc_batch_size, cfg.cameras) == (3, 2, 256, ("vil_camera",))
+    assert (cfg.learner, cfg.protocol, cfg.policy_activation) == ("bc", "cortexbench", "relu")
+
+
+def test_cortexbench_sweep_records_the_protocol_and_reports_best_beside_last3(shared_data, rendering, tmp_path):
+    out = tmp_path / "cb"
+    train = TrainConfig(num_demos=2, horizon=10, bc_epochs=4, bc_eval_every=2, eval_episodes=1, size=48)
+    cfg = SweepConfig(encoders=("state",), tasks=("pen,relocate",), seeds=("100,200",), protocol="cortexbench",
+                      train=train)  # fmt: skip
+    doc = json.loads(run_sweep(cfg, out, progress=False).read_text())
+    assert doc["protocol_record"]["statistic"] == "best" and doc["protocol_record"]["settings"]["bc_batch_size"] == 256
+    assert any("Adroit_BC_config.yaml" in s for s in doc["protocol_record"]["sources"])
+    run = json.loads((out / "pen__state__s100" / "config.json").read_text())["config"]
+    assert (run["protocol"], run["learner"], run["bc_eval_every"], run["policy_hidden"]) == (
+        "cortexbench", "bc", 2, [256, 256, 256])  # fmt: skip
+    its = [line.split(",")[0] for line in (out / "pen__state__s100" / "metrics.csv").read_text().splitlines()[1:]]
+    assert its == ["2", "4"]  # an evaluation every 2 epochs, the last after epoch 4
+    md = build_report(out).read_text()
+    assert "highest eval success seen during training" in md and "| last-3 mean | best during training |" in md
+    row = next(r for r in csv_rows(out / "report" / "success_table.csv") if r["task"] == "pen")
+    best = [
+        max(float(x["eval_success"]) for x in csv_rows(out / f"pen__state__s{s}" / "metrics.csv")) for s in (100, 200)
+    ]
+    assert float(row["success_mean"]) == pytest.approx(np.mean(best)) and row["statistic"] == "best"
+
+
+def csv_rows(path) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# --- verify: synthetic sweeps with chosen seed scores -------------------------------------------
+
+
+def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], statistic_key="eval_success"):
+    """A sweep folder whose runs score the given per-seed values under the protocol's statistic."""
+    from hindex_repr.rundir import RunDir
+
+    p = get_protocol(protocol)
+    seeds_all = list(p.seeds or (0, 1, 2))
+    trials = {}
+    for (task, enc), values in cells.items():
+        for seed, v in zip(seeds_all, values, strict=False):
+            cfg = p.train_config(TrainConfig(), task)
+            cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
+                                         "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
+            name = f"{task}__{enc}__s{seed}"
+            trials[name] = {"task": task, "encoder": enc, "seed": seed, "status": "done"}
+            with RunDir.start(root / name, "rl", cfg.to_json()) as rd:
+                feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": True}}}
+                rd.write_config(cfg.to_json(), features=feats)
+                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success")
+                log = rd.metrics(cols, resume_iteration=None)
+                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
+                log.log({"iteration": 1, "env_steps": 10, **zero})
+                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v})
+                rd.finish({"iteration": 2})
+    (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
+    return root
+
+
+def welch_by_hand(m1, s1, n1, m2, s2, n2) -> float:
+    """The Welch-Satterthwaite t-test written out (not the code under test)."""
+    v1, v2 = s1**2 / n1, s2**2 / n2
+    t = (m1 - m2) / math.sqrt(v1 + v2)
+    df = (v1 + v2) ** 2 / (v1**2 / (n1 - 1) + v2**2 / (n2 - 1))
+    return 2 * stats.t.sf(abs(t), df)
+
+
+def test_verify_agrees_with_the_paper_and_its_p_value_is_welchs(tmp_path, capsys) -> None:
+    # hammer / hindex published 100 +- 0 (3); door / hindex 96 +- 5 (3)
+    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [1.0] * 3}
+    sweep = _fake_sweep(tmp_path / "s", "hindex", cells)
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    m, s = np.mean([0.92, 1.0, 0.96]), np.std([0.92, 1.0, 0.96], ddof=1)
+    p = welch_by_hand(100 * m, 100 * s, 3, 96.0, 5.0, 3)
+    assert f"| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) | {p:.3f} | agrees |" in out
+    assert "| hammer | hindex | final | 100.0 ± 0.0 (3) |" in out
+    md = build_report(sweep).read_text()
+    assert "## Against the published numbers" in md and "agrees" in md
+
+
+def test_verify_says_below_and_exits_1(tmp_path, capsys) -> None:
+    sweep = _fake_sweep(tmp_path / "s", "hindex", {("door", "rrl"): [0.20, 0.25, 0.30]})  # published 92 +- 1
+    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 1
+    out = capsys.readouterr().out
+    p = welch_by_hand(25.0, 5.0, 3, 92.0, 1.0, 3)
+    assert p < 0.05 and f"| {p:.3f} | below |" in out
+
+
+def test_verify_needs_two_seeds_to_tell(tmp_path, capsys) -> None:
+    sweep = _fake_sweep(tmp_path / "s", "rrl", {("door", "rrl34"): [0.975]})
+    assert main(["verify", str(sweep)]) == 1
+    assert "too few seeds to tell" in capsys.readouterr().out
+
+
+def test_verify_never_compares_another_protocol_and_refuses_bad_input(tmp_path, capsys) -> None:
+    sweep = _fake_sweep(tmp_path / "s", "dapg", {("door", "rrl"): [0.9, 0.9]})
+    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 2
+    assert "different protocols are never compared" in capsys.readouterr().err
+    assert main(["verify", str(sweep)]) == 2  # no reference for 'dapg'
+    assert main(["verify", str(tmp_path / "nothing")]) == 2
+    md = build_report(sweep).read_text()
+    assert "different protocol, not compared" in md and "| door | rrl | final |" not in md
+
+
+def test_cortexbench_compares_the_suite_score(tmp_path, capsys) -> None:
+    # vc1_vitb (our vc1): 48.7 +- 2.4 (3); per-seed Adroit score = mean of pen and relocate
+    sweep = _fake_sweep(tmp_path / "s", "cortexbench",
+                        {("pen", "vc1"): [0.70, 0.74, 0.72], ("relocate", "vc1"): [0.26, 0.24, 0.28]})  # fmt: skip
+    assert main(["verify", str(sweep)]) == 0
+    scores = [(0.70 + 0.26) / 2, (0.74 + 0.24) / 2, (0.72 + 0.28) / 2]
+    p = welch_by_hand(100 * np.mean(scores), 100 * np.std(scores, ddof=1), 3, 48.7, 2.4, 3)
+    assert f"| adroit | vc1 | best | 48.7 ± 2.4 (3) | {100 * np.mean(scores):.1f}" in capsys.readouterr().out
+    assert p > 0.05
+    assert REFERENCE_SETS["cortexbench"].encoders["vc1_vitb"] == "vc1"
+
+
+# --- precision follows the hardware -------------------------------------------------------------
+
+
+def test_bf16_without_native_support_warns_and_runs_fp32(monkeypatch) -> None:
+    import torch
+
+    import hindex_repr.hardware as hw
+    from hindex_rl.agent import use_bf16
+
+    cfg = TrainConfig(obs="encoder:rrl", bf16=True)
+    monkeypatch.setattr(hw, "native_bf16", lambda device="cpu": (False, "CPU X has no native bf16"))
+    with pytest.warns(UserWarning, match="bf16 asked for, but CPU X has no native bf16: running fp32"):
+        assert use_bf16(cfg, "cpu") is False
+    auto = TrainConfig(obs="encoder:rrl", precision="auto")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert use_bf16(auto, "cpu") is False  # auto: silently fp32
+    monkeypatch.setattr(hw, "native_bf16", lambda device="cpu": (True, "CPU Y has amx_bf16"))
+    assert use_bf16(cfg, "cpu") is True and use_bf16(auto, "cpu") is True
+    assert torch.float32  # dtype chosen by build_features from use_bf16
+
+
+def test_native_bf16_reads_the_cpu_flags(monkeypatch) -> None:
+    import hindex_repr.hardware as hw
+
+    monkeypatch.setattr(hw, "cpu_flags", lambda: frozenset({"avx2", "fma"}))
+    assert hw.native_bf16("cpu")[0] is False and hw.cpu_isa() == "AVX2"
+    monkeypatch.setattr(hw, "cpu_flags", lambda: frozenset({"avx2", "avx512f", "avx512_bf16", "amx_bf16"}))
+    assert hw.native_bf16("cpu")[0] is True and hw.cpu_isa() == "AMX"
+
+
+def test_expert_policies_ship_in_the_package(monkeypatch) -> None:
+    from hindex_rl.demos.experts import ExpertPolicy, bundled_data_dir
+
+    monkeypatch.delenv("HINDEX_DATA_DIR", raising=False)
+    for task in ("door", "hammer", "pen", "relocate"):
+        assert (bundled_data_dir() / "adroit-experts" / f"{task}_expert.npz").is_file()
+        pol = ExpertPolicy.for_task(task)
+        assert pol.mean(np.zeros(get_task(task).state_dim)).shape == (get_task(task).act_dim,)
+    assert (bundled_data_dir() / "adroit-experts" / "LICENSE-hand_dapg.txt").is_file()
