@@ -23,9 +23,15 @@ def test_openvino_fp32_matches_torch(name) -> None:
     )
     with torch.no_grad():
         ref = enc(x)
+    import warnings
+
     from hindex_repr.backends import accelerate
 
-    accelerate(enc, "openvino")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        accelerate(enc, "openvino")
+    jit = [w for w in caught if "torch.jit" in str(w.message)]
+    assert not jit, f"the conversion leaked {jit[0].message}"  # the user cannot act on jit's deprecation
     assert enc.backend_info()["backend"] == "openvino"
     with torch.no_grad():
         assert _rel(enc(x), ref) < 1e-5

@@ -62,7 +62,16 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "time_limit": (["bootstrap"], "bootstrap"),
     "cg_warm_start": ([], True),
     "extra": (["note", "hello"], {"note": "hello"}),
+    "learner": (["bc"], "bc"),
+    "bc_eval_every": (["5"], 5),
+    "frame_history": (["3"], 3),
+    "policy_activation": (["relu"], "relu"),
+    "precision": (["auto"], "auto"),
+    "demo_construction": (["release"], "release"),
+    "dexmv_scenes": (["rl"], "rl"),
 }
+NOT_FLAGS = {"protocol"}
+"""Fields set by `hindex-rl sweep --protocol` only (recorded, never typed by hand)."""
 ADAPT_VALUES: dict[str, tuple[list[str], object]] = {
     "videos": (["v.npz"], "v.npz"),
     "encoder": (["rrl"], "rrl"),
@@ -97,7 +106,7 @@ def _flag(name: str) -> str:
 
 
 def test_the_value_tables_cover_every_config_field() -> None:
-    assert set(TRAIN_VALUES) == {f.name for f in dataclasses.fields(TrainConfig)}
+    assert set(TRAIN_VALUES) == {f.name for f in dataclasses.fields(TrainConfig)} - NOT_FLAGS
     assert set(ADAPT_VALUES) == {f.name for f in dataclasses.fields(AdaptConfig)}
 
 
@@ -110,8 +119,10 @@ def _dry_run(app, argv: list[str], capsys) -> dict:
 def test_every_train_flag_reaches_the_config(field, capsys, tmp_path) -> None:
     words, expected = TRAIN_VALUES[field]
     base = ["train", "--task", "door", "--out", str(tmp_path / "r")]
-    if field in ("weights", "adapter", "bf16", "encoder_backend"):
+    if field in ("weights", "adapter", "bf16", "encoder_backend", "frame_history", "precision"):
         base += ["--obs", "encoder:rrl"]  # encoder-only settings are refused with obs=state
+    if field == "bc_eval_every":
+        base += ["--learner", "bc"]  # evaluations during BC belong to the BC learner
     if field == "env_groups":
         base += ["--workers", "4"]  # groups must divide the workers
     default = _dry_run(RL_APP, base, capsys)[field]

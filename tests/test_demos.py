@@ -24,9 +24,14 @@ def test_load_shared_demos(shared_data) -> None:
         assert len(ds) == 25 and ds[0].actions.shape[1] == act
 
 
-def test_missing_demos_say_where_they_were_sought(tmp_path) -> None:
+def test_missing_demos_say_where_they_were_sought(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv("HINDEX_DATA_DIR", raising=False)
+    monkeypatch.setenv("HINDEX_DEXMV_ASSETS", str(tmp_path / "none"))
+    # a DexMV task without its assets has no expert to generate demos from (Adroit's ship in the package)
     with pytest.raises(FileNotFoundError, match="hindex-rl demos generate"):
-        demos.load("pen", "expert", data_dir=tmp_path)
+        demos.load("relocate_mug", "expert", data_dir=tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"no human demos for 'pen'.*download"):
+        demos.load("pen", "human", data_dir=tmp_path, download=False)
     with pytest.raises(ValueError, match="unknown task"):
         demos.load("drawer")
 

@@ -74,13 +74,13 @@ def test_observations_have_the_experts_layout(dexmv) -> None:
 
 
 def test_experts_solve_their_tasks_on_seeded_resets(dexmv) -> None:
-    """Noise-free bundled experts, seeds 0-3: the rates benchmarks/dexmv_experts.py measured on
-    20 seeds are 1.00 for these tasks (see docs/envs.md)."""
+    """Noise-free bundled experts, seeds 0-3, in the scene the demos are collected in: the rates
+    benchmarks/dexmv_experts.py measured on 20 seeds are 1.00 for these tasks (see docs/envs.md)."""
     from hindex_rl.demos.experts import ExpertPolicy
     from hindex_rl.envs import make
 
     for task in ("relocate_mug", "relocate_potted_meat_can", "place_inside"):
-        env, policy = make(task, obs="state"), ExpertPolicy.for_task(task)
+        env, policy = make(task, obs="state", scene="demos"), ExpertPolicy.for_task(task)
         wins = 0
         for seed in range(4):
             obs, _ = env.reset(seed=seed)
@@ -303,3 +303,82 @@ def test_migrating_an_upstream_dexmv_sim_layout_rebuilds_the_bundled_scenes_and_
         for k in ("fc0_weight", "fc2_bias", "in_scale", "log_std", "log_std_val", "obs_dim"):
             np.testing.assert_array_equal(got[k], ref[k])
     assert len(manifest["experts"]) == 9
+
+
+# --- the release's split: demos in make_env's scene, RL and evaluation in do_rollout's ----------
+
+
+def _differing_bodies(a, b) -> set[str]:
+    """Bodies whose geoms (size, position) or own position differ between two compiled models."""
+    assert (a.nbody, a.ngeom) == (b.nbody, b.ngeom)
+    same = [np.allclose(a.geom_size[g], b.geom_size[g]) and np.allclose(a.geom_pos[g], b.geom_pos[g])
+            for g in range(a.ngeom)]  # fmt: skip
+    out = {a.body(int(a.geom_bodyid[g])).name for g in range(a.ngeom) if not same[g]}
+    return out | {a.body(i).name for i in range(a.nbody) if not np.allclose(a.body_pos[i], b.body_pos[i])}
+
+
+def test_pour_and_place_inside_scenes_differ_exactly_in_tank_and_mug(dexmv) -> None:
+    import mujoco
+
+    from hindex_rl.envs.dexmv_assets import scene_model
+
+    pour = get_task("pour").sim.geometry
+    assert (pour["demos"].tank_height, pour["rl"].tank_height) == (0.08, 0.12)  # rrl/utils.py:32, core.py:50
+    a, b = scene_model("pour", geometry=pour["demos"]), scene_model("pour", geometry=pour["rl"])
+    assert _differing_bodies(a, b) == {"water_tank"}
+    site = mujoco.mj_name2id(a, mujoco.mjtObj.mjOBJ_SITE, "pouring_site")
+    np.testing.assert_allclose(b.site_pos[site] - a.site_pos[site], [0, 0, 0.04], atol=1e-12)  # z 0.20 -> 0.24
+    tank = mujoco.mj_name2id(a, mujoco.mjtObj.mjOBJ_BODY, "water_tank")
+    walls = [g for g in range(a.ngeom) if a.geom_bodyid[g] == tank]
+    # walls are boxes of half-height tank/2 (+0.006 thickness terms): 0.04 -> 0.06
+    assert max(b.geom_size[g][2] for g in walls) - max(a.geom_size[g][2] for g in walls) == pytest.approx(0.02)
+    place = get_task("place_inside").sim.geometry
+    assert (place["demos"].mug_scale, place["rl"].mug_scale) == (1.5, 1.7)  # rrl/utils.py:34, core.py:52
+    a, b = scene_model("place_inside", geometry=place["demos"]), scene_model("place_inside", geometry=place["rl"])
+    assert _differing_bodies(a, b) == {"mug_0"}
+    mug = mujoco.mj_name2id(a, mujoco.mjtObj.mjOBJ_BODY, "mug_0")
+    geoms = [g for g in range(a.ngeom) if a.geom_bodyid[g] == mug and a.geom_size[g].any()]
+    with np.errstate(invalid="ignore", divide="ignore"):  # unused size slots are 0 in both
+        ratios = {
+            round(float(r), 6) for g in geoms for r in b.geom_size[g] / a.geom_size[g] if np.isfinite(r) and r != 1
+        }
+    assert ratios == {round(1.7 / 1.5, 6)}
+    np.testing.assert_allclose(b.body_pos[mug][2] / a.body_pos[mug][2], 1.7 / 1.5)
+
+
+def test_a_pour_run_collects_demos_in_one_scene_and_trains_in_the_other(dexmv, tmp_path) -> None:
+    import json
+
+    from hindex_rl.config import TrainConfig
+    from hindex_rl.trainer import demo_env_kwargs, env_kwargs, train
+
+    cfg = TrainConfig(task="pour", obs="state", num_demos=1, iterations=1, trajectories=1, horizon=5,
+                      eval_episodes=1, bc_epochs=1)  # fmt: skip
+    resolved, spec = cfg.resolve()
+    assert resolved.demo_construction == "release" and resolved.dexmv_scenes == "release"
+    assert env_kwargs(resolved)["scene"] == "rl" and demo_env_kwargs(resolved, spec) == {"scene": "demos"}
+    train(cfg, tmp_path / "run", progress=False)
+    doc = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert doc["env"]["scene"] == "rl" and doc["env"]["geometry"]["tank_height"] == 0.12
+    assert doc["config"]["dexmv_scenes"] == "release"
+    (demo_file,) = (tmp_path / "hindex_home" / "data").glob("pour_expert_release_s0_n1.npz")
+    with np.load(demo_file) as z:
+        assert str(z["env_scene"]) == "demos" and int(z["length"]) == 100  # pour's episode_length
+    one = TrainConfig(task="pour", obs="state", dexmv_scenes="demos").resolved()
+    assert env_kwargs(one)["scene"] == "demos"
+
+
+def test_release_demos_are_the_first_n_unfiltered_unclipped_and_seeded(dexmv) -> None:
+    from hindex_rl import demos
+
+    a = demos.load("relocate_mug", "expert", construction="release", seed=0, count=2)
+    b = demos.load("relocate_mug", "expert", construction="release", seed=1, count=2)
+    again = demos.load("relocate_mug", "expert", construction="release", seed=0, count=2)
+    assert len(a.demos) == 2 and [len(d) for d in a.demos] == [200, 200]  # relocate-mug_dapg.yaml episode_length
+    assert int(a.extra["attempts"]) == 2  # the first two rollouts, none dropped
+    assert not np.allclose(a.demos[0].actions, b.demos[0].actions)  # the run's seed seeds them
+    np.testing.assert_array_equal(a.demos[0].actions, again.demos[0].actions)
+    assert np.abs(np.concatenate([d.actions for d in a.demos])).max() > 1.0  # noisy targets, not clipped
+    assert a.sha256 != b.sha256 and "s0_n2" in a.path.name
+    filtered = demos.generate("relocate_mug", 1, seed=0, progress=False)  # the filtered construction clips
+    assert np.abs(filtered.demos[0].actions).max() <= 1.0 and len(filtered.demos[0]) == 100

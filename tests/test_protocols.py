@@ -216,3 +216,44 @@ def test_expert_policies_ship_in_the_package(monkeypatch) -> None:
         pol = ExpertPolicy.for_task(task)
         assert pol.mean(np.zeros(get_task(task).state_dim)).shape == (get_task(task).act_dim,)
     assert (bundled_data_dir() / "adroit-experts" / "LICENSE-hand_dapg.txt").is_file()
+
+
+# --- CortexBench's frame history ------------------------------------------------------------------
+
+
+def flare_by_hand(embs: list[np.ndarray], proprio: np.ndarray) -> np.ndarray:
+    """eai-vc's fuse_embeddings_flare on a window, then proprio (written out independently)."""
+    parts = [embs[i + 1] - embs[i] for i in range(len(embs) - 1)] + [embs[-1], proprio]
+    return np.concatenate(parts)
+
+
+def test_frame_history_is_cortexbenchs_flare_fusion() -> None:
+    from hindex_rl.features import FrameHistory
+
+    rng = np.random.default_rng(0)
+    pix, prop = rng.normal(size=(6, 4)).astype(np.float32), rng.normal(size=(6, 2)).astype(np.float32)
+    feats = np.concatenate([pix, prop], axis=1)  # CombinedFeatures' order: pixels, then proprio
+    hist = FrameHistory(3, slice(0, 4), 6)
+    got = hist.episode(feats)
+    assert got.shape == (6, 3 * 4 + 2) and hist.out_dim == 14
+    buffer: list[np.ndarray] = []
+    for t in range(6):  # the gym wrapper: first frame copied k times, then a sliding window
+        buffer = [pix[0]] * 3 if t == 0 else [*buffer[1:], pix[t]]
+        np.testing.assert_allclose(got[t], flare_by_hand(buffer, prop[t]), rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(FrameHistory(1, slice(0, 4), 6).episode(feats), feats)
+
+
+def test_a_pixel_run_with_frame_history_trains_and_reloads(shared_data, rendering, tmp_path) -> None:
+    from hindex_rl import load_run
+    from hindex_rl.trainer import train
+
+    cfg = TrainConfig(task="door", obs="encoder:tests.factory_encoders:tiny_cnn", learner="bc", demos="expert",
+                      num_demos=1, horizon=6, eval_episodes=2, size=48, bc_epochs=2, frame_history=3)  # fmt: skip
+    metrics = train(cfg, tmp_path / "run", progress=False)
+    logged = csv_rows(metrics)[-1]
+    run = load_run(tmp_path / "run")
+    assert run.policy.obs_dim == 3 * 16 + 24
+    assert run.evaluate(2).success_rate == pytest.approx(float(logged["eval_success"]))
+    assert run.evaluate(2).mean_return == pytest.approx(float(logged["eval_return"]), rel=1e-5)
+    with pytest.raises(Exception, match="frame_history=3 fuses encoder features"):
+        TrainConfig(frame_history=3).resolve()

@@ -27,7 +27,7 @@ import os
 import platform
 import shutil
 import subprocess
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -57,6 +57,7 @@ def checkpoint_format(kind: str) -> str:
 def library_info() -> dict[str, Any]:
     """Versions and, when the library runs from a git checkout, its commit (None otherwise)."""
     from . import __version__
+    from .hardware import machine_line
 
     return {
         "hindex_version": __version__,
@@ -64,7 +65,22 @@ def library_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "torch": torch.__version__,
         "platform": platform.platform(),
+        "machine": machine_line(),
+        "packages": _versions(("mujoco", "gymnasium", "gymnasium-robotics", "openvino", "timm", "numpy")),
     }
+
+
+def _versions(names: Iterable[str]) -> dict[str, str | None]:
+    """Installed versions (from package metadata; nothing is imported), None where absent."""
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for n in names:
+        try:
+            out[n] = metadata.version(n)
+        except metadata.PackageNotFoundError:
+            out[n] = None
+    return out
 
 
 def _git_commit() -> str | None:
@@ -178,6 +194,7 @@ class RunDir:
         mode: StartMode = "new",
         resumable: Iterable[str] = (),
         hint: str = "",
+        upgrade: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
     ) -> RunDir:
         """Open ``path`` for a ``kind`` run with ``config`` (the resolved, JSON-able config).
 
@@ -185,7 +202,8 @@ class RunDir:
         (its stored config must equal ``config`` except for the ``resumable`` keys) or starts
         one in an empty folder; ``"overwrite"`` deletes a previous run of this library first.
         Nothing in the folder changes when the call is refused. ``hint`` is appended to the
-        refusals (e.g. the CLI flag to use).
+        refusals (e.g. the CLI flag to use). ``upgrade`` maps a stored config written by an earlier
+        version to today's fields before the comparison.
         """
         path = Path(path)
         if path.exists() and not path.is_dir():
@@ -199,7 +217,7 @@ class RunDir:
         run = cls(path, kind, created=created)
         run._acquire()
         try:
-            run._prepare(config, mode, set(resumable), hint)
+            run._prepare(config, mode, set(resumable), hint, upgrade)
         except BaseException:
             run.close(discard=True)
             raise
@@ -218,7 +236,14 @@ class RunDir:
             ) from None
         self._lock = lock
 
-    def _prepare(self, config: Mapping[str, Any], mode: StartMode, resumable: set[str], hint: str) -> None:
+    def _prepare(
+        self,
+        config: Mapping[str, Any],
+        mode: StartMode,
+        resumable: set[str],
+        hint: str,
+        upgrade: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+    ) -> None:
         holds_run = any((self.path / f).exists() for f in (CONFIG, METRICS, CHECKPOINT, DONE))
         stored = self._stored_config() if (self.path / CONFIG).is_file() else None
         if stored is not None and stored.get("kind", self.kind) != self.kind:
@@ -239,9 +264,9 @@ class RunDir:
                     continue
                 shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
         if mode == "resume" and stored is not None:
-            changes = [
-                c for c in config_changes(stored.get("config", {}), dict(config)) if c.split(":")[0] not in resumable
-            ]
+            old = stored.get("config", {})
+            old = upgrade(old) if upgrade is not None else old
+            changes = [c for c in config_changes(old, dict(config)) if c.split(":")[0] not in resumable]
             if changes:
                 allowed = ", ".join(sorted(resumable)) or "none"
                 raise RunDirError(

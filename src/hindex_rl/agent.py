@@ -16,10 +16,25 @@ from .config import TrainConfig
 from .features import CombinedFeatures, make_features
 from .tasks.spec import TaskSpec
 
+RANDOM_WEIGHTS_SEED = 0
+"""A random-weight encoder is the same random network in every run (this seed, not the run's):
+like a pretrained one it is one fixed representation, seeds vary only the learning, and its demo
+features are encoded once per task and cached, so a random-weight smoke sweep costs what the real
+one costs."""
+
 
 def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = None) -> CombinedFeatures:
-    """The extractor a (resolved) config asks for, with its EMA-BN momentum."""
+    """The extractor a (resolved) config asks for, with its EMA-BN momentum. Random weights are
+    drawn from ``RANDOM_WEIGHTS_SEED`` without touching the global RNG."""
     dev = device or cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if cfg.weights == "random" and cfg.obs != "state":
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(RANDOM_WEIGHTS_SEED)
+            return _make(cfg, spec, dev)
+    return _make(cfg, spec, dev)
+
+
+def _make(cfg: TrainConfig, spec: TaskSpec, dev: str) -> CombinedFeatures:
     return make_features(
         cfg.obs,
         spec,

@@ -79,6 +79,15 @@ class TrainConfig:
     """Use only the first N demos (default: the task's paper number, 25 for Adroit)."""
     horizon: int | None = None
     """Episode length override (default: the task's paper horizon); for short smoke runs."""
+    demo_construction: Literal["auto", "release", "filtered"] = "auto"
+    """Expert demos: 'release' (the first N noisy expert rollouts, unfiltered, the release's
+    episode_length, seeded by the run seed, unclipped actions: how H-InDex collected DexMV demos),
+    'filtered' (rollouts that meet the success rule, seed 123, clipped) or 'auto' (the task's
+    default: release for DexMV, filtered for Adroit)."""
+    dexmv_scenes: Literal["release", "demos", "rl"] = "release"
+    """DexMV pour / place-inside geometry: 'release' (demos collected in the demo scene, tank 0.08 /
+    mug 1.5; RL and evaluation in the sampler's scene, tank 0.12 / mug 1.7, as the released code
+    ran), or 'demos' / 'rl' (that one scene for both). Other tasks have one scene."""
     weights: str = "official"
     """Encoder weights: 'official', 'random' (random init, labelled everywhere) or a file path."""
     adapter: str | None = None
@@ -121,6 +130,9 @@ class TrainConfig:
     bc_eval_every: int = 0
     """With learner 'bc': also evaluate after every this-many BC epochs (CortexBench: 5), one
     metrics row each, so the best-during-training statistic can be reported; 0 = only at the end."""
+    frame_history: int = 1
+    """Frames of encoder features the policy sees, fused FLARE-style (CortexBench: 3): the
+    differences of consecutive frames' features and the current one, then proprio once."""
     policy_activation: Literal["tanh", "relu"] = "tanh"
     """Policy MLP nonlinearity: 'tanh' (mjrl's Gaussian MLP, DAPG) or 'relu' (CortexBench's BC MLP)."""
     vf_hidden: tuple[int, ...] = (128, 128)
@@ -194,6 +206,7 @@ class TrainConfig:
             horizon=spec.horizon if self.horizon is None else self.horizon,
             cameras=self.cameras or spec.cameras,
             demos=self.demos or next(iter(spec.demos.files), "expert"),
+            demo_construction=spec.demos.construction if self.demo_construction == "auto" else self.demo_construction,
         )
         cfg.validate(spec)
         return cfg, spec
@@ -267,6 +280,11 @@ class TrainConfig:
         need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
         need(self.bc_eval_every >= 0, f"bc_eval_every={self.bc_eval_every}: must be >= 0")
+        need(self.frame_history >= 1, f"frame_history={self.frame_history}: must be >= 1")
+        need(
+            self.frame_history == 1 or self.obs != "state",
+            f"frame_history={self.frame_history} fuses encoder features: pass --obs encoder:<name>",
+        )
         need(
             self.bc_eval_every == 0 or self.learner == "bc",
             f"bc_eval_every={self.bc_eval_every} needs --learner bc (DAPG evaluates after every iteration)",
@@ -288,6 +306,27 @@ class TrainConfig:
         for k in ("policy_hidden", "vf_hidden", "cameras"):
             d[k] = list(d[k])
         return d
+
+    def scene(self, role: str) -> str:
+        """The DexMV scene (``demos`` or ``rl``) used for ``role``: 'demos' (collecting and replaying
+        demos) or 'rl' (RL trajectories and evaluation)."""
+        return role if self.dexmv_scenes == "release" else self.dexmv_scenes
+
+    @classmethod
+    def upgrade_json(cls, d: dict[str, Any], *, bc_only: bool | None = None) -> dict[str, Any]:
+        """A stored config of an earlier version with today's fields filled in as that version ran
+        them: learner 'dapg' (or 'bc' when its DONE.json says ``bc_only``), filtered expert demos,
+        DexMV's demo scene for everything; the other new fields at their defaults, which reproduce
+        the old behaviour. A config with keys this version does not know is returned as it is."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        if set(d) - known:
+            return dict(d)
+        up = dict(d)
+        if "learner" not in up and bc_only is not None:
+            up["learner"] = "bc" if bc_only else "dapg"
+        up.setdefault("demo_construction", "filtered")  # earlier versions kept successful rollouts only
+        up.setdefault("dexmv_scenes", "demos")  # ... and built every DexMV scene the demo-collection way
+        return cls.from_json(up).to_json()
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TrainConfig:

@@ -27,7 +27,7 @@ from hindex_repr.rundir import CHECKPOINT, load_checkpoint, read_metrics, valida
 from .agent import build_features, build_policy, load_agent_state
 from .algos import GaussianMLPPolicy
 from .config import TrainConfig
-from .features import CombinedFeatures
+from .features import CombinedFeatures, FrameHistory
 from .tasks.spec import TaskSpec
 
 KIND = "rl"
@@ -72,11 +72,30 @@ class Run:
     document: dict[str, Any] = field(repr=False)
     """The run's whole ``config.json``."""
 
-    def act(self, obs: Any, *, noise: bool = False, generator: torch.Generator | None = None) -> np.ndarray:
+    def act(
+        self,
+        obs: Any,
+        *,
+        noise: bool = False,
+        generator: torch.Generator | None = None,
+        window: list[np.ndarray] | None = None,
+    ) -> np.ndarray:
         """Action(s) for one observation or a batch (as the env returns them); the mean
-        action unless ``noise`` (the policy's Gaussian exploration). EMA-BN is not updated."""
+        action unless ``noise`` (the policy's Gaussian exploration). EMA-BN is not updated.
+
+        With ``frame_history`` > 1 the policy sees the last frames: pass the same (initially
+        empty) list ``window`` for every step of an episode; without it, each call is an
+        episode's first frame."""
         with self.features.paused():
             feats = self.features(obs)
+        hist = FrameHistory.of(self.features, self.config.frame_history)
+        if hist.k > 1:
+            f = feats.numpy()
+            state = window[0] if window else None
+            state = hist.start(f) if state is None else hist.push(state, f)
+            if window is not None:
+                window[:] = [state]
+            feats = torch.from_numpy(hist.fuse(state, f))
         eps = torch.randn((len(feats), self.task.act_dim), generator=generator) if noise else None
         a = self.policy.act(feats, eps).numpy()
         single = np.asarray(obs["proprio"] if isinstance(obs, dict) else obs).ndim == 1
@@ -92,7 +111,7 @@ class Run:
         if n < 1:
             raise ValueError(f"episodes must be >= 1, got {n}")
         kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
-        sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw)
+        sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw, history=self.config.frame_history)
         try:
             seeds = [self.config.eval_seed + i for i in range(n)]
             pause = self.config.ema_updates != "release"
@@ -118,13 +137,14 @@ class Run:
             obs, _ = env.reset(seed=self.config.eval_seed if seed is None else seed)
             frames: dict[str, list[np.ndarray]] = {}
             rewards, info, done = [], {"goal_steps": 0}, False
+            window: list[np.ndarray] = []
             while not done:
                 if record:
                     for k, v in obs.items():
                         if k.startswith("pixels"):
                             frames.setdefault(k, []).append(v)
                 inp = obs if self.features.obs_mode == "pixels" else (obs["state"] if obs_mode == "pixels" else obs)
-                obs, r, term, trunc, info = env.step(self.act(inp))
+                obs, r, term, trunc, info = env.step(self.act(inp, window=window))
                 rewards.append(r)
                 done = term or trunc
             if record:
@@ -193,6 +213,6 @@ def load_run(path: str | os.PathLike[str], *, device: str | None = None) -> Run:
             f"loaded now gives {now}: the weights or adapter the run used are not the ones found here"
         )
     tensors, state = load_checkpoint(folder / CHECKPOINT, KIND)
-    policy = build_policy(cfg, spec, features.features_dim)
+    policy = build_policy(cfg, spec, FrameHistory.of(features, cfg.frame_history).out_dim)
     load_agent_state(policy, features, tensors)
     return Run(folder, cfg, spec, features, policy, int(state["iteration"]), summary.document)

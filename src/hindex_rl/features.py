@@ -330,6 +330,64 @@ def make_features(
     )
 
 
+class FrameHistory:
+    """CortexBench's FLARE fusion of the last ``k`` frames' encoder features, proprio appended once.
+
+    For a window ``e_1 .. e_k`` of pixel features (oldest first) the policy sees
+    ``[e_2 - e_1, ..., e_k - e_(k-1), e_k]`` followed by the rest of the features (proprio), as
+    eai-vc's ``fuse_embeddings_flare`` and ``FrozenEmbeddingWrapper`` build it; at an episode's
+    first step the window holds k copies of its first frame. Stateless: the caller keeps one
+    window per environment (``start`` / ``push``), so pipelined groups cannot mix windows.
+    """
+
+    def __init__(self, k: int, pixel_slice: slice, total_dim: int) -> None:
+        if k < 1:
+            raise ConfigError(f"frame_history={k}: must be >= 1")
+        self.k, self.pix, self.total_dim = int(k), pixel_slice, int(total_dim)
+        self.pixel_dim = pixel_slice.stop - pixel_slice.start
+        self.out_dim = self.total_dim + (self.k - 1) * self.pixel_dim
+
+    @classmethod
+    def of(cls, features: CombinedFeatures, k: int) -> FrameHistory:
+        """The history over ``features``' pixel part (k = 1 passes features through unchanged)."""
+        if k > 1 and features.pixels is None:
+            raise ConfigError(f"frame_history={k} fuses encoder features: pass --obs encoder:<name>")
+        start = 0
+        for key in features.extractors:
+            dim = features.extractors[key].features_dim
+            if key == "pixels":
+                return cls(k, slice(start, start + dim), features.features_dim)
+            start += dim
+        return cls(1, slice(0, 0), features.features_dim)
+
+    def start(self, feats: np.ndarray) -> np.ndarray:
+        """Windows (n, k, pixel_dim) for episodes whose first features are ``feats`` (n, total)."""
+        return np.repeat(feats[:, None, self.pix], self.k, axis=1)
+
+    def push(self, window: np.ndarray, feats: np.ndarray) -> np.ndarray:
+        """The windows after the frames ``feats``: the oldest drops out."""
+        return np.concatenate([window[:, 1:], feats[:, None, self.pix]], axis=1)
+
+    def fuse(self, window: np.ndarray, feats: np.ndarray) -> np.ndarray:
+        """Policy inputs (n, out_dim) from the windows and the current features' non-pixel part."""
+        if self.k == 1:
+            return feats
+        deltas = np.diff(window, axis=1).reshape(len(window), -1)
+        rest = np.concatenate([feats[:, : self.pix.start], feats[:, self.pix.stop :]], axis=1)
+        return np.concatenate([deltas, window[:, -1], rest], axis=1).astype(np.float32)
+
+    def episode(self, feats: np.ndarray) -> np.ndarray:
+        """Policy inputs for one whole episode's features (T, total) -> (T, out_dim)."""
+        if self.k == 1 or len(feats) == 0:
+            return feats
+        window = self.start(feats[:1])
+        out = [self.fuse(window, feats[:1])]
+        for t in range(1, len(feats)):
+            window = self.push(window, feats[t : t + 1])
+            out.append(self.fuse(window, feats[t : t + 1]))
+        return np.concatenate(out)
+
+
 def weights_label(features: Mapping[str, Any]) -> str:
     """What a run's encoder weights are, from its features fingerprint (``config.json``'s
     ``features``; the one record every label reads): 'none' (state), 'pretrained', 'RANDOM

@@ -32,7 +32,7 @@ import torch
 from hindex_repr.errors import ConfigError
 
 from .algos.policy import GaussianMLPPolicy
-from .features import CombinedFeatures
+from .features import CombinedFeatures, FrameHistory
 from .tasks.spec import TaskSpec, get_task
 
 
@@ -84,6 +84,7 @@ class Sampler:
         workers: int = 1,
         groups: int = 1,
         env_kwargs: dict | None = None,
+        history: int = 1,
     ) -> None:
         from .envs import make_vector
 
@@ -91,6 +92,8 @@ class Sampler:
             raise ConfigError(f"groups={groups} must be >= 1 and divide workers={workers} (equal groups)")
         self.spec = get_task(task)
         self.features, self.workers, self.groups = features, workers, groups
+        self.history = FrameHistory.of(features, history)
+        """How policy inputs are made from features (``frame_history`` frames, FLARE-fused)."""
         per = workers // groups
         self.envs = [
             make_vector(self.spec, per, features.obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
@@ -171,10 +174,15 @@ class Sampler:
         alt_steps = {name: np.zeros(n, int) for name in self.spec.alt_goals}
         zero = torch.zeros(self.act_dim)
         noisy = any(g is not None for g in gens)
+        hist, window = self.history, None
         while not done.all():
             t0 = time.perf_counter()
             feats_t = self.features(obs)
             feats = feats_t.numpy()
+            if hist.k > 1:  # this group's windows: one per env, started at its episode's first frame
+                window = hist.start(feats) if window is None else hist.push(window, feats)
+                feats = hist.fuse(window, feats)
+                feats_t = torch.from_numpy(feats)
             t1 = time.perf_counter()
             eps = None
             if noisy:

@@ -27,7 +27,10 @@ from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, dis
 from .config import RESUMABLE, TrainConfig
 from .features import cached_features, weights_label
 from .metrics import COLUMNS, TensorBoardLog, plot_learning_curve
+from .protocols import get_protocol
 from .sampler import Sampler, ends_terminal, evaluate_policy
+from .tasks import get_task
+from .tasks.spec import TaskSpec
 
 KIND = "rl"
 """The run kind RL runs record in ``config.json`` and their checkpoint format."""
@@ -62,7 +65,13 @@ class Trainer:
         self.out = Path(out)
         self.progress = progress
         self.rundir = RunDir.start(
-            self.out, KIND, self.cfg.to_json(), mode=mode, resumable=RESUMABLE, hint="--resume or --overwrite"
+            self.out,
+            KIND,
+            self.cfg.to_json(),
+            mode=mode,
+            resumable=RESUMABLE,
+            hint="--resume or --overwrite",
+            upgrade=TrainConfig.upgrade_json,
         )
         self.sampler: Sampler | None = None
         try:
@@ -79,14 +88,21 @@ class Trainer:
         self.features = build_features(cfg, self.spec)
         self.env_kwargs = env_kwargs(cfg)
         self.sampler = Sampler(
-            self.spec, self.features, workers=cfg.workers, groups=cfg.env_groups, env_kwargs=self.env_kwargs
+            self.spec,
+            self.features,
+            workers=cfg.workers,
+            groups=cfg.env_groups,
+            env_kwargs=self.env_kwargs,
+            history=cfg.frame_history,
         )
+        self.input_dim = self.sampler.history.out_dim
+        """The policy's (and value baseline's) input size: features, FLARE-fused over frame_history."""
         self.alt_success: dict[str, float] = {}
         self.demos = self._demo_data()
-        self.policy = build_policy(cfg, self.spec, self.features.features_dim, demo_actions=self.demos.act)
+        self.policy = build_policy(cfg, self.spec, self.input_dim, demo_actions=self.demos.act)
         self.policy.set_transforms(self.demos.obs, self.demos.act)
         self.baseline = ValueBaseline(
-            self.features.features_dim,
+            self.input_dim,
             cfg.vf_hidden,
             lr=cfg.vf_lr,
             weight_decay=cfg.vf_weight_decay,
@@ -97,8 +113,12 @@ class Trainer:
         self.iteration = -1  # -1: nothing done; 0: BC done
         self.env_steps = 0
         self.wall = 0.0
+        protocol = {}
+        if cfg.protocol:
+            protocol = {"protocol": get_protocol(cfg.protocol).to_json()}
         self.rundir.write_config(
             cfg.to_json(),
+            **protocol,
             task=self.spec.summary(),
             env=self.sampler.env_config(),
             features=self.features.fingerprint(),
@@ -120,7 +140,15 @@ class Trainer:
         from .envs.gl import backend_in_use
 
         cfg = self.cfg
-        ds = demo_lib.load(self.spec, cfg.demos)
+        scene = demo_env_kwargs(cfg, self.spec)
+        ds = demo_lib.load(
+            self.spec,
+            cfg.demos,
+            construction=cfg.demo_construction,
+            seed=cfg.seed,
+            count=cfg.num_demos,
+            **scene,
+        )
         chosen = ds.demos[: cfg.num_demos]
         if not chosen or any(len(d) == 0 for d in chosen):
             from hindex_repr.errors import DataError
@@ -130,7 +158,7 @@ class Trainer:
             # As the released code does: observations come from replaying each demo in this
             # env, not from the stored ones (the human door demos' stored first states do not
             # match their initial-state dicts).
-            env = make(self.spec, obs="state", max_episode_steps=max(len(d) for d in chosen))
+            env = make(self.spec, obs="state", max_episode_steps=max(len(d) for d in chosen), **scene)
             try:
                 eps = [demo_lib.replay(self.spec, d, render=False, env=env) for d in chosen]
             finally:
@@ -143,7 +171,12 @@ class Trainer:
         def produce():
             subset = demo_lib.DemoSet(ds.task, ds.source, list(chosen), ds.path, ds.sha256)
             eps = demo_lib.render_demos(
-                subset, cameras=cfg.cameras, size=cfg.size, quality=cfg.render_quality, progress=self.progress
+                subset,
+                cameras=cfg.cameras,
+                size=cfg.size,
+                quality=cfg.render_quality,
+                progress=self.progress,
+                env_kwargs=scene,
             )
             obs = []
             for e in eps:
@@ -159,9 +192,12 @@ class Trainer:
             "size": cfg.size,
             "quality": cfg.render_quality,
             "gl": backend_in_use(),
+            "construction": cfg.demo_construction,
+            **scene,
         }
         release = cfg.ema_updates == "release"
         feats, acts = cached_features(self.features, key, hindex_home() / "features", produce, update_stats=release)
+        feats = [self.sampler.history.episode(f) for f in feats]  # per episode: windows never cross demos
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))
 
     # --- evaluation ------------------------------------------------------------------------
@@ -405,7 +441,9 @@ class Trainer:
 
 
 def env_kwargs(cfg: TrainConfig) -> dict:
-    """The env settings a run's config implies (rendering, horizon, reward)."""
+    """The env settings a run's config implies for RL and evaluation (rendering, horizon, reward,
+    and a DexMV task's scene)."""
+    spec = get_task(cfg.task)
     return {
         "width": cfg.size,
         "height": cfg.size,
@@ -413,7 +451,13 @@ def env_kwargs(cfg: TrainConfig) -> dict:
         "cameras": tuple(cfg.cameras),
         "max_episode_steps": cfg.horizon,
         "reward": cfg.reward,
+        **({"scene": cfg.scene("rl")} if spec.suite == "dexmv" else {}),
     }
+
+
+def demo_env_kwargs(cfg: TrainConfig, spec: TaskSpec) -> dict:
+    """The scene a run's demos are collected and replayed in (DexMV only: ``{"scene": ...}``)."""
+    return {"scene": cfg.scene("demos")} if spec.suite == "dexmv" else {}
 
 
 def train(

@@ -1,7 +1,7 @@
 """Benchmarking encoders: sweeps over encoders x tasks x seeds under named protocols of record,
 reports from run folders, and the published numbers they are held against."""
 
-from .protocols import STATISTICS, Protocol, get_protocol, list_protocols, register_protocol
+from ..protocols import STATISTICS, Protocol, get_protocol, list_protocols, register_protocol
 from .references import REFERENCE_SETS, against_published, load_references
 from .report import build_report, collect_runs, success_table
 from .sweep import SweepConfig, Trial, enumerate_trials, run_sweep, run_trial

@@ -20,14 +20,14 @@ from __future__ import annotations
 import csv
 import json
 import platform
-from collections import defaultdict
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .protocols import STATISTICS
+from ..protocols import STATISTICS, get_protocol
 
 LAST_K = 3
 """The ``last3`` statistic: the mean eval_success over a run's last this-many logged evaluations."""
@@ -59,13 +59,15 @@ class RunRecord:
     """The learning curve's x: env steps (DAPG) or BC epochs (learner 'bc')."""
     statistic: str = "last3"
     """The statistic of the run's protocol (``score``)."""
+    machine: str = "unknown"
+    """The CPU (model, ISA, threads) the run recorded in config.json."""
 
     @property
     def random_weights(self) -> bool:
         return self.weights == "RANDOM WEIGHTS"
 
     def stat(self, name: str) -> float:
-        """A seed's score under a named statistic (``hindex_rl.bench.protocols.STATISTICS``)."""
+        """A seed's score under a named statistic (``hindex_rl.protocols.STATISTICS``)."""
         if name == "final":
             return float(self.success[-1])
         if name == "last3":
@@ -92,8 +94,8 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
     from hindex_repr.errors import RunDirError
     from hindex_repr.rundir import read_metrics, validate_run_dir
 
+    from ..config import TrainConfig
     from ..features import weights_label
-    from .protocols import get_protocol
 
     runs, notes = [], []
     for cfg_path in sorted(Path(root).glob("*/config.json")):
@@ -112,7 +114,7 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
         if not rows:
             notes.append(f"left out {folder.name}: no evaluations logged yet")
             continue
-        c = summary.config
+        c = TrainConfig.upgrade_json(summary.config, bc_only=(summary.done or {}).get("bc_only"))
         bc = c.get("learner") == "bc"
         protocol = c.get("protocol") or ("bc" if bc else "dapg")
         try:
@@ -134,6 +136,7 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
                 train_success=np.array([r["train_success"] for r in rows if "train_success" in r]),
                 x=np.array([r["iteration"] if bc else r["env_steps"] for r in rows]),
                 statistic=statistic,
+                machine=str(summary.document.get("library", {}).get("machine", "not recorded")),
             )
         )
         if summary.done is None:
@@ -543,6 +546,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     different settings are refused (``check_cells``). ``notes_out`` receives the notes (run folders
     left out and why) so a CLI can print them."""
     from hindex_repr.errors import RunDirError
+    from hindex_repr.hardware import machine_line
     from hindex_repr.io import atomic_write_bytes, read_json
 
     from .references import against_published
@@ -592,9 +596,11 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     protocol = sweep.get("protocol") or runs[0].config.get("protocol") or "?"
     md += [
         f"- sweep: `{sweep_dir}`; protocol: {protocol}; runs: {len(runs)} ({sum(r.done for r in runs)} finished)",
-        f"- machine: {platform.platform()}, {platform.processor() or platform.machine()}",
+        f"- trials ran on: {'; '.join(f'{m} ({n} runs)' for m, n in Counter(r.machine for r in runs).items())}",
+        f"- report made on: {machine_line()}, {platform.platform()}",
         f"- hindex {lib.get('hindex_version')}, commit {lib.get('git_commit') or 'unknown (not a git checkout)'}, "
-        f"torch {lib.get('torch')}, python {lib.get('python')}",
+        f"torch {lib.get('torch')}, python {lib.get('python')}, "
+        + ", ".join(f"{k} {v}" for k, v in (lib.get("packages") or {}).items() if v and k in ("mujoco", "openvino")),
         f"- seed score: {STATISTICS.get(runs[0].statistic, runs[0].statistic)} (the protocol's statistic)",
     ]
     for enc, why in (sweep.get("skipped_encoders") or {}).items():

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from ..config import TrainConfig
+from ..protocols import get_protocol
 
 log = logging.getLogger("hindex_rl.sweep")
 GRID_KEYS = ("task", "obs", "seed", "learner", "protocol")
@@ -57,7 +58,7 @@ class SweepConfig:
     seeds: tuple[str, ...] = ()
     """Seeds (comma- or space-separated integers; default: the protocol's published seeds, else 0)."""
     protocol: str = "dapg"
-    """A protocol of record (hindex_rl.bench.protocols; docs/sweeps.md): 'dapg' and 'bc' (the general
+    """A protocol of record (hindex_rl.protocols; docs/sweeps.md): 'dapg' and 'bc' (the general
     learners), 'hindex' (the paper's DAPG runs), 'cortexbench' (VC-1's Adroit BC protocol), 'rrl'
     (RRL's logged runs), 'quick' (the main job's small BC protocol)."""
     overwrite: bool = False
@@ -90,8 +91,6 @@ class SweepConfig:
 
         def split(values: tuple[str, ...]) -> list[str]:
             return [v.strip() for item in values for v in str(item).split(",") if v.strip()]
-
-        from .protocols import get_protocol
 
         protocol = get_protocol(self.protocol)
         default = TrainConfig()
@@ -141,14 +140,18 @@ def trial_config(
 ) -> TrainConfig:
     """A trial's TrainConfig: the protocol's settings for ``task`` under the sweep's explicit ones,
     with the grid's task, observation and seed."""
-    from .protocols import get_protocol
-
     obs = "state" if encoder == "state" else f"encoder:{encoder}"
     base = TrainConfig.from_json(base.to_json())  # a plain TrainConfig (not the sweep's CLI view)
     cfg = dataclasses.replace(get_protocol(protocol).train_config(base, task), task=task, obs=obs, seed=seed)
     if encoder == "state":
-        cfg = dataclasses.replace(
-            cfg, weights="official", adapter=None, bf16=False, precision="fp32", encoder_backend="torch"
+        cfg = dataclasses.replace(  # encoder-only settings do not apply to the state reference row
+            cfg,
+            weights="official",
+            adapter=None,
+            bf16=False,
+            precision="fp32",
+            encoder_backend="torch",
+            frame_history=1,
         )
     elif weights is not None:
         cfg = dataclasses.replace(cfg, weights=weights)
@@ -244,6 +247,8 @@ def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
         return ("overwrite" if out.exists() else "new"), []
     try:
         stored = read_json(out / CONFIG, what="run config").get("config", {})
+        done = read_json(out / DONE, what="DONE file") if (out / DONE).is_file() else {}
+        stored = TrainConfig.upgrade_json(stored, bc_only=done.get("bc_only"))
     except Exception as exc:  # unreadable: the trial cannot be trusted as this sweep's
         return "conflict", [f"{CONFIG} unreadable ({exc})"]
     new = cfg.resolved().to_json()
@@ -324,7 +329,6 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
     from hindex_repr.rundir import CONFIG, check_writable, library_info
 
     from .executors import run_local, run_ray, sigterm_as_interrupt
-    from .protocols import get_protocol
 
     tasks, encoders, seeds = cfg.grid()
     protocol = get_protocol(cfg.protocol)

@@ -92,10 +92,24 @@ def load(
     *,
     data_dir: str | os.PathLike[str] | None = None,
     download: bool = True,
+    construction: str = "filtered",
+    seed: int = 0,
+    count: int | None = None,
+    scene: str = "demos",
 ) -> DemoSet:
-    """Demonstrations for ``task``: ``source`` is ``"human"``, ``"expert"`` or a file path."""
+    """Demonstrations for ``task``: ``source`` is ``"human"``, ``"expert"`` or a file path.
+
+    Expert demos with ``construction="release"`` are the first ``count`` noisy expert rollouts,
+    unfiltered, the task's ``demo_length`` steps long, seeded by ``seed``, with unclipped actions,
+    collected in the DexMV ``scene`` (how the H-InDex release built its DexMV demos); generated
+    once per (task, seed, count, scene) under ``$HINDEX_HOME/data``. ``"filtered"`` finds or
+    generates the one file of successful rollouts (seed 123)."""
     spec = get_task(task)
     name = spec.name
+    if source == "expert" and construction == "release":
+        path = _generate_release(spec, seed, count or spec.defaults.num_demos, scene)
+        demos, extra = _read(path, spec)
+        return DemoSet(task=name, source="expert", demos=demos, path=path, sha256=file_digest(path), extra=extra)
     if source in ("human", "expert"):
         names = list(spec.demos.files.get(str(source), ()))
         path = find_file(names, data_dir) if names else None
@@ -212,6 +226,36 @@ def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
     return out
 
 
+def _generate_release(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
+    """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
+    demo construction (see ``load``), generated once under a file lock."""
+    import sys
+
+    from filelock import FileLock
+
+    from hindex_repr.io import hindex_home
+
+    from .experts import ExpertPolicy, generate, save_demos
+
+    policy = ExpertPolicy.for_task(spec)  # raises DemosNotFoundError naming where it looked
+    length = int(getattr(spec.sim, "demo_length", spec.horizon))
+    suffix = "" if scene == "demos" else f"_{scene}"
+    dst = hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = Path(str(dst) + ".lock")
+    with FileLock(str(lock_path)):
+        if not dst.is_file():
+            print(
+                f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}", file=sys.stderr
+            )
+            kw = {"scene": scene} if spec.suite == "dexmv" else {}
+            ds = generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
+                          env_kwargs=kw, progress=False)  # fmt: skip
+            save_demos(ds, dst)
+    lock_path.unlink(missing_ok=True)
+    return dst
+
+
 def _generate_expert(spec: TaskSpec) -> Path | None:
     """``$HINDEX_HOME/data/<task>_expert_demos.npz``: the paper's number of noisy rollouts of the
     bundled expert that meet the success rule (seed 123, as ``hindex-rl demos generate``),
@@ -235,7 +279,8 @@ def _generate_expert(spec: TaskSpec) -> Path | None:
         if not dst.is_file():
             n = spec.defaults.num_demos
             print(f"generating {n} {spec.name} expert demos into {dst} (once)", file=sys.stderr)
-            ds = generate(spec, n, policy=policy, progress=False)
+            kw = {"scene": "demos"} if spec.suite == "dexmv" else {}
+            ds = generate(spec, n, policy=policy, progress=False, env_kwargs=kw)
             if len(ds) < n:
                 raise DemosNotFoundError(
                     f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "

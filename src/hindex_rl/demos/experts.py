@@ -100,19 +100,28 @@ def generate(
     max_attempts: int | None = None,
     policy: ExpertPolicy | None = None,
     progress: bool = True,
+    length: int | None = None,
+    clip: bool = True,
+    env_kwargs: dict | None = None,
 ) -> DemoSet:
-    """Expert rollouts kept when they meet the paper's success rule.
+    """Expert rollouts kept when they meet the paper's success rule (all of them with
+    ``keep_failures``: the release's DexMV construction).
 
     The first reset uses ``seed``, later resets continue the env's RNG; action noise comes from
-    ``np.random.RandomState(seed)``. Stops after ``episodes`` kept episodes (or
-    ``max_attempts``, default 4x) and says how many attempts it took in ``extra``.
+    ``np.random.RandomState(seed)``. Episodes last ``length`` steps (default the task's horizon).
+    ``clip=False`` stores the noisy actions as drawn (the env clips what it applies), as the
+    release stored its BC targets. Stops after ``episodes`` kept episodes (or ``max_attempts``,
+    default 4x) and says how many attempts it took in ``extra``.
     """
     from ..envs import make
 
     spec = get_task(task)
     task = spec.name
     policy = policy or ExpertPolicy.for_task(task)
-    env = make(spec, obs="state")
+    steps = length or spec.horizon
+    if env_kwargs is None:  # DexMV demos are collected in the demo scene, as the release did
+        env_kwargs = {"scene": "demos"} if spec.suite == "dexmv" else {}
+    env = make(spec, obs="state", max_episode_steps=steps, **env_kwargs)
     rng = np.random.RandomState(seed)
     kept: list[Demo] = []
     attempts, limit = 0, max_attempts or 4 * episodes
@@ -122,8 +131,9 @@ def generate(
         state = {k: np.array(v, copy=True) for k, v in env.get_env_state().items() if k in spec.demos.init_keys}
         obs_l, act_l, rew_l = [], [], []
         info: dict = {"goal_steps": 0}
-        for _ in range(spec.horizon):
-            a = np.clip(policy.act(obs, rng if noise else None), -1.0, 1.0)
+        for _ in range(steps):
+            a = policy.act(obs, rng if noise else None)
+            a = np.clip(a, -1.0, 1.0) if clip else a
             obs_l.append(obs)
             act_l.append(a)
             obs, r, term, trunc, info = env.step(a)
@@ -140,7 +150,15 @@ def generate(
         task=task,
         source="expert-generated",
         demos=kept,
-        extra={"attempts": np.array(attempts), "seed": np.array(seed), "noise": np.array(noise)},
+        extra={
+            "attempts": np.array(attempts),
+            "seed": np.array(seed),
+            "noise": np.array(noise),
+            "construction": np.array("filtered" if not keep_failures else "unfiltered"),
+            "clipped": np.array(clip),
+            "length": np.array(steps),
+            **{f"env_{k}": np.array(v) for k, v in env_kwargs.items()},
+        },
     )
 
 

@@ -54,13 +54,17 @@ def replay(
     size: int = 256,
     quality: str = "auto",
     env=None,
+    env_kwargs: dict | None = None,
 ) -> Episode:
     """Replay ``demo`` open loop; frames from ``camera`` / ``cameras`` (default: the task's
-    first) if ``render``; an ``env`` passed in renders its own cameras."""
+    first) if ``render``; an ``env`` passed in renders its own cameras. ``env_kwargs`` go to
+    ``make`` (a DexMV demo's ``scene``)."""
     from ..envs import make
 
     spec = get_task(task)
     own = env is None
+    if env_kwargs is None:  # DexMV demos were collected, so are replayed, in the demo scene
+        env_kwargs = {"scene": "demos"} if spec.suite == "dexmv" else {}
     if own:
         env = make(
             spec,
@@ -71,6 +75,7 @@ def replay(
             height=size,
             quality=quality,
             max_episode_steps=max(len(demo), 1),
+            **env_kwargs,
         )
     state, _ = env.reset(options={"initial_state_dict": demo.init_state})
     frames = [env.render_all()] if render else None
@@ -114,8 +119,10 @@ def render_demos(
     quality: str = "auto",
     limit: int | None = None,
     progress: bool = True,
+    env_kwargs: dict | None = None,
 ) -> list[Episode]:
-    """Replay and render every demo (or the first ``limit``) with one persistent renderer."""
+    """Replay and render every demo (or the first ``limit``) with one persistent renderer;
+    ``env_kwargs`` go to ``make`` (a DexMV demo's ``scene``)."""
     from ..envs import make
 
     chosen = demos.demos[:limit] if limit else demos.demos
@@ -124,6 +131,8 @@ def render_demos(
 
         raise DataError(f"no demos to render in {demos.path or demos.source}")
     horizon = max(len(d) for d in chosen)
+    if env_kwargs is None:
+        env_kwargs = {"scene": "demos"} if get_task(demos.task).suite == "dexmv" else {}
     env = make(
         demos.task,
         obs="state",
@@ -133,6 +142,7 @@ def render_demos(
         height=size,
         quality=quality,
         max_episode_steps=horizon,
+        **env_kwargs,
     )
     try:
         return [

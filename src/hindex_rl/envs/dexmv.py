@@ -54,6 +54,7 @@ class DexMVEnv(TaskEnv):
         max_episode_steps: int | None = None,
         assets_dir: str | os.PathLike[str] | None = None,
         arena: int = 0,
+        scene: str = "rl",
         extra_cameras: tuple[CameraSpec, ...] = (),
         background: int | None = None,
         render_mode: str | None = None,
@@ -73,7 +74,10 @@ class DexMVEnv(TaskEnv):
                 )
             arena = background + 1
         self.arena = arena
-        self.model = scene_model(spec.sim.scene, assets_dir, arena=arena)
+        if scene not in spec.sim.geometry:
+            raise ConfigError(f"scene={scene!r}: a DexMV task has the scenes {', '.join(spec.sim.geometry)}")
+        self.scene, self.geometry = scene, spec.sim.geometry[scene]
+        self.model = scene_model(spec.sim.scene, assets_dir, arena=arena, geometry=self.geometry)
         self.assets = assets_record(assets_dir)
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
@@ -184,6 +188,8 @@ class DexMVEnv(TaskEnv):
             "horizon": self.horizon,
             "frame_skip": FRAME_SKIP,
             "arena": self.arena,
+            "scene": self.scene,
+            "geometry": {"tank_height": self.geometry.tank_height, "mug_scale": self.geometry.mug_scale},
             "assets": self.assets,
             "render": self.render_config.as_dict(),
         }

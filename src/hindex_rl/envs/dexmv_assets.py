@@ -84,11 +84,14 @@ def assets_record(assets_dir: str | os.PathLike[str] | None = None) -> dict[str,
     return {"dir": str(root.resolve()), "manifest_sha256": digest}
 
 
-def scene_model(scene: str, assets_dir: str | os.PathLike[str] | None = None, *, arena: int = 0) -> mujoco.MjModel:
+def scene_model(
+    scene: str, assets_dir: str | os.PathLike[str] | None = None, *, arena: int = 0, geometry=None
+) -> mujoco.MjModel:
     """The compiled scene, built from the components (``hindex_rl.envs.dexmv_scenes``); ``arena``
-    k in 1..10 uses ``arenas/table_arena_k.xml`` (H-InDex's ``arena_id``: the table's textures)."""
+    k in 1..10 uses ``arenas/table_arena_k.xml`` (H-InDex's ``arena_id``: the table's textures);
+    ``geometry`` (a ``tasks.dexmv.SceneGeometry``) sets the tank height and mug scale."""
     if not isinstance(arena, int) or not 0 <= arena <= ARENAS:
         raise ConfigError(f"arena must be an integer 0..{ARENAS} (0: the original table), got {arena!r}")
     from .dexmv_scenes import build_scene
 
-    return build_scene(scene, find_assets(assets_dir), arena=arena)
+    return build_scene(scene, find_assets(assets_dir), arena=arena, geometry=geometry)

@@ -35,7 +35,7 @@ import numpy as np
 
 from hindex_repr.errors import ConfigError, DataError
 
-from ..tasks.dexmv import POUR_PARTICLES, POUR_TANK_POS, POUR_TANK_SIZE, YCB_SIZE
+from ..tasks.dexmv import POUR_PARTICLES, POUR_TANK_POS, POUR_TANK_SIZE, YCB_SIZE, SceneGeometry
 
 TABLE_FULL_SIZE, TABLE_FRICTION = (1.2, 1.2, 0.05), (1, 0.5, 0.01)
 TABLE_OFFSET, BOTTOM_POS = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
@@ -148,9 +148,9 @@ def _target(obj: str) -> ET.Element:
     return body
 
 
-def _tank(name: str = "water_tank", thickness: float = 0.006) -> ET.Element:
+def _tank(height: float, name: str = "water_tank", thickness: float = 0.006) -> ET.Element:
     """dexmv-sim ``create_water_tank``: five boards, each a visual and a collision box."""
-    x, y, z = np.asarray(POUR_TANK_SIZE) / 2
+    x, y, z = np.asarray([*POUR_TANK_SIZE[:2], height]) / 2
     t = thickness / 2
     body = ET.Element("body", name=name, pos=_s([*POUR_TANK_POS, 0]), quat="1 0 0 0")
     positions = [(0, 0, t), (x - t, 0, z), (0, y - t, z), (-x + t, 0, z), (0, -y + t, z)]
@@ -189,10 +189,15 @@ def _water(mug_pos, block=(0.06, 0.06, 0.08), centre=(0, 0, 0.06), ball=0.01) ->
     return bodies
 
 
-def build_scene_xml(scene: str, assets: str | os.PathLike[str], *, arena: int = 0) -> str:
+def build_scene_xml(
+    scene: str, assets: str | os.PathLike[str], *, arena: int = 0, geometry: SceneGeometry | None = None
+) -> str:
     """The MJCF of ``scene`` (``relocate-<object>``, ``pour``, ``place_inside``) built from the
-    components under ``assets``, with absolute file paths."""
+    components under ``assets``, with absolute file paths. ``geometry``: the tank height (pour)
+    and mug scale (place-inside); default the demo-collection scene's (0.08, 1.5), the bundled
+    ``scenes/``."""
     assets = Path(assets)
+    geo = geometry or SceneGeometry()
     kind = "relocate" if scene.startswith("relocate-") else scene
     if kind not in HAND_FILE:
         raise ConfigError(f"unknown DexMV scene {scene!r}; use relocate-<object>, pour or place_inside")
@@ -211,17 +216,18 @@ def build_scene_xml(scene: str, assets: str | os.PathLike[str], *, arena: int = 
         mug_pos = (0.22 + POUR_TANK_POS[0], 0.0 + POUR_TANK_POS[1], YCB_SIZE["mug"][2] / 2)
         objects.append(_ycb(assets, "mug", version="v2", scale=1.0, geom={"condim": "4", "margin": "0.003"},
                             pos=mug_pos, quat=(0.707, 0, 0, 0.707)))  # fmt: skip
-        site = [POUR_TANK_POS[0] + 0.05, POUR_TANK_POS[1], POUR_TANK_SIZE[2] + 0.12]
+        site = [POUR_TANK_POS[0] + 0.05, POUR_TANK_POS[1], geo.tank_height + 0.12]
         extra.append(ET.Element("site", name="pouring_site", size="0.01", group="1", type="sphere", pos=_s(site),
                                 rgba="0 1 0 0"))  # fmt: skip
-        extra.append(_tank())
+        extra.append(_tank(geo.tank_height))
         extra += _water([float(v) for v in objects[0][1].get("pos").split()])
         hand.find("size").attrib.update(MIGRATIONS["size_integers"])
     else:
         objects.append(_ycb(assets, "banana", version=None, scale=0.8, geom={"condim": "4"},
                             pos=(0, 0.1, YCB_SIZE["banana"][2] * 0.8 / 2), quat=(0.707, 0, 0, 0.707)))  # fmt: skip
-        objects.append(_ycb(assets, "mug", version="xml", scale=1.5, geom=MIGRATIONS["place_mug_margin"],
-                            pos=(0, 0, YCB_SIZE["mug"][2] * 1.5 / 2), quat=(1, 0, 0, 0), free=False))  # fmt: skip
+        k = geo.mug_scale
+        objects.append(_ycb(assets, "mug", version="xml", scale=k, geom=MIGRATIONS["place_mug_margin"],
+                            pos=(0, 0, YCB_SIZE["mug"][2] * k / 2), quat=(1, 0, 0, 0), free=False))  # fmt: skip
     asset, world = hand.find("asset"), hand.find("worldbody")
     for el in arena_root.find("asset"):
         asset.append(el)
@@ -239,9 +245,11 @@ def build_scene_xml(scene: str, assets: str | os.PathLike[str], *, arena: int = 
     return ET.tostring(hand, encoding="unicode")
 
 
-def build_scene(scene: str, assets: str | os.PathLike[str], *, arena: int = 0) -> mujoco.MjModel:
+def build_scene(
+    scene: str, assets: str | os.PathLike[str], *, arena: int = 0, geometry: SceneGeometry | None = None
+) -> mujoco.MjModel:
     """``build_scene_xml`` compiled."""
-    xml = build_scene_xml(scene, assets, arena=arena)
+    xml = build_scene_xml(scene, assets, arena=arena, geometry=geometry)
     try:
         return mujoco.MjModel.from_xml_string(xml)
     except ValueError as exc:

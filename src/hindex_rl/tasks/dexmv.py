@@ -20,7 +20,8 @@ Importing this module registers the rows; it does not import mujoco.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -48,6 +49,26 @@ POUR_PARTICLES = 12
 
 
 @dataclass(frozen=True)
+class SceneGeometry:
+    """The task-body sizes one of a DexMV task's scenes is built with."""
+
+    tank_height: float = POUR_TANK_SIZE[2]
+    """Pour: the water tank's height (its walls; the in-tank test is z < height / 2; the pouring
+    site is 0.12 above it)."""
+    mug_scale: float = PLACE_MUG_SCALE
+    """Place-inside: the mug's scale (its top enters the reward's lift terms)."""
+    source: str = ""
+    """The release file and line this geometry was read from."""
+
+
+SCENES = ("demos", "rl")
+"""A DexMV task's two scenes: ``demos`` (where the demos are collected) and ``rl`` (where RL
+trajectories and evaluation episodes run)."""
+
+_SAME = {"demos": SceneGeometry(source="stage3_RL/rrl/utils.py make_env"), "rl": SceneGeometry(source="same")}
+
+
+@dataclass(frozen=True)
 class DexMVSim:
     """What the DexMV env reads from a task row."""
 
@@ -58,6 +79,13 @@ class DexMVSim:
     """The manipulated YCB object (banana for place-inside, mug for pour)."""
     expert: str
     """Expert file stem in the assets' ``experts/``."""
+    geometry: Mapping[str, SceneGeometry] = field(default_factory=lambda: dict(_SAME))
+    """The scene's geometry by role (``SCENES``). The release builds pour and place-inside two
+    ways: its demos in ``make_env``'s, every RL trajectory and evaluation episode in
+    ``do_rollout``'s (the sampler receives the env id, a string)."""
+    demo_length: int = 200
+    """Steps of a demo as the release collected it (``config/dexmv/*_dapg.yaml`` ``episode_length``:
+    200, pour 100); RL episodes are 100 steps (``horizon``)."""
 
     @property
     def object_body(self) -> str:
@@ -107,6 +135,11 @@ def goal_measurement(env) -> float:
     return float(particles_in_tank(env).mean())
 
 
+def geometry(env) -> SceneGeometry:
+    """The geometry ``env``'s scene was built with (its ``geometry`` attribute, else the demos')."""
+    return getattr(env, "geometry", None) or env.task_spec.sim.geometry["demos"]
+
+
 def _over_tank(p: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Which points lie above the table inside the tank's xy footprint (grown by ``margin``)."""
     half, centre = np.asarray(POUR_TANK_SIZE[:2]) / 2 + margin, np.asarray(POUR_TANK_POS)
@@ -116,7 +149,7 @@ def _over_tank(p: np.ndarray, margin: float = 0.0) -> np.ndarray:
 def particles_in_tank(env) -> np.ndarray:
     """Which water particles are inside the tank (the release's ``check_success_particles``)."""
     p = env.data.xpos[env.particle_bodies]
-    return _over_tank(p) & (p[:, 2] < POUR_TANK_SIZE[2] / 2)
+    return _over_tank(p) & (p[:, 2] < geometry(env).tank_height / 2)
 
 
 def _particles_in_mug(env) -> np.ndarray:
@@ -170,7 +203,7 @@ def pour_reward(env) -> float:
 def place_inside_reward(env) -> float:
     """dexmv-sim ``MugPlaceObjectEnv.reward``: lift the banana over the mug, upright, and drop it in."""
     obj, palm = _obj(env), _palm(env)
-    mug_top = _target(env) + np.array([0.0, 0.0, YCB_SIZE["mug"][2] / 2 * PLACE_MUG_SCALE])
+    mug_top = _target(env) + np.array([0.0, 0.0, YCB_SIZE["mug"][2] / 2 * geometry(env).mug_scale])
     contact = env.in_contact()
     max_lift = mug_top[2] + YCB_SIZE["banana"][1] * PLACE_OBJECT_SCALE / 3
     r = -0.1 * float(np.linalg.norm(palm - obj))
@@ -234,6 +267,7 @@ def _dexmv(
                 init_keys=("qpos", "qvel", "target_pos") if sim.kind == "relocate" else ("qpos", "qvel"),
                 files={"expert": (f"{name}_expert_demos.npz",)},
                 expert_policy=(f"dexmv/experts/{sim.expert}.npz", f"experts/{sim.expert}.npz"),
+                construction="release",  # examples/train_dexmv.py:187-252
             ),
             sim=sim,
             notes="DexMV (Qin et al. 2022) on MuJoCo 4; the paper's 100-step episodes, no early termination.",
@@ -241,9 +275,25 @@ def _dexmv(
     )
 
 
-POUR = _dexmv("pour", DexMVSim("pour", "pour", "mug", "pour"), "backview",
+DEMO_ENV = (
+    "stage3_RL/rrl/utils.py:32,34 (make_env) and examples/train_dexmv.py:148-151: the env that collects the demos"
+)
+RL_ENV = (
+    "stage3_RL/mjrl/mjrl/samplers/core.py:50,52 (do_rollout's env built from the env id, which every RL trajectory "
+    "and evaluation episode goes through: algos/batch_reinforce.py:73,80-82, utils/train_agent.py:117-118)"
+)
+POUR_GEOMETRY = {
+    "demos": SceneGeometry(tank_height=0.08, source=DEMO_ENV),
+    "rl": SceneGeometry(tank_height=0.12, source=RL_ENV),
+}
+PLACE_GEOMETRY = {
+    "demos": SceneGeometry(mug_scale=1.5, source=DEMO_ENV),
+    "rl": SceneGeometry(mug_scale=1.7, source=RL_ENV),
+}
+POUR = _dexmv("pour", DexMVSim("pour", "pour", "mug", "pour", POUR_GEOMETRY, demo_length=100), "backview",
               trajectories=200, iterations=400, momentum=0.0, demos=50)  # fmt: skip
-PLACE_INSIDE = _dexmv("place_inside", DexMVSim("place_inside", "place_inside", "banana", "place_inside"), "backview",
+PLACE_INSIDE_SIM = DexMVSim("place_inside", "place_inside", "banana", "place_inside", PLACE_GEOMETRY)
+PLACE_INSIDE = _dexmv("place_inside", PLACE_INSIDE_SIM, "backview",
                       trajectories=200, iterations=300, momentum=0.001, demos=50)  # fmt: skip
 
 RELOCATE_OBJECTS: dict[str, tuple[str, int, float, int]] = {

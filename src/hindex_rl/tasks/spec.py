@@ -75,6 +75,11 @@ class DemoSources:
     """File names searched in the data folders, per source (``human``, ``expert``)."""
     expert_policy: tuple[str, ...] = ()
     """Paths of the bundled expert policy (pickle-free npz), relative to a data folder."""
+    construction: str = "filtered"
+    """How expert demos are built by default: ``filtered`` (rollouts that meet the success rule,
+    seed 123, clipped actions, one file for every run) or ``release`` (the first N rollouts,
+    unfiltered, ``demo_length`` steps, seeded by the run's seed, unclipped actions: how the
+    H-InDex release collected DexMV demos)."""
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from ..config import TrainConfig
+from .config import TrainConfig
 
 Statistic = Literal["final", "last3", "best", "train_rollouts"]
 STATISTICS: dict[str, str] = {
@@ -176,6 +176,7 @@ register_protocol(
             "bc_epochs": 100,
             "bc_eval_every": 5,
             "eval_episodes": 25,
+            "frame_history": 3,
         },
         tasks=("pen", "relocate"),
         seeds=(100, 200, 300),
@@ -193,7 +194,6 @@ register_protocol(
         differences=(
             "demos: CortexBench's adroit-expert-v1.0 files are not public here; the 100 expert demos are "
             "rollouts of the hand_dapg expert policies (noisy, successful only), generated on first use",
-            "no 3-frame FLARE history: the policy sees the current frame's features (+ proprio)",
             "policy input: standardised with the demos' mean/std, where CortexBench's BatchNormMLP puts a "
             "BatchNorm1d layer in front of the MLP",
             "evaluations after 5, 10, ..., 100 trained epochs (CortexBench: after 6, 11, ..., 96 and 100)",
