@@ -31,9 +31,15 @@ def machine() -> str:
     """One line naming the hardware the numbers come from."""
     if torch.cuda.is_available():
         return f"{torch.cuda.get_device_name()} (CUDA), torch {torch.__version__}"
+    from importlib import metadata
+
     from hindex_repr.hardware import machine_line
 
-    return f"CPU {machine_line()}, torch {torch.__version__}"
+    try:
+        sim = f", mujoco {metadata.version('mujoco')}"
+    except metadata.PackageNotFoundError:
+        sim = ""
+    return f"CPU {machine_line()}, torch {torch.__version__}{sim}"
 
 
 def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[str] = ()) -> Path:

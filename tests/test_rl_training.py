@@ -144,10 +144,8 @@ def test_pipelined_sampler_samples_what_the_unpipelined_one_does(rendering) -> N
         TrainConfig(task="door", workers=3, env_groups=2).resolve()
 
 
-def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_demos, monkeypatch) -> None:
-    cfg = small(tiny_demos, iterations=3)
-    straight = rows(train(cfg, tmp_path / "a", progress=False))
-
+def kill_at_second_iteration(cfg: TrainConfig, out, monkeypatch) -> None:
+    """Train ``cfg`` into ``out`` and kill it (KeyboardInterrupt) during DAPG iteration 2."""
     calls = {"n": 0}
     original = Trainer.rl_iteration
 
@@ -159,9 +157,15 @@ def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_de
 
     monkeypatch.setattr(Trainer, "rl_iteration", crash_on_second)
     with pytest.raises(KeyboardInterrupt):
-        train(cfg, tmp_path / "b", progress=False)
-    assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["iteration"] == 1
+        train(cfg, out, progress=False)
     monkeypatch.setattr(Trainer, "rl_iteration", original)
+
+
+def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_demos, monkeypatch) -> None:
+    cfg = small(tiny_demos, iterations=3)
+    straight = rows(train(cfg, tmp_path / "a", progress=False))
+    kill_at_second_iteration(cfg, tmp_path / "b", monkeypatch)
+    assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["iteration"] == 1
     resumed = rows(train(cfg, tmp_path / "b", mode="resume", progress=False))
     assert resumed == straight
     from hindex_repr.io import read_safetensors
@@ -285,17 +289,5 @@ def test_resume_is_exact_on_every_task(task, tmp_path, shared_data, monkeypatch)
         eval_episodes=1, horizon=10, bc_epochs=1,
     )  # fmt: skip
     straight = rows(train(cfg, tmp_path / "a", progress=False))
-    original = Trainer.rl_iteration
-    calls = {"n": 0}
-
-    def killed_at_second(self):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt("simulated kill")
-        return original(self)
-
-    monkeypatch.setattr(Trainer, "rl_iteration", killed_at_second)
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, tmp_path / "b", progress=False)
-    monkeypatch.setattr(Trainer, "rl_iteration", original)
+    kill_at_second_iteration(cfg, tmp_path / "b", monkeypatch)
     assert rows(train(cfg, tmp_path / "b", mode="resume", progress=False)) == straight

@@ -154,10 +154,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_unreachable_ray_cluster_is_one_line_within_seconds(tmp_path) -> None:
+@pytest.mark.parametrize("kind", ["dead-address", "auto-without-cluster"])
+def test_an_unreachable_ray_cluster_is_one_line_within_seconds(kind, tmp_path) -> None:
     pytest.importorskip("ray")
     port = _free_port()
-    env = {**os.environ, "RAY_ADDRESS": f"127.0.0.1:{port}"}
+    address, expected = {
+        "dead-address": (f"127.0.0.1:{port}", f"no Ray cluster answers at 127.0.0.1:{port}"),
+        "auto-without-cluster": ("auto", "cannot join the Ray cluster at auto"),
+    }[kind]
+    env = {**os.environ, "RAY_ADDRESS": address}
     t0 = time.monotonic()
     p = subprocess.run(
         [sys.executable, "-m", "hindex_rl.cli", "sweep", "--backend", "ray", "--encoders", "state",
@@ -165,7 +170,7 @@ def test_an_unreachable_ray_cluster_is_one_line_within_seconds(tmp_path) -> None
         capture_output=True, text=True, env=env, timeout=120,
     )  # fmt: skip
     assert p.returncode == 2, p.stderr[-2000:]
-    assert f"no Ray cluster answers at 127.0.0.1:{port}" in p.stderr and "Traceback" not in p.stderr
+    assert expected in p.stderr and "Traceback" not in p.stderr
     assert time.monotonic() - t0 < 100  # bounded, not the 5-minute GCS retry loop
 
 
