@@ -41,6 +41,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Every choice a preset sets; a value given explicitly (not None) always wins."""
 
+ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history")
+"""Settings that only mean something with an encoder (refused with ``obs='state'``; a sweep's
+state rows take their defaults)."""
+
 RESUMABLE = frozenset({"iterations", "workers", "env_groups", "device"})
 """Settings a resumed run may change: more iterations, another worker count, pipeline or device.
 (Each episode draws its noise from its own generator, so these change trajectories only by the

@@ -12,6 +12,7 @@ reproduces the numbers the run logged for its checkpoint.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, field
@@ -72,6 +73,11 @@ class Run:
     document: dict[str, Any] = field(repr=False)
     """The run's whole ``config.json``."""
 
+    @functools.cached_property
+    def history(self) -> FrameHistory:
+        """How the policy's inputs are made from features (``frame_history`` frames, FLARE-fused)."""
+        return FrameHistory.of(self.features, self.config.frame_history)
+
     def act(
         self,
         obs: Any,
@@ -88,7 +94,7 @@ class Run:
         episode's first frame."""
         with self.features.paused():
             feats = self.features(obs)
-        hist = FrameHistory.of(self.features, self.config.frame_history)
+        hist = self.history
         if hist.k > 1:
             f = feats.numpy()
             state = window[0] if window else None

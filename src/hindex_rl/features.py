@@ -377,15 +377,12 @@ class FrameHistory:
         return np.concatenate([deltas, window[:, -1], rest], axis=1).astype(np.float32)
 
     def episode(self, feats: np.ndarray) -> np.ndarray:
-        """Policy inputs for one whole episode's features (T, total) -> (T, out_dim)."""
+        """Policy inputs for one whole episode's features (T, total) -> (T, out_dim): step t's window
+        holds frames t-k+1 .. t, indices before the first frame clamped to it (its k copies)."""
         if self.k == 1 or len(feats) == 0:
             return feats
-        window = self.start(feats[:1])
-        out = [self.fuse(window, feats[:1])]
-        for t in range(1, len(feats)):
-            window = self.push(window, feats[t : t + 1])
-            out.append(self.fuse(window, feats[t : t + 1]))
-        return np.concatenate(out)
+        idx = np.clip(np.arange(len(feats))[:, None] + np.arange(1 - self.k, 1)[None], 0, None)
+        return self.fuse(feats[:, self.pix][idx], feats)
 
 
 def weights_label(features: Mapping[str, Any]) -> str:

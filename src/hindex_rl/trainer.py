@@ -451,13 +451,13 @@ def env_kwargs(cfg: TrainConfig) -> dict:
         "cameras": tuple(cfg.cameras),
         "max_episode_steps": cfg.horizon,
         "reward": cfg.reward,
-        **({"scene": cfg.scene("rl")} if spec.suite == "dexmv" else {}),
+        **spec.scene_kwargs(cfg.scene("rl")),
     }
 
 
 def demo_env_kwargs(cfg: TrainConfig, spec: TaskSpec) -> dict:
     """The scene a run's demos are collected and replayed in (DexMV only: ``{"scene": ...}``)."""
-    return {"scene": cfg.scene("demos")} if spec.suite == "dexmv" else {}
+    return spec.scene_kwargs(cfg.scene("demos"))
 
 
 def train(

@@ -25,9 +25,10 @@ HAND_PREPROCESS = PreprocessCfg(resize=256, crop=224, mean=None, std=None)
 FRANKMOCAP_URL = "https://dl.fbaipublicfiles.com/eft/fairmocap_data/hand_module/checkpoints_best/pose_shape_best.pth"
 
 
-def build_resnet50_trunk(cfg: EncoderCfg) -> nn.Module:
-    """torchvision ResNet-50 with the classifier removed (outputs the 2048-d pooled feature)."""
-    net = torchvision.models.resnet50(weights=None)
+def build_resnet_trunk(cfg: EncoderCfg) -> nn.Module:
+    """torchvision's ResNet of ``cfg.architecture`` (resnet50, resnet34) with the classifier removed
+    (outputs the pooled feature: 2048-d, 512-d)."""
+    net = getattr(torchvision.models, cfg.architecture)(weights=None)
     net.fc = nn.Identity()
     return net
 
@@ -52,14 +53,7 @@ RRL = EncoderCfg(
     spatial=True,
     notes="torchvision IMAGENET1K_V1 weights (not V2/DEFAULT), as RRL used them.",
 )
-register_encoder(RRL, filter_torchvision, aliases=("imagenet", "resnet50"))(build_resnet50_trunk)
-
-
-def build_resnet34_trunk(cfg: EncoderCfg) -> nn.Module:
-    """torchvision ResNet-34 with the classifier removed (outputs the 512-d pooled feature)."""
-    net = torchvision.models.resnet34(weights=None)
-    net.fc = nn.Identity()
-    return net
+register_encoder(RRL, filter_torchvision, aliases=("imagenet", "resnet50"))(build_resnet_trunk)
 
 
 RRL34 = EncoderCfg(
@@ -77,7 +71,7 @@ RRL34 = EncoderCfg(
         "comparisons with RRL's logs; H-InDex's 'RRL' baseline is the ResNet-50 `rrl`."
     ),
 )
-register_encoder(RRL34, filter_torchvision, aliases=("resnet34",))(build_resnet34_trunk)
+register_encoder(RRL34, filter_torchvision, aliases=("resnet34",))(build_resnet_trunk)
 
 
 # --- r3m ---------------------------------------------------------------------------------
@@ -132,7 +126,7 @@ R3M = EncoderCfg(
         "are the same computation, which preprocess() performs."
     ),
 )
-register_encoder(R3M, filter_r3m)(build_resnet50_trunk)
+register_encoder(R3M, filter_r3m)(build_resnet_trunk)
 
 
 # --- frankmocap_hand (H-InDex stage 1) ------------------------------------------------------
@@ -162,7 +156,7 @@ FRANKMOCAP_HAND = EncoderCfg(
     spatial=True,
     notes="H-InDex's stage-1 representation; fed RGB in [0, 1] without mean/std.",
 )
-register_encoder(FRANKMOCAP_HAND, filter_frankmocap, aliases=("frankmocap",))(build_resnet50_trunk)
+register_encoder(FRANKMOCAP_HAND, filter_frankmocap, aliases=("frankmocap",))(build_resnet_trunk)
 
 
 # --- hindex (H-InDex stage 2 per-task checkpoints) -----------------------------------------
@@ -213,4 +207,4 @@ HINDEX = EncoderCfg(
         "frankmocap_hand with a stage-2 adapter file."
     ),
 )
-register_encoder(HINDEX, filter_hindex, aliases=("h-index",))(build_resnet50_trunk)
+register_encoder(HINDEX, filter_hindex, aliases=("h-index",))(build_resnet_trunk)

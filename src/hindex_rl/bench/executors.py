@@ -11,7 +11,6 @@ import contextlib
 import multiprocessing as mp
 import os
 import signal
-import socket
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -130,14 +129,13 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
         raise ConfigError(f"ray address {address!r}: expected host:port (e.g. 127.0.0.1:6379), 'auto' or 'local'")
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            pass
-    except OSError as exc:
+    from hindex_repr.io import host_reachable
+
+    if not host_reachable(f"ray://{host}:{port}", timeout=timeout):
         raise ConfigError(
-            f"no Ray cluster answers at {address} ({exc.strerror or exc}); start one with `ray start --head`, "
-            "or unset RAY_ADDRESS / drop --ray-address to run on a Ray instance started here"
-        ) from None
+            f"no Ray cluster answers at {address} (no connection within {timeout:g} s); start one with "
+            "`ray start --head`, or unset RAY_ADDRESS / drop --ray-address to run on a Ray instance started here"
+        )
 
 
 def _ray_init(ray: Any, address: str | None, **kwargs: Any) -> None:

@@ -222,35 +222,22 @@ def against_published(runs: list[RunRecord], protocol: str | None, against: str 
     """Compare ``runs`` (one sweep, made under ``protocol``) with the reference set ``against``
     (default: the one whose protocol is ``protocol``). A reference of another protocol is never
     compared; it is named as context ("different protocol") when it has cells for these runs."""
-    names = [against] if against else [n for n, rs in REFERENCE_SETS.items() if rs.protocol == protocol]
+    if against is not None:
+        load_references(against)  # an unknown name raises the one-line error
     rows: list[dict[str, Any]] = []
     context: list[str] = []
     used = None
-    for name in names:
-        rs = REFERENCE_SETS.get(name)
-        if rs is None:
-            load_references(name)  # raises the one-line error
+    for name, rs in REFERENCE_SETS.items():
         refs = load_references(name)
         cells = measured_cells(runs, rs.statistic)
-        if rs.protocol != protocol:
-            shared = sorted({f"{r.task}/{r.encoder}" for r in refs if (r.task, r.encoder) in cells})
-            if shared:
-                context.append(
-                    f"{name} publishes {', '.join(shared[:6])} under protocol {rs.protocol!r} ({rs.statistic}); "
-                    f"this sweep ran {protocol!r}: different protocol, not compared"
-                )
-            continue
-        used = name
-        rows += [verdict(cells[(r.task, r.encoder)], r) for r in refs if (r.task, r.encoder) in cells]
-    if against is None:
-        for name, rs in REFERENCE_SETS.items():
-            if rs.protocol == protocol:
-                continue
-            cells = measured_cells(runs, rs.statistic)
-            shared = sorted({f"{r.task}/{r.encoder}" for r in load_references(name) if (r.task, r.encoder) in cells})
-            if shared:
-                context.append(
-                    f"{name} ({rs.protocol} protocol, {rs.statistic}) has {', '.join(shared[:6])}: different "
-                    "protocol, not compared"
-                )
+        shared = [r for r in refs if (r.task, r.encoder) in cells]
+        if rs.protocol == protocol and against in (None, name):
+            used = name
+            rows += [verdict(cells[(r.task, r.encoder)], r) for r in shared]
+        elif shared and (against is None or against == name):
+            cells_text = ", ".join(sorted({f"{r.task}/{r.encoder}" for r in shared})[:6])
+            context.append(
+                f"{name} ({rs.protocol} protocol, {rs.statistic}) has {cells_text}: this sweep ran {protocol!r}, "
+                "different protocol, not compared"
+            )
     return Comparison(used, rows, context)

@@ -91,7 +91,7 @@ class RunRecord:
 def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list[RunRecord], list[str]]:
     """Every valid RL run folder below ``root`` (and notes on the folders left out, each with its
     reason). ``trials``: the run folder names that belong (a sweep's grid); others are left out."""
-    from hindex_repr.errors import RunDirError
+    from hindex_repr.errors import ConfigError, RunDirError
     from hindex_repr.rundir import read_metrics, validate_run_dir
 
     from ..config import TrainConfig
@@ -119,7 +119,7 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
         protocol = c.get("protocol") or ("bc" if bc else "dapg")
         try:
             statistic = get_protocol(protocol).statistic
-        except Exception:
+        except ConfigError:  # a protocol this version does not know: the general learner's statistic
             statistic = "last3"
         runs.append(
             RunRecord(
@@ -199,6 +199,8 @@ def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
     protocol's statistic: mean, std over seeds with ddof=1 (None for one seed), interquartile mean
     over seeds) and, beside it, the unbiased ``final`` and ``last3`` means and ``best``, and
     ``selection_flag`` when best exceeds last3 by more than 10 points."""
+    from scipy.stats import trim_mean
+
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.task, r.encoder)].append(r)
@@ -211,8 +213,6 @@ def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
                 continue
             s = [r.score for r in rs]
             mean = {k: float(np.mean([r.stat(k) for r in rs])) for k in ("final", "last3", "best")}
-            from scipy.stats import trim_mean
-
             rows.append(
                 {
                     "task": t,

@@ -20,7 +20,7 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from ..config import TrainConfig
+from ..config import ENCODER_ONLY, TrainConfig
 from ..protocols import get_protocol
 
 log = logging.getLogger("hindex_rl.sweep")
@@ -144,15 +144,8 @@ def trial_config(
     base = TrainConfig.from_json(base.to_json())  # a plain TrainConfig (not the sweep's CLI view)
     cfg = dataclasses.replace(get_protocol(protocol).train_config(base, task), task=task, obs=obs, seed=seed)
     if encoder == "state":
-        cfg = dataclasses.replace(  # encoder-only settings do not apply to the state reference row
-            cfg,
-            weights="official",
-            adapter=None,
-            bf16=False,
-            precision="fp32",
-            encoder_backend="torch",
-            frame_history=1,
-        )
+        default = TrainConfig()  # encoder-only settings do not apply to the state reference row
+        cfg = dataclasses.replace(cfg, **{k: getattr(default, k) for k in ENCODER_ONLY})
     elif weights is not None:
         cfg = dataclasses.replace(cfg, weights=weights)
     return cfg
@@ -240,6 +233,7 @@ def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
     """What a sweep does with trial folder ``out`` for ``cfg``: ``("new" | "skip" | "resume" |
     "overwrite" | "conflict", differences)``. A folder holding a run made with other settings is a
     conflict (never skipped, never counted as this sweep's trial)."""
+    from hindex_repr.errors import HindexError
     from hindex_repr.io import read_json
     from hindex_repr.rundir import CHECKPOINT, CONFIG, DONE, config_changes
 
@@ -249,7 +243,7 @@ def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
         stored = read_json(out / CONFIG, what="run config").get("config", {})
         done = read_json(out / DONE, what="DONE file") if (out / DONE).is_file() else {}
         stored = TrainConfig.upgrade_json(stored, bc_only=done.get("bc_only"))
-    except Exception as exc:  # unreadable: the trial cannot be trusted as this sweep's
+    except (HindexError, OSError, ValueError, TypeError) as exc:  # unreadable or foreign: not this sweep's
         return "conflict", [f"{CONFIG} unreadable ({exc})"]
     new = cfg.resolved().to_json()
     changes = [c for c in config_changes(stored, new) if c.split(":")[0] not in SAME_TRIAL_KEYS]
@@ -369,14 +363,11 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
         if cfg.train.weights == "random":
             random_weights = [e for e in encoders if e != "state" and e not in broken]
         trials = enumerate_trials(cfg, weights)
+        states = {
+            t.name: ("failed", []) if t.encoder in broken else trial_state(out / t.name, t.config) for t in trials
+        }
         if not cfg.overwrite:
-            conflicts = []
-            for t in trials:
-                if t.encoder in broken:
-                    continue
-                state, changes = trial_state(out / t.name, t.config)
-                if state == "conflict":
-                    conflicts.append(f"{t.name}: {'; '.join(changes[:3])}")
+            conflicts = [f"{n}: {'; '.join(ch[:3])}" for n, (state, ch) in states.items() if state == "conflict"]
             if conflicts:
                 more = f" (and {len(conflicts) - 2} more trials)" if len(conflicts) > 2 else ""
                 raise ConfigError(
@@ -422,7 +413,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                 "eval_backgrounds": cfg.eval_backgrounds,
                 "overwrite": cfg.overwrite,
                 "error": broken.get(t.encoder),
-                "state": "failed" if t.encoder in broken else trial_state(out / t.name, t.config)[0],
+                "state": states[t.name][0],
             }
             for t in trials
         ]

@@ -8,6 +8,7 @@ restricted unpickler); for the human demos, a download from the hand_dapg reposi
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -108,9 +109,7 @@ def load(
     name = spec.name
     if source == "expert" and construction == "release":
         path = _generate_release(spec, seed, count or spec.defaults.num_demos, scene)
-        demos, extra = _read(path, spec)
-        return DemoSet(task=name, source="expert", demos=demos, path=path, sha256=file_digest(path), extra=extra)
-    if source in ("human", "expert"):
+    elif source in ("human", "expert"):
         names = list(spec.demos.files.get(str(source), ()))
         path = find_file(names, data_dir) if names else None
         if path is None and source == "human" and download and spec.demos.human_url:
@@ -226,69 +225,70 @@ def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
     return out
 
 
-def _generate_release(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
-    """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
-    demo construction (see ``load``), generated once under a file lock."""
+def _generated_once(dst: Path, message: str, make: Callable[[], DemoSet]) -> Path:
+    """``dst``, written by ``make()`` (a ``DemoSet``) if it does not exist yet, under a file lock so
+    concurrent runs generate it once; the lock file goes afterwards (a later waiter finds ``dst``)."""
     import sys
 
     from filelock import FileLock
 
+    from .experts import save_demos
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = Path(str(dst) + ".lock")
+    with FileLock(str(lock_path)):
+        if not dst.is_file():
+            print(message, file=sys.stderr)
+            save_demos(make(), dst)
+    lock_path.unlink(missing_ok=True)
+    return dst
+
+
+def _generate_release(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
+    """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
+    demo construction (see ``load``), generated once."""
     from hindex_repr.io import hindex_home
 
-    from .experts import ExpertPolicy, generate, save_demos
+    from .experts import ExpertPolicy, generate
 
     policy = ExpertPolicy.for_task(spec)  # raises DemosNotFoundError naming where it looked
     length = int(getattr(spec.sim, "demo_length", spec.horizon))
     suffix = "" if scene == "demos" else f"_{scene}"
     dst = hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    lock_path = Path(str(dst) + ".lock")
-    with FileLock(str(lock_path)):
-        if not dst.is_file():
-            print(
-                f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}", file=sys.stderr
-            )
-            kw = {"scene": scene} if spec.suite == "dexmv" else {}
-            ds = generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
-                          env_kwargs=kw, progress=False)  # fmt: skip
-            save_demos(ds, dst)
-    lock_path.unlink(missing_ok=True)
-    return dst
+
+    def make() -> DemoSet:
+        return generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
+                        env_kwargs=spec.scene_kwargs(scene), progress=False)  # fmt: skip
+
+    message = f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}"
+    return _generated_once(dst, message, make)
 
 
 def _generate_expert(spec: TaskSpec) -> Path | None:
     """``$HINDEX_HOME/data/<task>_expert_demos.npz``: the paper's number of noisy rollouts of the
     bundled expert that meet the success rule (seed 123, as ``hindex-rl demos generate``),
-    generated once under a file lock; ``None`` when the task's expert is not at hand."""
-    import sys
-
-    from filelock import FileLock
-
+    generated once; ``None`` when the task's expert is not at hand."""
     from hindex_repr.io import hindex_home
 
-    from .experts import ExpertPolicy, generate, save_demos
+    from .experts import ExpertPolicy, generate
 
     try:
         policy = ExpertPolicy.for_task(spec)
     except DemosNotFoundError:
         return None
+    n = spec.defaults.num_demos
+
+    def make() -> DemoSet:
+        ds = generate(spec, n, policy=policy, progress=False, env_kwargs=spec.scene_kwargs("demos"))
+        if len(ds) < n:
+            raise DemosNotFoundError(
+                f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "
+                f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
+            )
+        return ds
+
     dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    lock_path = Path(str(dst) + ".lock")
-    with FileLock(str(lock_path)):
-        if not dst.is_file():
-            n = spec.defaults.num_demos
-            print(f"generating {n} {spec.name} expert demos into {dst} (once)", file=sys.stderr)
-            kw = {"scene": "demos"} if spec.suite == "dexmv" else {}
-            ds = generate(spec, n, policy=policy, progress=False, env_kwargs=kw)
-            if len(ds) < n:
-                raise DemosNotFoundError(
-                    f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "
-                    f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
-                )
-            save_demos(ds, dst)
-    lock_path.unlink(missing_ok=True)  # the file exists now: a later waiter sees it and does nothing
-    return dst
+    return _generated_once(dst, f"generating {n} {spec.name} expert demos into {dst} (once)", make)
 
 
 def _download_human(spec: TaskSpec) -> Path | None:

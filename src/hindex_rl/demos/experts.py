@@ -119,8 +119,8 @@ def generate(
     task = spec.name
     policy = policy or ExpertPolicy.for_task(task)
     steps = length or spec.horizon
-    if env_kwargs is None:  # DexMV demos are collected in the demo scene, as the release did
-        env_kwargs = {"scene": "demos"} if spec.suite == "dexmv" else {}
+    if env_kwargs is None:  # demos are collected in the demo scene, as the release did
+        env_kwargs = spec.scene_kwargs("demos")
     env = make(spec, obs="state", max_episode_steps=steps, **env_kwargs)
     rng = np.random.RandomState(seed)
     kept: list[Demo] = []

@@ -63,8 +63,8 @@ def replay(
 
     spec = get_task(task)
     own = env is None
-    if env_kwargs is None:  # DexMV demos were collected, so are replayed, in the demo scene
-        env_kwargs = {"scene": "demos"} if spec.suite == "dexmv" else {}
+    if env_kwargs is None:  # demos were collected, so are replayed, in the demo scene
+        env_kwargs = spec.scene_kwargs("demos")
     if own:
         env = make(
             spec,
@@ -132,7 +132,7 @@ def render_demos(
         raise DataError(f"no demos to render in {demos.path or demos.source}")
     horizon = max(len(d) for d in chosen)
     if env_kwargs is None:
-        env_kwargs = {"scene": "demos"} if get_task(demos.task).suite == "dexmv" else {}
+        env_kwargs = get_task(demos.task).scene_kwargs("demos")
     env = make(
         demos.task,
         obs="state",

@@ -120,6 +120,11 @@ class TaskSpec:
         """The paper's episode-level success rule."""
         return self.success(goal_steps)
 
+    def scene_kwargs(self, scene: str = "demos") -> dict[str, str]:
+        """``make`` keywords selecting this task's ``scene`` (``demos`` or ``rl``) where its suite builds
+        scenes by role (DexMV: ``sim.geometry``); empty for tasks with one scene."""
+        return {"scene": scene} if getattr(self.sim, "geometry", None) else {}
+
     def alt_success_columns(self) -> tuple[str, ...]:
         """The ``metrics.csv`` columns of this task's alternative success rules."""
         return tuple(f"eval_success_{name}" for name in self.alt_goals)
