@@ -18,6 +18,7 @@ import csv
 import os
 import shutil
 import sys
+from importlib import metadata
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -26,6 +27,7 @@ from common import RESULTS, write_results
 REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
 
+from hindex_repr.hardware import machine_line  # noqa: E402
 from hindex_repr.rundir import read_metrics  # noqa: E402
 from hindex_rl.config import TrainConfig  # noqa: E402
 from hindex_rl.trainer import train  # noqa: E402
@@ -94,8 +96,13 @@ def main() -> None:
             "Demo observations are replayed in the env, as the released code does; the paper's trajectories "
             "per iteration (door, hammer 100; pen, relocate 200), 2 workers, paper DAPG constants.",
             "iterations_run: where the run was stopped (it continues with --resume).",
-            "The mjrl rows ran two at a time (seeds 0 and 1 side by side, 1 thread and 1 env worker each) on the "
-            "2-core machine; wall_min is under that sharing.",
+            "sampler: `state rollout workers` = whole batches of episodes per worker process "
+            "(hindex_rl.state_rollouts, the default since the stage-3 speed issue; plus the closed-form Fisher "
+            "product and glibc keeping freed memory); `per-step vector env` = the path before it.",
+            "wall_min_to_>=90%: wall time of the run up to the end of the first iteration at >= 90% (BC included).",
+            "The per-step mjrl rows ran two at a time (seeds 0 and 1 side by side, 1 thread and 1 env worker each) "
+            "on the 2-core machine; wall_min is under that sharing. The rollout-worker rows ran one at a time, "
+            "each on both cores.",
             "Before the fidelity fixes, seed 1 did not reach 90% within 90 iterations (best 56% at 0.94 M steps; "
             "from the fidelity issue's measurement, not re-run here).",
         ],
@@ -129,6 +136,7 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
         "reward": reward,
         "seed": seed,
         "defaults": "mjrl",
+        "sampler": "state rollout workers",
         "bc_only_success": m[0]["eval_success"],
         "final_success": m[-1]["eval_success"],
         "best_success": max(r["eval_success"] for r in m),
@@ -138,6 +146,9 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
         "iterations_run": int(m[-1]["iteration"]),
         "env_steps": int(m[-1]["env_steps"]),
         "wall_min": m[-1]["wall_s"] / 60,
+        "wall_min_to_>=90%": r["wall_s"] / 60 if (r := first_row(m, "eval_success")) else "",
+        "machine": machine_line(),
+        "mujoco": metadata.version("mujoco"),
     }
 
 
@@ -153,12 +164,12 @@ def _number(v: str):
 
 def plot_seeds(task: str, reward: str) -> Path | None:
     """Every seed's eval success under both door rules against env steps, one figure."""
-    from hindex_repr.io import atomic_savefig, new_figure
+    from hindex_repr.figures import atomic_savefig, new_figure
 
     files = sorted(RESULTS.glob(f"dapg_state_{task}_{reward}_s*_metrics.csv"))
     if not files:
         return None
-    fig, ax = new_figure(1, 1, figsize=(7, 4))
+    fig, ax = new_figure(1, 1, figsize=(10, 4))
     for i, f in enumerate(files):
         m = read_metrics(f)
         seed = f.stem.split("_s")[-1].removesuffix("_metrics")
@@ -169,26 +180,37 @@ def plot_seeds(task: str, reward: str) -> Path | None:
         if "eval_success_mj_envs" in m[0]:
             ax.plot(steps, [100 * r["eval_success_mj_envs"] for r in m], color=f"C{i}", ls="--", alpha=0.7,
                     label=f"seed {seed}: mj_envs rule (>= 1.35 rad)")  # fmt: skip
+    for f in sorted(RESULTS.glob(f"dapg_state_{task}_{reward}_perstep_s*_metrics.csv")):
+        m = read_metrics(f)
+        seed = f.stem.split("_s")[-1].removesuffix("_metrics")
+        ax.plot([r["env_steps"] / 1e6 for r in m], [100 * r["eval_success"] for r in m], color="grey",
+                lw=1.0, alpha=0.6, label=f"seed {seed}, per-step sampler (earlier machine and mujoco)")  # fmt: skip
     ax.axhline(90, color="grey", lw=0.8, ls=":")
     ax.set(xlabel="env steps (M)", ylabel="eval success (%, 25 episodes)", ylim=(-2, 102),
            title=f"State DAPG on {task} ({reward} reward), CG from 0 and terminal horizon")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return atomic_savefig(fig, RESULTS / f"dapg_state_{task}_{reward}_seeds.png", dpi=110)
 
 
 def merge_rows(path: Path, new: list[dict]) -> list[dict]:
     """The rows already in ``path`` (other task/reward/seed/defaults) followed by ``new``."""
-    key = ("task", "reward", "seed", "defaults")
+    key = ("task", "reward", "seed", "defaults", "sampler")
     old = []
     if path.is_file():
         with open(path, newline="") as f:
-            old = [{**r, "defaults": r.get("defaults") or "before-fidelity"} for r in csv.DictReader(f)]
+            old = [
+                {**r, "defaults": r.get("defaults") or "before-fidelity",
+                 "sampler": r.get("sampler") or "per-step vector env",
+                 "machine": r.get("machine") or "not recorded (x86_64, 2 threads)",
+                 "mujoco": r.get("mujoco") or "not recorded"}
+                for r in csv.DictReader(f)
+            ]  # fmt: skip
     fresh = {tuple(str(r[k]) for k in key) for r in new}
     cols = list(new[0])
     kept = [{c: _number(r.get(c, "")) for c in cols} for r in old if tuple(str(r.get(k, "")) for k in key) not in fresh]
-    return sorted(kept + new, key=lambda r: (r["task"], r["defaults"], int(r["seed"])))
+    return sorted(kept + new, key=lambda r: (r["task"], r["defaults"], r["sampler"], int(r["seed"])))
 
 
 if __name__ == "__main__":

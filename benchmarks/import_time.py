@@ -25,6 +25,8 @@ CASES = {
     "import torch": "import torch",
     "import mujoco": "import mujoco",
     "import hindex_repr": "import hindex_repr",
+    "import hindex_repr.errors, .rundir": "import hindex_repr.errors, hindex_repr.rundir",
+    "hindex_repr.load_encoder (zoo)": "import hindex_repr; hindex_repr.list_encoders()",
     "hindex_rl.make('door')": "import hindex_rl; hindex_rl.make('door', obs='state')",
 }
 

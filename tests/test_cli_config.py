@@ -69,6 +69,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "precision": (["auto"], "auto"),
     "demo_construction": (["release"], "release"),
     "dexmv_scenes": (["rl"], "rl"),
+    "strict_sim": ([], True),
 }
 NOT_FLAGS = {"protocol"}
 """Fields set by `hindex-rl sweep --protocol` only (recorded, never typed by hand)."""
@@ -153,7 +154,7 @@ def test_the_readme_main_job_trains_with_the_reward_it_names(shared_data, tmp_pa
 
 
 def test_adapt_records_exactly_its_config(tmp_path, capsys) -> None:
-    from hindex_repr.io import write_video_dataset
+    from hindex_repr.videos import write_video_dataset
 
     frames = np.random.default_rng(0).integers(0, 256, (3, 64, 64, 3), dtype=np.uint8)
     write_video_dataset(tmp_path / "v.npz", [{"frames": frames}], {})

@@ -71,6 +71,7 @@ TINY = {
         "1",
         "--trajectories",
         "2",
+        "--no-estimate",  # the probe has its own test (test_simcheck.py); here it would only add time
     ],
 }
 

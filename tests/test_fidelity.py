@@ -155,8 +155,8 @@ def test_presets_set_every_choice_and_explicit_values_win() -> None:
 
 
 def _stage2(tmp_path, **kw):
-    from hindex_repr.io import write_video_dataset
     from hindex_repr.stage2 import AdaptConfig, Stage2Trainer
+    from hindex_repr.videos import write_video_dataset
 
     from .test_stage2 import tiny_encoder
 
@@ -355,8 +355,8 @@ def test_head_init_refuses_files_that_are_not_penn_joint(penn_joint, tmp_path) -
 
 
 def test_release_preset_from_penn_joint_trains_only_the_release_set(penn_joint, tmp_path) -> None:
-    from hindex_repr.io import write_video_dataset
     from hindex_repr.stage2 import AdaptConfig, Stage2Trainer
+    from hindex_repr.videos import write_video_dataset
 
     path, rep = penn_joint
     frames = np.random.default_rng(0).integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)

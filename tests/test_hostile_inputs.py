@@ -122,7 +122,7 @@ def test_bad_weight_files_are_named(tmp_path, upstream_files) -> None:
     from hindex_repr import HindexError, load_encoder
 
     good = tmp_path / "w.safetensors"
-    from hindex_repr.io import save_safetensors_atomic
+    from hindex_repr.tensors import save_safetensors_atomic
 
     save_safetensors_atomic(good, {"x": torch.zeros(100)})
     truncated = tmp_path / "truncated.safetensors"
@@ -139,7 +139,7 @@ def test_bad_weight_files_are_named(tmp_path, upstream_files) -> None:
 
 def test_a_tampered_converted_cache_is_not_pretrained(upstream_files) -> None:
     from hindex_repr import WeightsNotFoundError, load_encoder
-    from hindex_repr.io import read_safetensors, save_safetensors_atomic
+    from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
     from hindex_repr.weights import converted_path, save_converted
 
     src, _ = upstream_files["rrl"]

@@ -56,3 +56,12 @@ def test_distribution_name_is_not_the_unrelated_hindex_package() -> None:
     dist = distribution(hindex_repr.DISTRIBUTION)
     assert dist.metadata["Name"] == "hindex-dex" != "hindex"
     assert "hindex-rl" in {e.name for e in dist.entry_points}
+
+
+def test_the_foundation_imports_without_torch() -> None:
+    """errors, io, rundir, version and cli_app are the torch-free core (lazy package init)."""
+    code = "import hindex_repr.errors, hindex_repr.io, hindex_repr.rundir, hindex_repr.version, hindex_repr.cli_app"
+    out = subprocess.run([sys.executable, "-X", "importtime", "-c", code], capture_output=True, text=True, check=True)
+    imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "|" in line]
+    assert "hindex_repr.rundir" in imported
+    assert not [m for m in imported if m.split(".")[0] in ("torch", "numpy", "torchvision", "timm")]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from hindex_rl.algos import (
@@ -75,6 +76,22 @@ def test_fisher_vector_product_is_the_kl_hessian() -> None:
     pol.set_flat_params(base)
     torch.testing.assert_close(fvp(v), fd, rtol=2e-2, atol=2e-4)
     assert float(v @ fvp(v)) > 0
+
+
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_fisher_vector_product_equals_the_double_backward(activation: str) -> None:
+    """The closed form against autograd's Hessian-vector product of the mean KL (the
+    definition, differentiated twice), with an uneven log-std."""
+    torch.manual_seed(3)
+    pol = GaussianMLPPolicy(7, 3, (16, 16), activation=activation, init_log_std=np.array([-1.0, 0.0, 0.7]))
+    obs = torch.randn(200, 7)
+    params = list(pol.parameters())
+    with torch.no_grad():
+        old_mean, old_ls = pol(obs), pol.log_std.clone()
+    v = torch.randn(sum(p.numel() for p in params))
+    g = flat_grad(mean_kl(pol, obs, old_mean, old_ls), params, create_graph=True)
+    expected = flat_grad(g @ v, params) + 0.1 * v
+    torch.testing.assert_close(fisher_vector_product(pol, obs, damping=0.1)(v), expected, rtol=1e-4, atol=1e-6)
 
 
 def test_npg_step_meets_the_step_size_formula() -> None:

@@ -90,7 +90,7 @@ def test_pixel_smoke_run_with_random_encoder(tmp_path, tiny_demos, rendering) ->
     run = load_run(out)
     ema = run.features.adaptive_state_dict()
     assert "pixels.trunk.layer1.0.bn1.running_mean" in ema and len(ema) == 2 * 53
-    from hindex_repr.io import read_safetensors
+    from hindex_repr.tensors import read_safetensors
 
     saved, _ = read_safetensors(out / "checkpoint.safetensors")
     assert all(torch.equal(saved[f"features.{k}"], v) for k, v in ema.items())
@@ -144,6 +144,39 @@ def test_pipelined_sampler_samples_what_the_unpipelined_one_does(rendering) -> N
         TrainConfig(task="door", workers=3, env_groups=2).resolve()
 
 
+def _state_episodes(workers: int, groups: int = 1, **kw) -> list:
+    from hindex_rl.features import make_features
+    from hindex_rl.sampler import Sampler
+
+    torch.manual_seed(0)
+    feats = make_features("state", "door")
+    policy = GaussianMLPPolicy(feats.features_dim, 28)
+    sampler = Sampler("door", feats, workers=workers, groups=groups, env_kwargs={"max_episode_steps": 30}, **kw)
+    try:
+        seeds = [3, 4, 5, 6, 7]  # an odd count: the last batch is padded
+        trained = sampler.sample(policy, seeds, noise=torch.Generator().manual_seed(9))[0]
+        return trained + sampler.sample(policy, seeds, noise=None)[0]
+    finally:
+        sampler.close()
+
+
+def test_state_rollout_workers_sample_what_the_vector_env_does() -> None:
+    """The state fast path (whole batches per worker process) against the per-step vector-env
+    path: bit for bit with the same batches, in one process and in two, pipelined or not."""
+    for workers, groups in ((2, 1), (4, 2), (1, 1)):
+        slow = _state_episodes(workers, groups, per_step=True)
+        fast = _state_episodes(workers, groups, state_batch=workers // groups)
+        assert len(fast) == len(slow) == 10
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a.obs, b.obs)
+            np.testing.assert_array_equal(a.actions, b.actions)
+            np.testing.assert_array_equal(a.rewards, b.rewards)
+            assert (a.goal_steps, a.truncated, a.success) == (b.goal_steps, b.truncated, b.success)
+    default = _state_episodes(2)  # batches of ceil(5 / 2): other batch sizes round differently
+    for a, b in zip(default, slow, strict=True):
+        np.testing.assert_allclose(a.actions, b.actions, atol=1e-5)
+
+
 def kill_at_second_iteration(cfg: TrainConfig, out, monkeypatch) -> None:
     """Train ``cfg`` into ``out`` and kill it (KeyboardInterrupt) during DAPG iteration 2."""
     calls = {"n": 0}
@@ -168,7 +201,7 @@ def test_resume_after_a_crash_reproduces_the_uninterrupted_run(tmp_path, tiny_de
     assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["iteration"] == 1
     resumed = rows(train(cfg, tmp_path / "b", mode="resume", progress=False))
     assert resumed == straight
-    from hindex_repr.io import read_safetensors
+    from hindex_repr.tensors import read_safetensors
 
     ta, _ = read_safetensors(tmp_path / "a" / "checkpoint.safetensors")
     tb, _ = read_safetensors(tmp_path / "b" / "checkpoint.safetensors")
@@ -291,3 +324,28 @@ def test_resume_is_exact_on_every_task(task, tmp_path, shared_data, monkeypatch)
     straight = rows(train(cfg, tmp_path / "a", progress=False))
     kill_at_second_iteration(cfg, tmp_path / "b", monkeypatch)
     assert rows(train(cfg, tmp_path / "b", mode="resume", progress=False)) == straight
+
+
+def test_state_workers_exit_when_their_parent_is_killed() -> None:
+    """A SIGKILLed trainer leaves no state rollout worker waiting on its queue (each held ~1 GB)."""
+    import subprocess
+    import sys
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    code = (
+        "import time\nfrom hindex_rl.state_rollouts import StateRollouts\nfrom hindex_rl.tasks import get_task\n"
+        "r = StateRollouts(get_task('door'), 2)\nprint('ready', flush=True)\ntime.sleep(120)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        workers = psutil.Process(proc.pid).children(recursive=True)
+        assert len(workers) >= 2  # the forkserver and the pool's workers
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers):
+        time.sleep(0.2)
+    assert not [w.pid for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]

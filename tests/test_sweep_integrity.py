@@ -30,7 +30,8 @@ def tiny(**kw) -> TrainConfig:
 
 
 def sweep(out, seeds=("0", "1"), protocol="bc", **train) -> dict:
-    cfg = SweepConfig(encoders=("state",), tasks=("door",), seeds=seeds, protocol=protocol, train=tiny(**train))
+    cfg = SweepConfig(encoders=("state",), tasks=("door",), seeds=seeds, protocol=protocol, train=tiny(**train),
+                      estimate=False)  # fmt: skip
     return json.loads(run_sweep(cfg, out, progress=False).read_text())
 
 
@@ -226,13 +227,13 @@ def test_an_empty_dexmv_assets_variable_warns_and_the_folder_is_recorded(shared_
 def test_demo_generation_leaves_no_lock_file(monkeypatch, tmp_path) -> None:
     import dataclasses
 
-    from hindex_rl.demos.dataset import _generate_expert
+    from hindex_rl.demos.experts import expert_demos_file
     from hindex_rl.tasks import get_task
 
     monkeypatch.delenv("HINDEX_DATA_DIR", raising=False)  # the expert shipped in the package
     spec = get_task("door")
     spec = dataclasses.replace(spec, defaults=dataclasses.replace(spec.defaults, num_demos=1))
-    path = _generate_expert(spec)
+    path = expert_demos_file(spec)
     assert path.is_file() and not path.with_name(path.name + ".lock").exists()
 
 

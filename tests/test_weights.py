@@ -24,7 +24,8 @@ from hindex_repr import (
     load_encoder,
     registry,
 )
-from hindex_repr.io import file_digest, is_safetensors, read_safetensors
+from hindex_repr.io import file_digest, is_safetensors
+from hindex_repr.tensors import read_safetensors
 from hindex_repr.weights import converted_path, download_path
 
 

@@ -5,20 +5,23 @@
 >>> enc.encode(frames_uint8_nhwc).shape        # doctest: +SKIP
 torch.Size([N, 2048])
 
-Public modules: ``io`` (atomic writes, safetensors + JSON, digests, downloads, the demo-video
-format), ``rundir`` (the run-folder contract), ``adapters``, ``stage2``, ``errors``.
+Public modules: ``io`` (atomic writes, JSON, digests; torch-free), ``tensors`` (safetensors and
+torch checkpoints), ``downloads``, ``videos`` (the demo-video format), ``figures``, ``rundir``
+(the run-folder contract), ``cli_app`` (the CLI conventions both commands share), ``adapters``,
+``stage2``, ``errors``, ``version``.
+
+Importing the package, ``errors``, ``io``, ``version`` or ``cli_app`` is cheap: torch and the
+encoder families load when a name that needs them is first used (``load_encoder``,
+``list_encoders``, ``Encoder``...), as ``hindex_rl`` already does (PEP 562).
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from __future__ import annotations
 
-from .import_guard import check_import_order
+import importlib
+import os
+from typing import TYPE_CHECKING, Any
 
-check_import_order()  # before torchvision/timm: see import_guard
-
-from . import encoders  # noqa: E402  # registers every zoo encoder (timm-style: no lazy registry import)
-from .cfg import EncoderCfg, PreprocessCfg, Source  # noqa: E402
-from .encoder import Encoder, ResNetEncoder  # noqa: E402
-from .errors import (  # noqa: E402
+from .errors import (
     AdapterMismatchError,
     CheckpointLayoutError,
     ChecksumError,
@@ -30,17 +33,45 @@ from .errors import (  # noqa: E402
     UnsafeCheckpointError,
     WeightsNotFoundError,
 )
-from .io import hindex_home, is_offline  # noqa: E402
-from .load import load_encoder  # noqa: E402
-from .registry import get_entry, list_encoders  # noqa: E402
+from .import_guard import check_import_order, load_triton_first
+from .io import hindex_home, is_offline
+from .version import DISTRIBUTION, __version__
 
-DISTRIBUTION = "hindex-dex"
-"""The name on the package index (``pip install hindex-dex``); ``hindex`` there is another project."""
+check_import_order()  # refuse the order that would crash once torchvision loads (see import_guard)
+if os.environ.get("MUJOCO_GL", "").strip().lower() == "osmesa":
+    load_triton_first()  # then mujoco may be imported before the encoders load
 
-try:
-    __version__ = version(DISTRIBUTION)
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+_LAZY = {
+    "EncoderCfg": "cfg",
+    "PreprocessCfg": "cfg",
+    "Source": "cfg",
+    "Encoder": "encoder",
+    "ResNetEncoder": "encoder",
+    "load_encoder": "load",
+    "has_task_weights": "load",
+    "get_entry": "load",
+    "list_encoders": "load",
+}
+"""Name -> module defining it, imported on first access."""
+
+if TYPE_CHECKING:
+    from . import encoders
+    from .cfg import EncoderCfg, PreprocessCfg, Source
+    from .encoder import Encoder, ResNetEncoder
+    from .load import get_entry, has_task_weights, list_encoders, load_encoder
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    if name == "encoders":
+        return importlib.import_module(f"{__name__}.encoders")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | {"encoders"})
+
 
 __all__ = [
     "DISTRIBUTION",
@@ -62,6 +93,7 @@ __all__ = [
     "__version__",
     "encoders",
     "get_entry",
+    "has_task_weights",
     "hindex_home",
     "is_offline",
     "list_encoders",

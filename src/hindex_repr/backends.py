@@ -34,13 +34,15 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from .adapters.ema_bn import EmaBatchNorm2d
 from .errors import ConfigError
-from .io import hindex_home, tensors_digest
+from .io import hindex_home
+from .tensors import tensors_digest
 
 Backend = Literal["torch", "openvino", "auto"]
 Precision = Literal["fp32", "bf16"]
 BACKENDS = ("torch", "openvino", "auto")
-EXPORT_VERSION = 2
+EXPORT_VERSION = 3
 """Version of the export code (part of the fingerprint): a change to what is exported converts again."""
 
 
@@ -71,8 +73,6 @@ def fingerprint(encoder: torch.nn.Module, precision: Precision) -> str:
 
 def ema_layer_names(encoder: torch.nn.Module) -> list[str]:
     """Qualified names (in ``encoder.state_dict()``) of its EMA-BN layers, in module order."""
-    from .adapters.ema_bn import EmaBatchNorm2d
-
     return [name for name, m in encoder.named_modules() if isinstance(m, EmaBatchNorm2d)]
 
 
@@ -86,8 +86,6 @@ class OpenVINOForward:
 
     def __init__(self, encoder: torch.nn.Module, precision: Precision = "fp32", *, cache: Path | None = None) -> None:
         import openvino as ov
-
-        from .adapters.ema_bn import EmaBatchNorm2d
 
         if precision not in ("fp32", "bf16"):
             raise ConfigError(f"precision must be 'fp32' or 'bf16', not {precision!r}")
@@ -113,18 +111,24 @@ class OpenVINOForward:
         arr = np.ascontiguousarray(x.detach().to("cpu", torch.float32).numpy())
         if not self.layers:
             return torch.from_numpy(np.asarray(self.compiled(arr)[0], np.float32))
-        momenta = np.array([0.0 if m.paused else m.ema_momentum for m in self.layers], np.float32)
-        stats = []
-        for m in self.layers:
-            stats += [m.running_mean.detach().to("cpu", torch.float32).numpy(),
-                      m.running_var.detach().to("cpu", torch.float32).numpy()]  # fmt: skip
-        out = self.compiled([arr, momenta, *stats])
+        # one packed input and one packed output for every layer's momentum and statistics: 2 tensors
+        # cross the boundary per call instead of 107 each way
+        momenta = [0.0 if m.paused else m.ema_momentum for m in self.layers]
         with torch.no_grad():
-            for k, m in enumerate(self.layers):
-                if momenta[k] > 0:
-                    m.running_mean.copy_(torch.from_numpy(np.asarray(out[1 + 2 * k])))
-                    m.running_var.copy_(torch.from_numpy(np.asarray(out[2 + 2 * k])))
-                    m.num_batches_tracked.add_(1)
+            state = torch.cat([torch.tensor(momenta), *[t.detach().reshape(-1).float() for m in self.layers
+                               for t in (m.running_mean, m.running_var)]])  # fmt: skip
+        out = self.compiled([arr, state.numpy()])
+        if any(momenta):
+            new = torch.from_numpy(np.asarray(out[1]))
+            with torch.no_grad():
+                offset = 0
+                for k, m in enumerate(self.layers):
+                    c = m.num_features
+                    if momenta[k] > 0:
+                        m.running_mean.copy_(new[offset : offset + c])
+                        m.running_var.copy_(new[offset + c : offset + 2 * c])
+                        m.num_batches_tracked.add_(1)
+                    offset += 2 * c
         return torch.from_numpy(np.asarray(out[0], np.float32))
 
 
@@ -146,11 +150,11 @@ def _convert(encoder: torch.nn.Module, layers: list) -> Any:
             if not layers:
                 return ov.convert_model(_TorchForward(encoder), example_input=example, input=[(-1, 3, size, size)])
             wrapper = _FunctionalEmaForward(encoder, layers)
-            stats = [t for m in layers for t in (m.running_mean.clone().float(), m.running_var.clone().float())]
-            momenta = torch.full((len(layers),), 0.1)
-            shapes = [(-1, 3, size, size), (len(layers),), *[tuple(t.shape) for t in stats]]
+            state = torch.cat([torch.full((len(layers),), 0.1),
+                               *[t.float() for m in layers for t in (m.running_mean, m.running_var)]])  # fmt: skip
             with wrapper.installed():
-                return ov.convert_model(wrapper, example_input=(example, momenta, *stats), input=shapes)
+                return ov.convert_model(wrapper, example_input=(example, state), input=[(-1, 3, size, size),
+                                                                                       tuple(state.shape)])  # fmt: skip
     finally:
         encoder.train(was_training)
 
@@ -167,13 +171,15 @@ class _TorchForward(torch.nn.Module):
 
 
 class _FunctionalEmaForward(torch.nn.Module):
-    """``(x, momenta, mean_0, var_0, mean_1, ...) -> (features, new_mean_0, new_var_0, ...)``.
+    """``(x, state) -> (features, new_statistics)``, every EMA layer's momentum and statistics
+    packed in one vector: ``state = [m_0 .. m_{L-1}, mean_0, var_0, mean_1, var_1, ...]`` and
+    ``new_statistics = [new_mean_0, new_var_0, ...]``.
 
     While ``installed()``, every EMA-BN layer of the encoder is swapped for a ``_TracedEmaBN``
-    that takes its statistics and momentum from this call's inputs instead of its buffers and
-    hands the updated statistics back, computing exactly what ``EmaBatchNorm2d.forward`` does:
-    the biased batch variance and mean over (N, H, W), the EMA update, then normalisation with
-    the updated statistics.
+    that takes its statistics and momentum from this call's state instead of its buffers and
+    hands the updated statistics back, computing what ``EmaBatchNorm2d.forward`` does: the biased
+    batch variance and mean over (N, H, W), the EMA update, then normalisation with the updated
+    statistics.
     """
 
     def __init__(self, encoder: torch.nn.Module, layers: list) -> None:
@@ -181,6 +187,11 @@ class _FunctionalEmaForward(torch.nn.Module):
         self.encoder = encoder
         self.layers = layers
         self.io: dict[str, Any] = {}
+        self.offsets = []
+        offset = len(layers)
+        for m in layers:
+            self.offsets.append(offset)
+            offset += 2 * m.num_features
 
     @contextmanager
     def installed(self) -> Iterator[None]:
@@ -188,36 +199,39 @@ class _FunctionalEmaForward(torch.nn.Module):
         slots = [(parent, name, child) for parent in self.encoder.modules()
                  for name, child in parent.named_children() if id(child) in ids]  # fmt: skip
         for parent, name, child in slots:
-            setattr(parent, name, _TracedEmaBN(child, ids[id(child)], self.io))
+            k = ids[id(child)]
+            setattr(parent, name, _TracedEmaBN(child, k, self.offsets[k], self.io))
         try:
             yield
         finally:
             for parent, name, child in slots:
                 setattr(parent, name, child)
 
-    def forward(self, x: torch.Tensor, momenta: torch.Tensor, *stats: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        self.io.update(momenta=momenta, stats=stats, out={})
+    def forward(self, x: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        self.io.update(state=state, out={})
         y = self.encoder.torch_forward(x)
         out = self.io["out"]
-        return (y, *[t for k in range(len(self.layers)) for t in out[k]])
+        return y, torch.cat([t for k in range(len(self.layers)) for t in out[k]])
 
 
 class _TracedEmaBN(torch.nn.Module):
     """One EMA-BN layer during functional export (see ``_FunctionalEmaForward``)."""
 
-    def __init__(self, layer: torch.nn.Module, index: int, io: dict[str, Any]) -> None:
+    def __init__(self, layer: torch.nn.Module, index: int, offset: int, io: dict[str, Any]) -> None:
         super().__init__()
-        self.layer, self.index, self.io = layer, index, io
+        self.layer, self.index, self.offset, self.io = layer, index, offset, io
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # Every per-channel quantity stays (1, C, 1, 1): reductions with keepdim and broadcasts of
         # that shape keep OpenVINO's CPU plugin in its blocked layout (flat (C,) vectors cost
-        # layout reorders around every layer: 1.7x slower in bf16, measured). Two-pass variance
-        # (var_mean), as torch computes it: E[x^2] - E[x]^2 would be faster but can cancel.
-        k, layer = self.index, self.layer
-        m = self.io["momenta"][k].reshape(1, 1, 1, 1)
-        mean0 = self.io["stats"][2 * k].reshape(1, -1, 1, 1)
-        var0 = self.io["stats"][2 * k + 1].reshape(1, -1, 1, 1)
+        # layout reorders around every layer: 1.7x slower in bf16, measured). Two-pass variance, as
+        # torch computes it: E[x^2] - E[x]^2 would be faster but can cancel. (Means over (H, W)
+        # first, then N, measured no faster.)
+        k, c, o, layer = self.index, self.layer.num_features, self.offset, self.layer
+        state = self.io["state"]
+        m = state[k : k + 1].reshape(1, 1, 1, 1)
+        mean0 = state[o : o + c].reshape(1, -1, 1, 1)
+        var0 = state[o + c : o + 2 * c].reshape(1, -1, 1, 1)
         xf = x.float()
         var, mean = torch.var_mean(xf, dim=(0, 2, 3), correction=0, keepdim=True)
         new_mean = mean0 * (1 - m) + mean * m
@@ -252,23 +266,21 @@ def accelerate(encoder: Any, backend: Backend = "openvino", precision: Precision
     encoder.detach_backend()
     if chosen == "openvino":
         fwd = OpenVINOForward(encoder, precision)
-        encoder._backend = fwd
-        encoder._backend_info = {
+        encoder.set_backend(fwd, {
             "backend": "openvino",
             "precision": precision,
             "reason": why,
             "fingerprint": fwd.fingerprint,
             "converted_now": fwd.converted,
             "ema_bn_layers": len(fwd.layers),
-        }
+        })  # fmt: skip
     else:
-        encoder._backend_info = {"backend": "torch", "reason": why}
+        encoder.set_backend(None, {"backend": "torch", "reason": why})
     return encoder
 
 
 def refresh_backend(encoder: Any) -> Any:
-    """Convert again after the encoder's weights or BN layout changed (an adapter, EMA-BN
-    conversion), at the installed backend's precision; a no-op when torch runs."""
-    if getattr(encoder, "_backend", None) is not None:
-        accelerate(encoder, "openvino", encoder.backend_info()["precision"])
+    """``encoder.refresh_backend()`` for any module (a no-op for one without a backend)."""
+    if hasattr(encoder, "refresh_backend"):
+        encoder.refresh_backend()
     return encoder

@@ -24,7 +24,7 @@ Positional = tyro.conf.Positional
 
 
 def _all_encoders():
-    from .registry import registry_view
+    from .load import registry_view
 
     return Literal[tuple(registry_view())]  # type: ignore[valid-type]
 
@@ -42,7 +42,7 @@ class ListArgs:
 
 
 def cmd_list(args: ListArgs) -> int:
-    from .registry import registry_view
+    from .load import registry_view
 
     rows = [(n, e.cfg.architecture, e.cfg.feature_dim, e.cfg.license) for n, e in registry_view().items()]
     width = max(len(r[0]) for r in rows)
@@ -60,7 +60,7 @@ class InfoArgs:
 
 
 def cmd_info(args: InfoArgs) -> int:
-    from .registry import get_entry
+    from .load import get_entry
 
     entry = get_entry(args.name)
     trunk = entry.build(entry.cfg)
@@ -83,7 +83,7 @@ class ConvertArgs:
 
 
 def cmd_convert(args: ConvertArgs) -> int:
-    from .registry import get_entry
+    from .load import get_entry
     from .weights import save_converted, strict_load, weights_from_file
 
     entry = get_entry(args.name)

@@ -11,6 +11,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from .backends import accelerate
 from .cfg import EncoderCfg
 from .preprocess import ImageBatch, Layout, apply_preprocess, to_float_nchw
 
@@ -84,6 +85,18 @@ class Encoder(nn.Module):
     def backend_info(self) -> dict[str, Any]:
         """Which inference backend runs this encoder's no-grad passes, and why."""
         return dict(self._backend_info)
+
+    def set_backend(self, forward: Any, info: dict[str, Any]) -> None:
+        """Route no-grad float32 passes through ``forward`` (a compiled backend), described by
+        ``info`` (what ``backend_info`` reports); ``hindex_repr.backends.accelerate`` calls it."""
+        self._backend, self._backend_info = forward, dict(info)
+
+    def refresh_backend(self) -> None:
+        """Convert again after the weights or the BatchNorm layout changed (an adapter, EMA-BN
+        conversion): whoever mutates the encoder calls this, and the encoder knows its backend.
+        A no-op while torch runs."""
+        if self._backend is not None:
+            accelerate(self, "openvino", self._backend_info["precision"])
 
     def detach_backend(self, reason: str | None = None) -> None:
         """Run torch from now on (the backend's compiled weights no longer match, or on request)."""

@@ -54,3 +54,8 @@ class RunDirError(HindexError, RuntimeError):
 
 class RenderBackendError(HindexError, RuntimeError):
     """No OpenGL context could be made for rendering (names the system package to install)."""
+
+
+class SimulationDriftError(HindexError, RuntimeError):
+    """The simulator or renderer differs from the reference setup and the run was asked to refuse
+    (``--strict-sim``); the message names what moved."""

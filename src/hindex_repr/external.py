@@ -27,22 +27,23 @@ from torch import nn
 from .cfg import EncoderCfg, PreprocessCfg, Source
 from .encoder import Encoder
 from .errors import CheckpointLayoutError, ConfigError, UnknownEncoderError
+from .names import parse_encoder_name
 
 
 def is_external(name: str) -> bool:
     """Whether ``name`` names an encoder outside the zoo (``timm:...`` or ``module:factory``)."""
-    return ":" in name
+    return parse_encoder_name(name).external
 
 
 def load_external(name: str, weights: Any = "official", *, device: torch.device | str | None = None) -> Encoder:
     """The encoder ``name`` names; ``weights``: ``"official"``, a file path or None (random)."""
-    kind, _, rest = name.partition(":")
-    if kind == "timm":
-        enc = _timm_encoder(rest, weights)
-    elif re.fullmatch(r"[A-Za-z_][\w.]*", kind) and re.fullmatch(r"[A-Za-z_]\w*", rest):
-        enc = _factory_encoder(name, kind, rest)
+    parsed = parse_encoder_name(name)
+    if parsed.kind == "timm":
+        enc = _timm_encoder(parsed.target, weights)
+    elif parsed.kind == "factory":
+        enc = _factory_encoder(name, parsed.module, parsed.factory)
     else:
-        raise UnknownEncoderError(f"encoder {name!r}: use a zoo name, 'timm:<model>' or 'package.module:factory'")
+        raise UnknownEncoderError(f"encoder {name!r} is a zoo name: load it with load_encoder")
     enc.requires_grad_(False)
     return enc.to(device or "cpu").eval()
 
@@ -92,7 +93,8 @@ def timm_cfg(model_name: str) -> EncoderCfg:
 def _timm_encoder(model_name: str, weights: Any) -> Encoder:
     import timm
 
-    from .io import file_digest, is_safetensors, load_torch_checkpoint, read_safetensors
+    from .io import file_digest, is_safetensors
+    from .tensors import load_torch_checkpoint, read_safetensors
     from .weights import fetch_file
 
     cfg = timm_cfg(model_name)

@@ -29,6 +29,15 @@ def doomed_import_order() -> bool:
     )
 
 
+def load_triton_first() -> None:
+    """Import triton now if it is installed and neither it nor mujoco is loaded yet: then mujoco
+    with OSMesa may be imported in any order after. The one place the workaround lives (callers:
+    ``hindex_rl``'s root under ``MUJOCO_GL=osmesa``, and the GL setup when it picks OSMesa).
+    triton does not import torch."""
+    if "triton" not in sys.modules and "mujoco" not in sys.modules and importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
 def check_import_order() -> None:
     """Raise ``ImportError`` (before torchvision/timm are imported) if the order would crash."""
     if doomed_import_order():

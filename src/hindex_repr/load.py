@@ -8,10 +8,14 @@ from typing import Literal
 
 import torch
 
+from . import encoders  # noqa: F401  # the zoo's families register themselves on import
 from .backends import Backend, Precision
 from .encoder import Encoder, ResNetEncoder
-from .errors import WeightsNotFoundError
+from .errors import UnknownEncoderError, WeightsNotFoundError
+from .names import EncoderName, parse_encoder_name
 from .registry import EncoderEntry, get_entry
+from .registry import list_encoders as list_encoders  # re-exported: the zoo is registered here
+from .registry import registry_view as registry_view
 from .weights import Weights, hindex_home, resolve_official, strict_load, weights_from_file
 
 WeightsArg = Literal["official"] | str | os.PathLike[str] | None
@@ -43,9 +47,12 @@ def load_encoder(
         device: where to put the encoder (default CPU).
         adapter: a BN-affine adapter applied on top of the base weights: a file, a folder
             holding ``adapter.safetensors``, or a Hugging Face repo id ``org/name``.
-        task: shorthand for the task's stage-2 weights: the adapter
-            ``$HINDEX_HOME/adapters/<name>/<task>.safetensors`` if present, else the released
-            checkpoint ``$HINDEX_HOME/downloads/<name>/<task>.pth``.
+        task: the task the encoder serves. An encoder with per-task weights (``hindex``'s
+            stage-2 representations; ``has_task_weights``) asked for its official weights loads
+            that task's: the adapter ``$HINDEX_HOME/adapters/<name>/<task>.safetensors`` if
+            present, else the released checkpoint ``$HINDEX_HOME/downloads/<name>/<task>.pth``.
+            Other encoders, and explicit weights or adapters, ignore it: so callers pass the
+            task whatever the encoder, and never test its name.
         backend: ``"torch"`` (reference), ``"openvino"`` (fast CPU inference, the
             ``openvino`` extra; converted once and cached by the weights' fingerprint) or
             ``"auto"`` (openvino on CPU when installed). See ``hindex_repr.backends``;
@@ -67,7 +74,7 @@ def load_encoder(
         return _with_backend(enc, backend, precision)
     entry = get_entry(name)
     cfg = entry.cfg
-    if task is not None and adapter is None:
+    if task is not None and adapter is None and _per_task(entry) and weights == "official":
         adapter, weights = _task_weights(entry, task, weights)
 
     base_entry = get_entry(cfg.adapter_base) if adapter is not None and cfg.adapter_base else entry
@@ -95,6 +102,18 @@ def load_encoder(
     return _with_backend(enc.to(device or "cpu").eval(), backend, precision)
 
 
+def has_task_weights(name: str) -> bool:
+    """Whether ``name``'s official weights differ per task (``load_encoder(name, task=...)``
+    picks them); False for ``timm:`` and user factories."""
+    from .external import is_external
+
+    return not is_external(name) and _per_task(get_entry(name))
+
+
+def _per_task(entry: EncoderEntry) -> bool:
+    return "{task}" in "".join(s.file_name for s in entry.cfg.sources)
+
+
 def _with_backend(enc: Encoder, backend: Backend, precision: Precision) -> Encoder:
     if precision != "fp32" and backend == "torch":
         raise ValueError(
@@ -112,7 +131,7 @@ def _resolve(entry: EncoderEntry, weights: WeightsArg, *, composing: bool) -> We
     if weights is None:
         return None
     if isinstance(weights, str) and weights == "official":
-        if "{task}" in "".join(s.file_name for s in cfg.sources):
+        if _per_task(entry):
             raise WeightsNotFoundError(
                 f"{cfg.name!r} has per-task weights and no single official checkpoint: pass "
                 f"task='door' (etc.) or weights='/path/to/{{task}}.pth' (the H-InDex stage-2 "
@@ -143,3 +162,21 @@ def _task_weights(entry: EncoderEntry, task: str, weights: WeightsArg) -> tuple[
         f"{task}.pth (from {entry.cfg.sources[0].location if entry.cfg.sources else 'upstream'}) "
         f"as {released[0]}."
     )
+
+
+def check_encoder_name(name: str) -> EncoderName:
+    """``name`` parsed and known: a registered zoo name, or a model timm knows; a factory is
+    imported later, where it is used. Raises ``UnknownEncoderError`` with the valid names or a
+    suggestion otherwise."""
+    parsed = parse_encoder_name(name)
+    if parsed.kind == "zoo":
+        get_entry(parsed.target)
+    elif parsed.kind == "timm":
+        import timm  # an optional path: only timm: names need it
+
+        if not timm.is_model(parsed.target):
+            close = timm.list_models(f"*{parsed.target[:6]}*")[:5]
+            raise UnknownEncoderError(
+                f"encoder {name!r}: timm has no such model" + (f"; similar: {', '.join(close)}" if close else "")
+            )
+    return parsed

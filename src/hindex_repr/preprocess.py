@@ -36,7 +36,8 @@ def to_float_nchw(
     if isinstance(images, np.ndarray):
         if images.dtype == object or not (images.dtype == np.uint8 or np.issubdtype(images.dtype, np.floating)):
             raise ValueError(f"images have dtype {images.dtype}; {_ACCEPTED}")
-        x = torch.from_numpy(np.ascontiguousarray(images))
+        # a read-only array (np.asarray of a PIL image) is copied: torch cannot wrap it safely
+        x = torch.from_numpy(images if images.flags.writeable and images.flags.c_contiguous else np.array(images))
     elif isinstance(images, torch.Tensor):
         x = images
     else:

@@ -52,6 +52,10 @@ def register_encoder(
     return decorator
 
 
+# The zoo's families (``hindex_repr.encoders``) register themselves on import; ``hindex_repr.load``
+# imports them, so look names up through it (or the package root), not through this module alone.
+
+
 def list_encoders() -> list[str]:
     """Names accepted by ``load_encoder``, in registration order."""
     return list(_REGISTRY)

@@ -30,12 +30,14 @@ import subprocess
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
-
-import torch
+from typing import TYPE_CHECKING, Any, Literal
 
 from .errors import DataError, RunDirError
-from .io import FORMAT_KEY, atomic_write_bytes, atomic_write_json, read_json, read_safetensors, save_safetensors_atomic
+from .io import FORMAT_KEY, atomic_write_bytes, atomic_write_json, read_json
+from .version import __version__
+
+if TYPE_CHECKING:
+    import torch
 
 RUN_FORMAT = "hindex.run/1"
 """``config.json``'s ``format`` value: the version of this contract."""
@@ -45,6 +47,10 @@ CHECKPOINT = "checkpoint.safetensors"
 CHECKPOINT_STATE = "checkpoint.json"
 DONE = "DONE.json"
 LOCK = ".lock"
+EVAL_DIR = "eval"
+"""Evaluations made after training (``hindex-rl eval``, a sweep's unseen scenes): ``RUN/eval/``."""
+BACKGROUNDS = "backgrounds.json"
+"""The unseen-scene evaluation inside ``EVAL_DIR``: ``{"iteration", "scenes": [...]}``."""
 
 StartMode = Literal["new", "resume", "overwrite"]
 
@@ -56,14 +62,13 @@ def checkpoint_format(kind: str) -> str:
 
 def library_info() -> dict[str, Any]:
     """Versions and, when the library runs from a git checkout, its commit (None otherwise)."""
-    from . import __version__
     from .hardware import machine_line
 
     return {
         "hindex_version": __version__,
         "git_commit": _git_commit(),
         "python": platform.python_version(),
-        "torch": torch.__version__,
+        "torch": _versions(("torch",))["torch"],
         "platform": platform.platform(),
         "machine": machine_line(),
         "packages": _versions(("mujoco", "gymnasium", "gymnasium-robotics", "openvino", "timm", "numpy")),
@@ -224,17 +229,7 @@ class RunDir:
         return run
 
     def _acquire(self) -> None:
-        from filelock import FileLock, Timeout
-
-        lock = FileLock(str(self.path / LOCK), timeout=0)
-        try:
-            lock.acquire()
-        except Timeout:
-            raise RunDirError(
-                f"run folder {self.path} is in use by another process (its {LOCK} is held); wait for "
-                "it to finish or choose another folder"
-            ) from None
-        self._lock = lock
+        self._lock = folder_lock(self.path / LOCK, f"run folder {self.path}", "choose another folder")
 
     def _prepare(
         self,
@@ -328,6 +323,8 @@ class RunDir:
     def save_checkpoint(self, tensors: Mapping[str, torch.Tensor], state: Mapping[str, Any]) -> Path:
         """Tensors + JSON state in one atomic safetensors file, and a readable JSON copy."""
         path = self.path / CHECKPOINT
+        from .tensors import save_safetensors_atomic  # torch: only where a checkpoint is written
+
         save_safetensors_atomic(path, tensors, {FORMAT_KEY: checkpoint_format(self.kind), "state": json.dumps(state)})
         atomic_write_json(self.path / CHECKPOINT_STATE, dict(state))
         return path
@@ -343,6 +340,8 @@ class RunDir:
 
 def load_checkpoint(path: str | os.PathLike[str], kind: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """A ``kind`` run's checkpoint file: (tensors, state); any other file raises ``DataError``."""
+    from .tensors import read_safetensors  # torch: only where a checkpoint is read
+
     tensors, meta = read_safetensors(path)
     if meta.get(FORMAT_KEY) != checkpoint_format(kind):
         raise DataError(
@@ -457,3 +456,38 @@ def validate_run_dir(path: str | os.PathLike[str], kind: str | None = None) -> R
         checkpoint_iteration=ckpt_it,
         done=done,
     )
+
+
+def eval_file(run: str | os.PathLike[str], name: str, out: str | os.PathLike[str] | None = None) -> Path:
+    """Where evaluation ``name`` of run folder ``run`` lives (``RUN/eval/<name>``, or ``out/<name>``)."""
+    return Path(out if out is not None else Path(run) / EVAL_DIR) / name
+
+
+def write_eval(run: str | os.PathLike[str], name: str, doc: Mapping[str, Any],
+               out: str | os.PathLike[str] | None = None) -> Path:  # fmt: skip
+    """Write an evaluation document (the one writer of ``eval/``: atomic JSON; nothing else of the
+    run folder changes, so a finished run stays finished)."""
+    return atomic_write_json(eval_file(run, name, out), dict(doc))
+
+
+def read_eval(run: str | os.PathLike[str], name: str) -> dict[str, Any] | None:
+    """An evaluation document of ``run`` (None when it has none)."""
+    path = eval_file(run, name)
+    return read_json(path, what="evaluation file") if path.is_file() else None
+
+
+def folder_lock(lock_file: str | os.PathLike[str], what: str, other: str) -> Any:
+    """The exclusive lock of a folder (a run's ``.lock``, a sweep's), held at once or refused:
+    ``RunDirError`` '<what> is in use by another process ...; wait for it to finish or <other>'.
+    The lock goes with the process, so a killed run never leaves its folder locked."""
+    from filelock import FileLock, Timeout
+
+    lock = FileLock(str(lock_file), timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise RunDirError(
+            f"{what} is in use by another process (its {Path(lock_file).name} is held); wait for it to "
+            f"finish or {other}"
+        ) from None
+    return lock

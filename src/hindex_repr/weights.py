@@ -16,25 +16,21 @@ import torch
 from torch import nn
 
 from .cfg import EncoderCfg, Source
+from .downloads import DownloadError, download_url, host_reachable, url_host
 from .errors import CheckpointLayoutError, ChecksumError, DataError, WeightsNotFoundError
 from .io import (
     FORMAT_KEY,
-    DownloadError,
     atomic_write_json,
     digest_matches,
-    download_url,
     file_digest,
     hindex_home,
-    host_reachable,
     is_offline,
     is_safetensors,
-    load_torch_checkpoint,
     read_json,
-    read_safetensors,
-    save_safetensors_atomic,
-    url_host,
 )
 from .registry import EncoderEntry
+from .tensors import load_torch_checkpoint, read_safetensors, save_safetensors_atomic
+from .version import __version__
 
 ENCODER_FORMAT = "encoder"
 
@@ -141,7 +137,6 @@ def save_converted(
     cfg: EncoderCfg, state_dict: dict[str, torch.Tensor], dst: Path, sha256: str, source_name: str
 ) -> Path:
     """Write a trunk state dict in our layout, recording which upstream file it came from."""
-    from . import __version__
 
     path = save_safetensors_atomic(
         dst,

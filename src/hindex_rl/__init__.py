@@ -13,29 +13,19 @@ a name that needs them is first used (``make``, ``train``, ``load_run``...).
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import os
-import sys
-from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
-if (
-    os.environ.get("MUJOCO_GL", "").strip().lower() == "osmesa"
-    and "mujoco" not in sys.modules
-    and "triton" not in sys.modules
-    and importlib.util.find_spec("triton") is not None
-):
-    # triton's LLVM must load before OSMesa's (see hindex_repr.import_guard): then a notebook
-    # may `import mujoco` right after `import hindex_rl`. triton does not import torch.
-    import triton  # noqa: F401
+from hindex_repr.import_guard import load_triton_first
+from hindex_repr.version import __version__
+
+if os.environ.get("MUJOCO_GL", "").strip().lower() == "osmesa":
+    # triton's LLVM must load before OSMesa's (see hindex_repr.import_guard): then a notebook may
+    # `import mujoco` right after `import hindex_rl`.
+    load_triton_first()
 
 from .config import TrainConfig
 from .tasks import CameraSpec, TaskSpec, get_task, list_suites, list_tasks, register_task
-
-try:
-    __version__ = version("hindex-dex")
-except PackageNotFoundError:  # a source tree without installation
-    __version__ = "0.0.0+unknown"
 
 # name -> module that defines it; imported on first access (PEP 562), so that importing the
 # package does not import torch or mujoco.
@@ -57,7 +47,8 @@ _LAZY = {
     "Run": "evaluate",
     "load_run": "evaluate",
 }
-_SUBMODULES = ("agent", "algos", "demos", "envs", "evaluate", "features", "metrics", "plots", "sampler", "trainer")
+_SUBMODULES = ("agent", "algos", "demos", "envs", "evaluate", "features", "metrics", "plots", "progress", "sampler",
+               "simcheck", "state_rollouts", "trainer")  # fmt: skip
 
 if TYPE_CHECKING:
     from . import algos, demos, envs

@@ -8,6 +8,7 @@ choices come from the task registry.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,12 +119,15 @@ class EvalArgs:
     backgrounds: int = 0
     """Also evaluate in this many unseen scenes (seeded table and floor textures; the paper's
     visual-generalisation test): a table per scene, eval/backgrounds.json and a PNG of the scenes."""
+    strict_sim: bool = False
+    """Refuse to evaluate when this machine's simulator or renderer drifted from the reference
+    setup (``hindex-rl simcheck``); by default a drifted setup warns with one line."""
 
 
 def cmd_eval(args: EvalArgs) -> int:
     import numpy as np
 
-    from hindex_repr.io import atomic_write_json
+    from hindex_repr.rundir import write_eval
 
     from .evaluate import load_run
 
@@ -132,14 +136,14 @@ def cmd_eval(args: EvalArgs) -> int:
     run = load_run(args.ckpt)
     if args.backgrounds:
         return _eval_backgrounds(run, args)
-    res = run.evaluate(args.episodes, workers=args.workers)
+    res = run.evaluate(args.episodes, workers=args.workers, strict_sim=args.strict_sim)
     print(
         f"{run.config.task} ({run.config.obs}) iteration {run.iteration}: eval return {res.mean_return:.2f}, "
         f"success {res.success_rate:.2f} over {res.episodes} episodes"
     )
-    out = args.out or run.path / "eval"
-    path = atomic_write_json(
-        out / f"eval_it{run.iteration:04d}_n{res.episodes}.json",
+    path = write_eval(
+        run.path,
+        f"eval_it{run.iteration:04d}_n{res.episodes}.json",
         {
             "iteration": run.iteration,
             "episodes": res.episodes,
@@ -147,7 +151,9 @@ def cmd_eval(args: EvalArgs) -> int:
             "success_rate": res.success_rate,
             "returns": res.returns,
             "successes": res.successes,
+            "simulation": res.simulation,
         },
+        out=args.out,
     )
     print(f"wrote {path}")
     if args.mp4:
@@ -163,21 +169,20 @@ def cmd_eval(args: EvalArgs) -> int:
 def _eval_backgrounds(run, args: EvalArgs) -> int:
     import numpy as np
 
-    from hindex_repr.io import atomic_write_json
+    from hindex_repr.rundir import BACKGROUNDS, eval_file, write_eval
 
     from .envs import make
     from .plots import contact_sheet
-    from .trainer import env_kwargs
 
     rows = run.evaluate_backgrounds(args.backgrounds, args.episodes, workers=args.workers)
     print(f"{'scene':<14} {'return':>9} {'success':>8}")
     for r in rows:
         print(f"{r['scene']:<14} {r['mean_return']:>9.2f} {r['success_rate']:>8.2f}")
-    out = args.out or run.path / "eval"
-    path = atomic_write_json(out / "backgrounds.json", {"iteration": run.iteration, "scenes": rows})
+    out = eval_file(run.path, BACKGROUNDS, args.out).parent
+    path = write_eval(run.path, BACKGROUNDS, {"iteration": run.iteration, "scenes": rows}, out=args.out)
     frames = []
     for r in rows:
-        env = make(run.task, **(env_kwargs(run.config) | {"background": r["background"]}))
+        env = make(run.task, **(run.config.env_kwargs() | {"background": r["background"]}))
         obs, _ = env.reset(seed=run.config.eval_seed)
         frames.append(obs["pixels"])
         env.close()
@@ -306,7 +311,9 @@ class SweepArgs:
     report: bool = True
     """Write the report (OUT/report/REPORT.md) when the sweep ends."""
     dry_run: bool = False
-    """Print the trials the sweep would run (JSON) and stop; nothing is written."""
+    """Print the trials the sweep would run (JSON) and, after a short probe of this machine, each
+    trial's estimated wall time, peak memory and disk (a table on stderr), then stop; nothing is
+    written."""
 
 
 def cmd_sweep(args: SweepArgs) -> int:
@@ -315,12 +322,19 @@ def cmd_sweep(args: SweepArgs) -> int:
     from .bench import enumerate_trials, run_sweep
 
     if args.dry_run:
-        print(
-            json.dumps(
-                [{"name": t.name, "config": t.config.resolved().to_json()} for t in enumerate_trials(args.config)],
-                indent=2,
-            )
-        )
+        trials = enumerate_trials(args.config)
+        estimates = {}
+        if args.config.estimate:
+            from .bench.estimate import estimate_trials, format_table
+
+            estimates = estimate_trials(trials)
+            print("\n".join(format_table(trials, estimates, args.config.parallel)), file=sys.stderr)
+        plan = [
+            {"name": t.name, "config": t.config.resolved().to_json()}
+            | ({"estimate": estimates[t.name].to_json()} if t.name in estimates else {})
+            for t in trials
+        ]
+        print(json.dumps(plan, indent=2))
         return 0
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", datefmt="%H:%M:%S"))
@@ -415,6 +429,50 @@ def cmd_verify(args: VerifyArgs) -> int:
     return cmp.exit_code
 
 
+@dataclass
+class SimcheckArgs:
+    """Check this machine's simulator and renderer against the library's reference setup: the
+    simulation fingerprint every run records in config.json (``hindex_rl.simcheck``)."""
+
+    task: TaskName = "door"
+    """Task whose reference episode is replayed (and whose cameras render)."""
+    pixels: bool = True
+    """Also compare the first frame of each camera with the shipped reference image."""
+    quality: Literal["auto", "fast", "full"] = "auto"
+    """Render quality to check ('auto': what a run here would use)."""
+    scene: str | None = None
+    """DexMV scene (rl or demos; default the RL scene)."""
+    record: Path | None = None
+    """Write this machine's reference for the task into this folder instead of checking (maintainers:
+    the shipped references live in src/hindex_rl/data/sim-reference)."""
+
+
+def cmd_simcheck(args: SimcheckArgs) -> int:
+    """Exit 0 when the setup is identical or close to the reference, 1 when it drifted."""
+    from . import simcheck
+    from .tasks import get_task
+
+    spec = get_task(args.task)
+    if args.record is not None:
+        for path in simcheck.record(spec, args.record, scene=args.scene):
+            print(f"wrote {path}")
+        return 0
+    kwargs = {"quality": args.quality, **(spec.scene_kwargs(args.scene) if args.scene else {})}
+    fp = simcheck.fingerprint(spec, kwargs, pixels=args.pixels)
+    print(simcheck.describe(fp))
+    rep = fp["replay"]
+    print(f"  replay: {rep['verdict']}" + (f" (max |diff| {rep['max_abs_diff']:.3g} over {rep['steps']} steps)"
+                                          if "max_abs_diff" in rep else f" ({rep.get('hint', '')})"))  # fmt: skip
+    for cam, r in (fp.get("render") or {}).items():
+        if isinstance(r, dict) and "mean_abs_diff" in r:
+            diff = f"mean |diff| {r['mean_abs_diff']:.3f}/255, max {r['max_abs_diff']}"
+            print(f"  {cam} ({fp['quality']}): {r['verdict']} ({diff})")
+        elif isinstance(r, dict):
+            print(f"  {cam}: {r['verdict']}")
+    print(f"  setup id {fp['setup']} (a sweep table mixing setup ids is flagged)")
+    return 1 if fp["verdict"] == "drifted" else 0
+
+
 APP = App(
     "hindex-rl",
     "Dexterous-hand tasks from pixels, demonstrations, and DAPG on any hindex_repr encoder.",
@@ -429,6 +487,7 @@ APP = App(
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
         Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
         Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),
+        Verb("simcheck", SimcheckArgs, cmd_simcheck, "is this simulator and renderer the reference one? (drift check)"),
     ],
 )
 

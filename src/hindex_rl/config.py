@@ -41,12 +41,25 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 """Every choice a preset sets; a value given explicitly (not None) always wins."""
 
+
+def obs_encoder(obs: str) -> str | None:
+    """The encoder an ``obs`` setting names (``encoder:<name>`` -> ``<name>``); None for
+    ``state`` (or a malformed setting, which ``validate`` refuses)."""
+    return obs[len("encoder:") :] if obs.startswith("encoder:") else None
+
+
+def obs_setting(encoder: str) -> str:
+    """The ``obs`` setting of a sweep's encoder column (``state`` stays ``state``)."""
+    return "state" if encoder == "state" else f"encoder:{encoder}"
+
+
 ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history")
 """Settings that only mean something with an encoder (refused with ``obs='state'``; a sweep's
 state rows take their defaults)."""
 
-RESUMABLE = frozenset({"iterations", "workers", "env_groups", "device"})
-"""Settings a resumed run may change: more iterations, another worker count, pipeline or device.
+RESUMABLE = frozenset({"iterations", "workers", "env_groups", "device", "strict_sim"})
+"""Settings a resumed run may change: more iterations, another worker count, pipeline or device,
+the drift policy.
 (Each episode draws its noise from its own generator, so these change trajectories only by the
 float rounding of other batch sizes.)"""
 
@@ -185,6 +198,10 @@ class TrainConfig:
     cg_warm_start: bool = False
     """Start conjugate gradient at g instead of 0. mjrl's cg_solve ignores its x_0 and starts at
     0, which makes the step's KL exactly delta/2; off by default."""
+    strict_sim: bool = False
+    """Refuse to start when the simulation fingerprint says the simulator or renderer drifted
+    from the library's reference setup (``hindex_rl.simcheck``); by default a drifted run warns
+    with one line and trains."""
     extra: dict[str, str] = field(default_factory=dict)
     """Free-form notes recorded with the run (key value pairs)."""
 
@@ -221,7 +238,7 @@ class TrainConfig:
 
     def validate(self, spec: TaskSpec | None = None) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""
-        from hindex_repr.errors import ConfigError  # imports torch: only when a run is resolved
+        from hindex_repr.errors import ConfigError, HindexError
 
         errs = []
 
@@ -234,14 +251,16 @@ class TrainConfig:
             f"obs={self.obs!r}: use 'state' or 'encoder:<name>'",
         )
         if self.obs.startswith("encoder:") and len(self.obs) > len("encoder:"):
-            import re
-
             from hindex_repr import list_encoders
+            from hindex_repr.names import parse_encoder_name
 
-            name = self.obs.split(":", 1)[1]
-            external = re.fullmatch(r"timm:\S+|[A-Za-z_][\w.]*:[A-Za-z_]\w*", name) is not None
+            try:
+                parsed = parse_encoder_name(obs_encoder(self.obs) or "")
+                known = parsed.external or parsed.target in list_encoders()
+            except HindexError:
+                known = False
             need(
-                name.lower() in list_encoders() or external,
+                known,
                 f"obs={self.obs!r}: unknown encoder; use one of encoder:{', encoder:'.join(list_encoders())}, "
                 "encoder:timm:<model> or encoder:package.module:factory",
             )
@@ -315,6 +334,27 @@ class TrainConfig:
         """The DexMV scene (``demos`` or ``rl``) used for ``role``: 'demos' (collecting and replaying
         demos) or 'rl' (RL trajectories and evaluation)."""
         return role if self.dexmv_scenes == "release" else self.dexmv_scenes
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The env settings this (resolved) config implies for RL and evaluation: rendering,
+        horizon, reward, and a DexMV task's RL scene (``hindex_rl.envs.make`` keywords)."""
+        from .tasks import get_task
+
+        return {
+            "width": self.size,
+            "height": self.size,
+            "quality": self.render_quality,
+            "cameras": tuple(self.cameras),
+            "max_episode_steps": self.horizon,
+            "reward": self.reward,
+            **get_task(self.task).scene_kwargs(self.scene("rl")),
+        }
+
+    def demo_env_kwargs(self) -> dict[str, Any]:
+        """The scene this config's demos are collected and replayed in (DexMV: ``{"scene": ...}``)."""
+        from .tasks import get_task
+
+        return get_task(self.task).scene_kwargs(self.scene("demos"))
 
     @classmethod
     def upgrade_json(cls, d: dict[str, Any], *, bc_only: bool | None = None) -> dict[str, Any]:

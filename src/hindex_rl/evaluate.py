@@ -43,6 +43,8 @@ class EvalResult:
     success_rate: float
     returns: list[float] = field(repr=False)
     successes: list[bool] = field(repr=False)
+    simulation: dict = field(default_factory=dict, repr=False)
+    """This machine's simulation fingerprint (``hindex_rl.simcheck``)."""
 
 
 @dataclass
@@ -107,16 +109,22 @@ class Run:
         single = np.asarray(obs["proprio"] if isinstance(obs, dict) else obs).ndim == 1
         return a[0] if single else a
 
-    def evaluate(self, episodes: int | None = None, *, workers: int = 1, background: int | None = None) -> EvalResult:
+    def evaluate(
+        self, episodes: int | None = None, *, workers: int = 1, background: int | None = None, strict_sim: bool = False
+    ) -> EvalResult:
         """Mean-action returns and success on the run's evaluation seeds (what training logged);
-        ``background=k`` evaluates in the k-th unseen scene (``hindex_rl.envs.backgrounds``)."""
+        ``background=k`` evaluates in the k-th unseen scene (``hindex_rl.envs.backgrounds``).
+        The result carries this machine's simulation fingerprint (``hindex_rl.simcheck``): a
+        drifted simulator warns, or with ``strict_sim`` raises ``SimulationDriftError``."""
+        from . import simcheck
         from .sampler import Sampler, evaluate_policy
-        from .trainer import env_kwargs
 
         n = self.config.eval_episodes if episodes is None else episodes
         if n < 1:
             raise ValueError(f"episodes must be >= 1, got {n}")
-        kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
+        kw = self.config.env_kwargs() | ({"background": background} if background is not None else {})
+        simulation = simcheck.fingerprint(self.task, kw, pixels=self.features.obs_mode == "pixels")
+        simcheck.enforce(simulation, strict=strict_sim, where=f"{self.path.name}: ")
         sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw, history=self.config.frame_history)
         try:
             seeds = [self.config.eval_seed + i for i in range(n)]
@@ -124,7 +132,8 @@ class Run:
             ret, succ, trajs = evaluate_policy(sampler, self.policy, seeds, pause=pause)
         finally:
             sampler.close()
-        return EvalResult(n, ret, succ, [float(t.rewards.sum()) for t in trajs], [t.success for t in trajs])
+        returns, successes = [float(t.rewards.sum()) for t in trajs], [t.success for t in trajs]
+        return EvalResult(n, ret, succ, returns, successes, simulation)
 
     def rollout(
         self, seed: int | None = None, *, record: bool = False, size: int | None = None, background: int | None = None
@@ -132,9 +141,8 @@ class Run:
         """One mean-action episode (default seed: the first evaluation seed); ``record`` keeps
         every camera's frames (at ``size``, default the run's render size)."""
         from .envs import make
-        from .trainer import env_kwargs
 
-        kw = env_kwargs(self.config) | ({"background": background} if background is not None else {})
+        kw = self.config.env_kwargs() | ({"background": background} if background is not None else {})
         if size is not None:
             kw["width"] = kw["height"] = size
         obs_mode = "pixels" if (record or self.features.obs_mode == "pixels") else "state"

@@ -31,6 +31,8 @@ from torch import nn
 
 from hindex_repr.errors import ConfigError, DataError
 
+from .config import obs_encoder
+
 Obs = Mapping[str, np.ndarray] | np.ndarray
 
 KEY_ORDER = ("pixels", "proprio", "state")
@@ -129,7 +131,7 @@ class EncoderFeatures(FeaturesExtractor):
         # weights from no file (random init, a user's module) are identified by their bytes
         self.weights_digest = None
         if getattr(encoder, "weights_sha256", None) is None:
-            from hindex_repr.io import tensors_digest
+            from hindex_repr.tensors import tensors_digest
 
             self.weights_digest = tensors_digest(
                 {k: v for k, v in self.encoder.state_dict().items() if "running_" not in k and "num_batches" not in k}
@@ -311,13 +313,9 @@ def make_features(
         raise ConfigError(f"obs={obs!r}: use 'state' or 'encoder:<name>'")
     from hindex_repr import load_encoder
 
-    name = obs.split(":", 1)[1]
-    kwargs: dict[str, Any] = {"device": device}
-    if adapter:
-        kwargs["adapter"] = adapter
-    elif name == "hindex" and weights == "official":
-        kwargs["task"] = spec.name
-    enc = load_encoder(name, weights=weights, **kwargs)
+    name = obs_encoder(obs)
+    # the task travels with every encoder: one with per-task weights (hindex) picks them
+    enc = load_encoder(name, weights=weights, adapter=adapter or None, task=spec.name, device=device)
     cams = tuple(cameras) or spec.cameras
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
     return CombinedFeatures(
@@ -404,6 +402,7 @@ def cached_features(
     produce: Callable[[], tuple[Sequence[Mapping[str, np.ndarray]], Sequence[np.ndarray]]],
     *,
     update_stats: bool = False,
+    on_episode: Callable[[int, int], None] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Demo (features, actions) per episode, computed once per key, cached as safetensors + JSON.
 
@@ -414,16 +413,25 @@ def cached_features(
 
     ``update_stats=True`` (the release's EMA timing) lets EMA-BN update while encoding the demos;
     the result then depends on the statistics' history, so it is neither read from nor written
-    to the cache.
+    to the cache. ``on_episode(done, total)`` after each episode is encoded.
     """
-    from hindex_repr.io import atomic_write_json, read_safetensors, save_safetensors_atomic
+    from hindex_repr.io import atomic_write_json
+    from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
+
+    def encode(observations) -> list[np.ndarray]:
+        out = []
+        for o in observations:
+            out.append(extractor.extract(o))
+            if on_episode is not None:
+                on_episode(len(out), len(observations))
+        return out
 
     full = {"extractor": extractor.fingerprint(), **key}
     digest = hashlib.sha256(json.dumps(full, sort_keys=True, default=str).encode()).hexdigest()[:20]
     path = cache_dir / f"{digest}.safetensors"
     if update_stats:
         observations, actions = produce()
-        return [extractor.extract(o) for o in observations], [np.asarray(a, np.float32) for a in actions]
+        return encode(observations), [np.asarray(a, np.float32) for a in actions]
     if path.is_file():
         try:
             tensors, _ = read_safetensors(path)
@@ -435,7 +443,7 @@ def cached_features(
             warnings.warn(f"demo-feature cache entry {path} is corrupt ({exc}); rebuilding it", stacklevel=2)
     observations, actions = produce()
     with extractor.paused():
-        feats = [extractor.extract(o) for o in observations]
+        feats = encode(observations)
     acts = [np.asarray(a, np.float32) for a in actions]
     tensors = {f"feat{i}": torch.from_numpy(f) for i, f in enumerate(feats)}
     tensors |= {f"act{i}": torch.from_numpy(a) for i, a in enumerate(acts)}

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from hindex_repr.io import atomic_savefig, new_figure
+from hindex_repr.figures import atomic_savefig, new_figure
 from hindex_repr.rundir import read_metrics
 
 COLUMNS = (
@@ -53,6 +53,21 @@ class TensorBoardLog:
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+
+
+class RowLog:
+    """One writer per metrics row, fanning out to the run's ``metrics.csv`` (the contract's) and
+    TensorBoard: the trainer logs each row once."""
+
+    def __init__(self, csv_log: Any, tensorboard: TensorBoardLog) -> None:
+        self.csv, self.tensorboard = csv_log, tensorboard
+
+    def log(self, row: dict[str, Any]) -> None:
+        self.csv.log(row)
+        self.tensorboard.log(row)
+
+    def close(self) -> None:
+        self.tensorboard.close()
 
 
 def plot_learning_curve(metrics_csv: Path, out_png: Path, title: str) -> Path:

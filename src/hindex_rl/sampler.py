@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Generator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Generator
 
 import numpy as np
 import torch
@@ -32,44 +31,12 @@ import torch
 from hindex_repr.errors import ConfigError
 
 from .algos.policy import GaussianMLPPolicy
+from .episodes import EpisodeBuffers, SampleTimes, Trajectory, draw_noise
 from .features import CombinedFeatures, FrameHistory
+from .state_rollouts import StateRollouts
 from .tasks.spec import TaskSpec, get_task
 
-
-@dataclass
-class Trajectory:
-    """One episode as the learner sees it (policy inputs, not raw frames)."""
-
-    obs: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    goal_steps: int
-    terminated: bool
-    success: bool
-    truncated: bool = False
-    """Ended by the horizon (not by the task)."""
-    alt_success: dict[str, bool] = field(default_factory=dict)
-    """Episode success under each of the task's alternative rules (``TaskSpec.alt_goals``)."""
-
-    def __len__(self) -> int:
-        return len(self.rewards)
-
-
-@dataclass
-class SampleTimes:
-    """Wall time split of sampling: stepping + rendering, feature extraction, policy."""
-
-    env: float = 0.0
-    features: float = 0.0
-    policy: float = 0.0
-    steps: int = 0
-    extra: dict = field(default_factory=dict)
-
-    def add(self, other: SampleTimes) -> None:
-        self.env += other.env
-        self.features += other.features
-        self.policy += other.policy
-        self.steps += other.steps
+__all__ = ["SampleTimes", "Sampler", "Trajectory", "ends_terminal", "evaluate_policy"]
 
 
 class Sampler:
@@ -85,7 +52,13 @@ class Sampler:
         groups: int = 1,
         env_kwargs: dict | None = None,
         history: int = 1,
+        per_step: bool = False,
+        state_batch: int | None = None,
     ) -> None:
+        """State observations run on rollout workers (``hindex_rl.state_rollouts``): each call's
+        episodes split into ``workers`` lockstep batches, or into batches of ``state_batch``
+        (``workers // groups``: this path's rounds, and the same trajectories bit for bit).
+        ``per_step=True`` steps state envs through the vector env instead, as pixel envs are."""
         from .envs import make_vector
 
         if groups < 1 or workers % groups:
@@ -95,17 +68,31 @@ class Sampler:
         self.history = FrameHistory.of(features, history)
         """How policy inputs are made from features (``frame_history`` frames, FLARE-fused)."""
         per = workers // groups
+        self.act_dim = self.spec.act_dim
+        self.state: StateRollouts | None = None
+        """State observations: whole rounds of ``workers / groups`` episodes per worker process
+        (``hindex_rl.state_rollouts``); the same trajectories as the per-step path below."""
+        self.envs: list = []
+        if state_batch is not None and state_batch < 1:
+            raise ConfigError(f"state_batch={state_batch} must be >= 1")
+        self.state_batch = state_batch
+        if features.obs_mode == "state" and self.history.k == 1 and not per_step:
+            self.state = StateRollouts(self.spec, workers, env_kwargs)
+            return
         self.envs = [
             make_vector(self.spec, per, features.obs_mode, asynchronous=workers > 1, **(env_kwargs or {}))
             for _ in range(groups)
         ]
-        self.act_dim = self.spec.act_dim
 
     def env_config(self) -> dict:
         """The env's own description of what it renders and rewards (for config.json)."""
+        if self.state is not None:
+            return self.state.env_config()
         return self.envs[0].call("config")[0]
 
     def close(self) -> None:
+        if self.state is not None:
+            self.state.close()
         for envs in self.envs:
             envs.close()
 
@@ -115,22 +102,42 @@ class Sampler:
         seeds: list[int],
         *,
         noise: torch.Generator | None,
+        on_episodes: Callable[[int, int], None] | None = None,
     ) -> tuple[list[Trajectory], SampleTimes]:
         """One episode per seed; ``noise=None`` acts with the mean (evaluation). Episode i's
-        noise comes from a generator seeded by the i-th draw from ``noise``."""
+        noise comes from a generator seeded by the i-th draw from ``noise``. ``on_episodes(done,
+        total)`` is called as episodes finish (after each round)."""
         n = self.workers
-        gens: list[torch.Generator | None] = [None] * len(seeds)
+        draws: list[int | None] = [None] * len(seeds)
         if noise is not None:
             draws = torch.randint(0, 2**62, (len(seeds),), generator=noise).tolist()
-            gens = [torch.Generator().manual_seed(int(d)) for d in draws]
-        trajs: list[Trajectory] = []
-        times = SampleTimes()
+        if self.state is not None:
+            size = self.state_batch or -(-len(seeds) // n)
+            batches = []
+            for i in range(0, len(seeds), size):
+                real, pad = seeds[i : i + size], size - len(seeds[i : i + size])
+                # as below, a short last batch is padded with mean-action episodes, then dropped:
+                # every forward pass has the same batch size, so the rounding is the same
+                batches.append(
+                    (real + [real[-1] + 7_919 * (j + 1) for j in range(pad)], draws[i : i + size] + [None] * pad)
+                )
+            results, times = self.state.run(policy, batches)
+            if on_episodes is not None:
+                on_episodes(len(seeds), len(seeds))
+            return [t for trajs in results for t in trajs][: len(seeds)], times
+        rounds = []
         for r in range(0, len(seeds), n):
             real = seeds[r : r + n]
             # padding episodes (a last, short round) act with the mean and are dropped
             padded = real + [real[-1] + 7_919 * (j + 1) for j in range(n - len(real))]
-            padded_gens = gens[r : r + n] + [None] * (n - len(real))
-            trajs += self._round(policy, padded, padded_gens, times, len(real))[: len(real)]
+            rounds.append((padded, draws[r : r + n] + [None] * (n - len(real)), len(real)))
+        trajs: list[Trajectory] = []
+        times = SampleTimes()
+        for padded, round_draws, n_real in rounds:
+            gens = [None if d is None else torch.Generator().manual_seed(int(d)) for d in round_draws]
+            trajs += self._round(policy, padded, gens, times, n_real)[:n_real]
+            if on_episodes is not None:
+                on_episodes(len(trajs), len(seeds))
         return trajs, times
 
     def _round(self, policy, seeds, gens, times: SampleTimes, n_real: int) -> list[Trajectory]:
@@ -164,18 +171,9 @@ class Sampler:
         else:
             obs, _ = envs.reset(seed=seeds)
         times.env += time.perf_counter() - t0
-        buf_o: list[list] = [[] for _ in range(n)]
-        buf_a: list[list] = [[] for _ in range(n)]
-        buf_r: list[list] = [[] for _ in range(n)]
-        done = np.zeros(n, bool)
-        terminated = np.zeros(n, bool)
-        truncated = np.zeros(n, bool)
-        goal_steps = np.zeros(n, int)
-        alt_steps = {name: np.zeros(n, int) for name in self.spec.alt_goals}
-        zero = torch.zeros(self.act_dim)
-        noisy = any(g is not None for g in gens)
+        buf = EpisodeBuffers(self.spec, n)
         hist, window = self.history, None
-        while not done.all():
+        while not buf.done.all():
             t0 = time.perf_counter()
             feats_t = self.features(obs)
             feats = feats_t.numpy()
@@ -184,13 +182,7 @@ class Sampler:
                 feats = hist.fuse(window, feats)
                 feats_t = torch.from_numpy(feats)
             t1 = time.perf_counter()
-            eps = None
-            if noisy:
-                eps = torch.stack([
-                    torch.randn(self.act_dim, generator=g) if g is not None and not done[i] else zero
-                    for i, g in enumerate(gens)
-                ])  # fmt: skip
-            act = policy.act(feats_t, eps).numpy().astype(np.float32)
+            act = policy.act(feats_t, draw_noise(gens, buf.done, self.act_dim)).numpy().astype(np.float32)
             t2 = time.perf_counter()
             times.features += t1 - t0
             times.policy += t2 - t1
@@ -202,29 +194,10 @@ class Sampler:
             else:
                 obs, rew, term, trunc, info = envs.step(act)
             times.env += time.perf_counter() - t2
-            for i in np.flatnonzero(~done):
-                buf_o[i].append(feats[i])
-                buf_a[i].append(act[i])
-                buf_r[i].append(rew[i])
+            for i in buf.running():
+                buf.record(i, feats[i], act[i], rew[i], term[i], trunc[i], info, j=i)
                 times.steps += 1
-                if term[i] or trunc[i]:
-                    done[i], terminated[i], truncated[i] = True, bool(term[i]), bool(trunc[i]) and not term[i]
-                    goal_steps[i] = int(info["goal_steps"][i])
-                    for name, counts in alt_steps.items():
-                        counts[i] = int(info[f"goal_steps_{name}"][i])
-        return [
-            Trajectory(
-                obs=np.asarray(buf_o[i], np.float32),
-                actions=np.asarray(buf_a[i], np.float32),
-                rewards=np.asarray(buf_r[i], np.float64),
-                goal_steps=int(goal_steps[i]),
-                terminated=bool(terminated[i]),
-                truncated=bool(truncated[i]),
-                success=self.spec.episode_success(int(goal_steps[i])),
-                alt_success={name: self.spec.success(int(c[i])) for name, c in alt_steps.items()},
-            )
-            for i in range(n)
-        ]
+        return buf.trajectories()
 
 
 def ends_terminal(traj: Trajectory, time_limit: str) -> bool:
@@ -236,7 +209,12 @@ def ends_terminal(traj: Trajectory, time_limit: str) -> bool:
 
 
 def evaluate_policy(
-    sampler: Sampler, policy: GaussianMLPPolicy, seeds: list[int], *, pause: bool = True
+    sampler: Sampler,
+    policy: GaussianMLPPolicy,
+    seeds: list[int],
+    *,
+    pause: bool = True,
+    on_episodes: Callable[[int, int], None] | None = None,
 ) -> tuple[float, float, list[Trajectory]]:
     """(mean return, success rate, trajectories) of the mean action on episodes ``seeds``,
     with adaptive feature state (EMA-BN) paused unless ``pause=False`` (the release's timing):
@@ -244,5 +222,5 @@ def evaluate_policy(
     if not seeds:
         return float("nan"), float("nan"), []
     with sampler.features.paused() if pause else contextlib.nullcontext():
-        trajs, _ = sampler.sample(policy, seeds, noise=None)
+        trajs, _ = sampler.sample(policy, seeds, noise=None, on_episodes=on_episodes)
     return float(np.mean([t.rewards.sum() for t in trajs])), float(np.mean([t.success for t in trajs])), trajs

@@ -19,17 +19,20 @@ import torch
 from tqdm.auto import tqdm
 
 from hindex_repr.errors import HindexError
-from hindex_repr.io import flatten_optimizer, hindex_home, unflatten_optimizer
+from hindex_repr.io import hindex_home
 from hindex_repr.rundir import RunDir, StartMode, check_writable
+from hindex_repr.tensors import flatten_optimizer, unflatten_optimizer
 
+from . import simcheck
 from .agent import build_features, build_policy, load_agent_state, policy_state
 from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
+from .allocator import keep_freed_memory
 from .config import RESUMABLE, TrainConfig
 from .features import cached_features, weights_label
-from .metrics import COLUMNS, TensorBoardLog, plot_learning_curve
+from .metrics import COLUMNS, RowLog, TensorBoardLog, plot_learning_curve
+from .progress import PhaseLog
 from .protocols import get_protocol
 from .sampler import Sampler, ends_terminal, evaluate_policy
-from .tasks import get_task
 from .tasks.spec import TaskSpec
 
 KIND = "rl"
@@ -60,10 +63,15 @@ class Trainer:
     and ``device`` may change); ``"overwrite"`` replaces it. The folder is locked while the trainer lives.
     """
 
-    def __init__(self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool = True) -> None:
+    def __init__(
+        self, cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", progress: bool | PhaseLog = True
+    ) -> None:
         self.cfg, self.spec = cfg.resolve()
+        keep_freed_memory()  # an iteration's large buffers are reused, not page-faulted anew
         self.out = Path(out)
-        self.progress = progress
+        self.phases = progress if isinstance(progress, PhaseLog) else None
+        """Line progress (a sweep's trials), or None: then ``progress`` says whether bars show."""
+        self.progress = progress is True
         self.rundir = RunDir.start(
             self.out,
             KIND,
@@ -84,9 +92,13 @@ class Trainer:
         cfg = self.cfg
         if cfg.obs != "state":  # demo features are cached there: fail before any rendering
             check_writable(hindex_home() / "features")
+        self.env_kwargs = cfg.env_kwargs()
+        # before anything costly: a drifted simulator warns (or, --strict-sim, refuses) here
+        self.simulation = simcheck.fingerprint(self.spec, self.env_kwargs, pixels=cfg.obs != "state")
+        simcheck.enforce(self.simulation, strict=cfg.strict_sim, where=f"{self.out.name}: ")
+        self._phase("loading the encoder and starting env workers", cfg.workers, "workers")
         torch.manual_seed(cfg.seed)
         self.features = build_features(cfg, self.spec)
-        self.env_kwargs = env_kwargs(cfg)
         self.sampler = Sampler(
             self.spec,
             self.features,
@@ -121,6 +133,7 @@ class Trainer:
             **protocol,
             task=self.spec.summary(),
             env=self.sampler.env_config(),
+            simulation=self.simulation,
             features=self.features.fingerprint(),
             demo_samples=len(self.demos.obs),
         )
@@ -140,7 +153,8 @@ class Trainer:
         from .envs.gl import backend_in_use
 
         cfg = self.cfg
-        scene = demo_env_kwargs(cfg, self.spec)
+        self._phase("loading demos", cfg.num_demos, "demos")
+        scene = cfg.demo_env_kwargs()
         ds = demo_lib.load(
             self.spec,
             cfg.demos,
@@ -170,6 +184,7 @@ class Trainer:
 
         def produce():
             subset = demo_lib.DemoSet(ds.task, ds.source, list(chosen), ds.path, ds.sha256)
+            self._phase("rendering demos", len(chosen), "demos")
             eps = demo_lib.render_demos(
                 subset,
                 cameras=cfg.cameras,
@@ -177,7 +192,9 @@ class Trainer:
                 quality=cfg.render_quality,
                 progress=self.progress,
                 env_kwargs=scene,
+                on_demo=lambda done, _: self._done(done),
             )
+            self._phase("encoding demo frames", len(chosen), "demos")
             obs = []
             for e in eps:
                 k = len(e.actions)  # frame t is the observation before action t
@@ -196,7 +213,10 @@ class Trainer:
             **scene,
         }
         release = cfg.ema_updates == "release"
-        feats, acts = cached_features(self.features, key, hindex_home() / "features", produce, update_stats=release)
+        feats, acts = cached_features(
+            self.features, key, hindex_home() / "features", produce, update_stats=release,
+            on_episode=lambda done, _: self._done(done),
+        )  # fmt: skip
         feats = [self.sampler.history.episode(f) for f in feats]  # per episode: windows never cross demos
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))
 
@@ -209,12 +229,30 @@ class Trainer:
         (``eval_success_<name>`` columns)."""
         n = self.cfg.eval_episodes if episodes is None else episodes
         seeds = [self.cfg.eval_seed + i for i in range(n)]
-        ret, succ, trajs = evaluate_policy(self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release")
+        ret, succ, trajs = evaluate_policy(
+            self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release",
+            on_episodes=lambda done, total: self._note(f"evaluating {done}/{total} episodes"),
+        )  # fmt: skip
         self.alt_success = {
             f"eval_success_{name}": float(np.mean([t.alt_success[name] for t in trajs])) if trajs else float("nan")
             for name in self.spec.alt_goals
         }
         return ret, succ
+
+    # --- progress lines (a sweep's trials) ---------------------------------------------------
+
+    def _phase(self, phase: str, total: int, unit: str) -> None:
+        if self.phases is not None:
+            self.phases.start(phase, total, unit)
+
+    def _done(self, done: int, note: str = "") -> None:
+        if self.phases is not None:
+            self.phases.update(done, note)
+
+    def _note(self, note: str) -> None:
+        """Progress inside the current phase's unit (an iteration's episodes)."""
+        if self.phases is not None:
+            self.phases.update(self.phases.done, note)
 
     # --- phases ----------------------------------------------------------------------------
 
@@ -243,7 +281,10 @@ class Trainer:
                 "t_eval": time.perf_counter() - t1,
             }
 
+        self._phase("behaviour cloning", last_epoch, "epochs")
+
         def on_epoch(epochs: int, loss: float) -> None:
+            self._done(epochs, f"loss {loss:.4g}")
             if every and epochs % every == 0 and epochs < last_epoch:
                 self._check_finite("behaviour cloning", loss)
                 r = row(epochs, loss, time.perf_counter() - t0)
@@ -274,7 +315,10 @@ class Trainer:
     def rl_iteration(self) -> dict:
         k = self.iteration  # 0-based DAPG iteration index
         t0 = time.perf_counter()
-        trajs, times = self.sampler.sample(self.policy, _seeds(self.cfg, k, self.cfg.trajectories), noise=self.noise)
+        trajs, times = self.sampler.sample(
+            self.policy, _seeds(self.cfg, k, self.cfg.trajectories), noise=self.noise,
+            on_episodes=lambda done, total: self._note(f"iteration {k + 1}: sampled {done}/{total} episodes"),
+        )  # fmt: skip
         t1 = time.perf_counter()
         advs, rets = [], []
         for tr in trajs:
@@ -376,19 +420,25 @@ class Trainer:
 
     def run(self) -> Path:
         """BC (unless resumed past it), then DAPG to ``cfg.iterations`` (learner 'dapg'); returns
-        metrics.csv."""
+        metrics.csv.
+
+        Denormal floats are flushed to zero while it runs: the value baseline's weight decay
+        drives weights into the denormal range, where CPU arithmetic is ~100x slower (door's
+        value fit took 2.5 s instead of 0.65 s by iteration 60). Values below 1.2e-38 become 0."""
+        torch.set_flush_denormal(True)
         try:
             return self._run(self.cfg.learner == "bc")
         finally:
+            torch.set_flush_denormal(False)
             self.close()
 
     def _run(self, bc_only: bool) -> Path:
         if self.rundir.resumed:
             self.restore()
-        log = self.rundir.metrics(
+        csv_log = self.rundir.metrics(
             COLUMNS + self.spec.alt_success_columns(), resume_iteration=self.iteration if self.rundir.resumed else None
         )
-        tb = TensorBoardLog(self.out / "tb")
+        log = RowLog(csv_log, TensorBoardLog(self.out / "tb"))
         total = 0 if bc_only else self.cfg.iterations
         bar = tqdm(
             total=total,
@@ -400,15 +450,17 @@ class Trainer:
         row: dict = {}
         try:
             if self.iteration < 0:
-                row = self.behaviour_cloning(log=lambda r: (log.log(r), tb.log(r)))
+                row = self.behaviour_cloning(log=log.log)
                 log.log(row)
-                tb.log(row)
                 self.save()
                 bar.set_postfix(bc_success=f"{row['eval_success']:.2f}")
+            if not bc_only and self.iteration < self.cfg.iterations:
+                self._phase("DAPG", self.cfg.iterations, "iterations")
+                self._done(max(self.iteration, 0))
             while not bc_only and self.iteration < self.cfg.iterations:
                 row = self.rl_iteration()
+                self._done(self.iteration, f"eval success {row['eval_success']:.2f}")
                 log.log(row)
-                tb.log(row)
                 self.save()
                 bar.update(1)
                 bar.set_postfix(
@@ -418,7 +470,7 @@ class Trainer:
                 )
         finally:
             bar.close()
-            tb.close()
+            log.close()
         metrics = self.out / "metrics.csv"
         label = weights_label(self.features.fingerprint())
         title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (
@@ -441,27 +493,22 @@ class Trainer:
 
 
 def env_kwargs(cfg: TrainConfig) -> dict:
-    """The env settings a run's config implies for RL and evaluation (rendering, horizon, reward,
-    and a DexMV task's scene)."""
-    spec = get_task(cfg.task)
-    return {
-        "width": cfg.size,
-        "height": cfg.size,
-        "quality": cfg.render_quality,
-        "cameras": tuple(cfg.cameras),
-        "max_episode_steps": cfg.horizon,
-        "reward": cfg.reward,
-        **spec.scene_kwargs(cfg.scene("rl")),
-    }
+    """``cfg.env_kwargs()`` (kept for callers of earlier versions)."""
+    return cfg.env_kwargs()
 
 
-def demo_env_kwargs(cfg: TrainConfig, spec: TaskSpec) -> dict:
-    """The scene a run's demos are collected and replayed in (DexMV only: ``{"scene": ...}``)."""
-    return spec.scene_kwargs(cfg.scene("demos"))
+def demo_env_kwargs(cfg: TrainConfig, spec: TaskSpec | None = None) -> dict:
+    """``cfg.demo_env_kwargs()`` (kept for callers of earlier versions)."""
+    return cfg.demo_env_kwargs()
 
 
 def train(
-    cfg: TrainConfig, out: str | Path, *, mode: StartMode = "new", bc_only: bool = False, progress: bool = True
+    cfg: TrainConfig,
+    out: str | Path,
+    *,
+    mode: StartMode = "new",
+    bc_only: bool = False,
+    progress: bool | PhaseLog = True,
 ) -> Path:
     """Run (or resume, or overwrite) DAPG as configured; returns the path of ``metrics.csv``.
 

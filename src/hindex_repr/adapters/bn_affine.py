@@ -37,10 +37,10 @@ class AdapterStats:
 
 
 def trunk_of(model: nn.Module) -> nn.Module:
-    """The network whose BN layers adapters address: an Encoder's trunk, else the model."""
-    from ..encoder import Encoder
-
-    return model.trunk if isinstance(model, Encoder) else model
+    """The network whose BN layers adapters address: an Encoder's trunk (its ``trunk`` module),
+    else the model itself."""
+    trunk = getattr(model, "trunk", None)
+    return trunk if isinstance(trunk, nn.Module) and trunk is not model else model
 
 
 def bn_layers(model: nn.Module) -> Iterator[tuple[str, _BatchNorm]]:
@@ -95,3 +95,11 @@ def _stay_in_eval(self: nn.Module, mode: bool = True) -> nn.Module:
     # instance-level override keeps the BN layer (it has no children) in eval mode.
     self.training = False
     return self
+
+
+def weights_changed(model: nn.Module) -> None:
+    """Tell an encoder its weights or BatchNorm layout changed: it re-converts its inference
+    backend, if one is installed (``Encoder.refresh_backend``); other modules need nothing."""
+    refresh = getattr(model, "refresh_backend", None)
+    if callable(refresh):
+        refresh()

@@ -105,7 +105,7 @@ def adapter_from_checkpoint(
 
     BN running statistics go into the adapter too when they differ from the base.
     """
-    from ..registry import get_entry
+    from ..load import get_entry
     from ..weights import strict_load, weights_from_file
     from .files import save_adapter
 

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .bn_affine import trunk_of
+from .bn_affine import trunk_of, weights_changed
 
 Scope = Literal["all", "stem"]
 
@@ -91,9 +91,7 @@ def convert_to_ema_bn(
             setattr(parent, name, EmaBatchNorm2d.from_bn(child, momentum))
         count += 1
     if count:
-        from ..backends import refresh_backend
-
-        refresh_backend(model)  # a compiled model takes the EMA layers' statistics as inputs now
+        weights_changed(model)  # a compiled model takes the EMA layers' statistics as inputs now
     if count == 0 and not allow_empty:
         raise ValueError(
             f"{type(root).__name__} has no BatchNorm2d layers to convert (ViT encoders use "
@@ -112,9 +110,7 @@ def revert_ema_bn(model: nn.Module) -> nn.Module:
             bn.num_batches_tracked = child.num_batches_tracked
             bn.train(child.training)
             setattr(parent, name, bn)
-    from ..backends import refresh_backend
-
-    refresh_backend(model)  # frozen statistics again: constants in a compiled model
+    weights_changed(model)  # frozen statistics again: constants in a compiled model
     return model
 
 

@@ -17,8 +17,10 @@ import torch
 from torch import nn
 
 from ..errors import AdapterMismatchError, CheckpointLayoutError
-from ..io import FORMAT_KEY, file_digest, is_safetensors, read_safetensors, save_safetensors_atomic
-from .bn_affine import bn_layers, trunk_of
+from ..io import FORMAT_KEY, file_digest, is_safetensors
+from ..tensors import read_safetensors, save_safetensors_atomic
+from ..version import __version__
+from .bn_affine import bn_layers, trunk_of, weights_changed
 
 ADAPTER_FORMAT = "adapter"
 ADAPTER_FILENAME = "adapter.safetensors"
@@ -54,7 +56,6 @@ def save_adapter(
     may be a folder, which then gets ``adapter.safetensors`` and a model card (the layout of
     a Hugging Face repository).
     """
-    from .. import __version__
     from ..encoder import Encoder
 
     if isinstance(model, Encoder):
@@ -143,9 +144,7 @@ def load_adapter(model: nn.Module, path: str | os.PathLike[str], *, check_base: 
     if isinstance(model, Encoder):
         model.adapter = str(path)
         model.adapter_sha256 = file_digest(_file_of(path))
-        from ..backends import refresh_backend
-
-        refresh_backend(model)  # a compiled model holds the old weights: convert again
+        weights_changed(model)  # a compiled model holds the old weights: convert again
     return meta
 
 

@@ -12,7 +12,7 @@ from ..errors import ConfigError
 
 
 def _encoder_choices() -> Any:
-    from ..registry import registry_view
+    from ..load import registry_view
 
     return Literal[tuple(n for n, e in registry_view().items() if e.cfg.spatial)]  # type: ignore[valid-type]
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
-from ..io import read_video_dataset
+from ..videos import read_video_dataset
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 

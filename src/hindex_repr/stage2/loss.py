@@ -33,7 +33,7 @@ def load_vgg16_features(weights: str | None = "official") -> nn.Module:
     (``$HINDEX_HOME/downloads/vgg16/vgg16-397923af.pth``); a path loads a local file;
     ``None`` gives random weights (for timing only).
     """
-    from ..io import load_torch_checkpoint
+    from ..tensors import load_torch_checkpoint
     from ..weights import fetch_file
 
     net = torchvision.models.vgg16(weights=None).features[: VGG_LAYERS[-1] + 1]

@@ -21,17 +21,10 @@ from tqdm.auto import tqdm
 from ..adapters import bn_layers, freeze_all_but_bn_affine, save_adapter
 from ..encoder import ResNetEncoder
 from ..errors import ConfigError
-from ..io import (
-    atomic_save_image,
-    atomic_savefig,
-    flatten_optimizer,
-    new_figure,
-    read_json,
-    read_safetensors,
-    save_safetensors_atomic,
-    unflatten_optimizer,
-)
+from ..figures import atomic_save_image, atomic_savefig, new_figure
+from ..io import read_json
 from ..rundir import RunDir, StartMode, read_metrics_rows
+from ..tensors import flatten_optimizer, read_safetensors, save_safetensors_atomic, unflatten_optimizer
 from .config import RESUMABLE, AdaptConfig
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss

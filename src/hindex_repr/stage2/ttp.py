@@ -33,7 +33,8 @@ from torch import nn
 
 from ..cfg import Source
 from ..errors import CheckpointLayoutError, ConfigError
-from ..io import file_digest, load_torch_checkpoint
+from ..io import file_digest
+from ..tensors import load_torch_checkpoint
 
 PENN_JOINT = "ttp_penn_joint"
 """The cache name: ``$HINDEX_HOME/downloads/ttp_penn_joint/penn_joint.pth``."""

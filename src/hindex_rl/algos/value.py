@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -16,6 +17,16 @@ def baseline_features(obs: np.ndarray) -> np.ndarray:
     """[clip(obs, -10, 10) / 10, t/1000, (t/1000)^2, (t/1000)^3, (t/1000)^4] for one path."""
     t = np.arange(len(obs))[:, None] / 1000.0
     return np.concatenate([np.clip(obs, -10, 10) / 10.0, t, t**2, t**3, t**4], axis=1).astype(np.float32)
+
+
+@contextmanager
+def _one_thread() -> Iterator[None]:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 class ValueBaseline(nn.Module):
@@ -54,6 +65,10 @@ class ValueBaseline(nn.Module):
         each epoch draws ``int(N / batch_size) - 1`` minibatches of random indices with
         replacement, as mjrl's ``optimize_model`` does (so a few samples go unseen).
         """
+        with _one_thread():  # minibatches of 64 are too small to split: 1 thread fit 3.4x faster on 2 cores
+            return self._fit(paths_obs, returns, minibatches)
+
+    def _fit(self, paths_obs: list[np.ndarray], returns: list[np.ndarray], minibatches: str) -> float:
         x = torch.from_numpy(np.concatenate([baseline_features(o) for o in paths_obs]))
         y = torch.from_numpy(np.concatenate(returns).astype(np.float32))[:, None]
         last = 0.0

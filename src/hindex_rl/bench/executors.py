@@ -129,7 +129,7 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
         raise ConfigError(f"ray address {address!r}: expected host:port (e.g. 127.0.0.1:6379), 'auto' or 'local'")
-    from hindex_repr.io import host_reachable
+    from hindex_repr.downloads import host_reachable
 
     if not host_reachable(f"ray://{host}:{port}", timeout=timeout):
         raise ConfigError(

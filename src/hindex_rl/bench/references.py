@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from .report import RunRecord
+    from .runs import RunRecord
 
 ALPHA = 0.05
 """Significance level of the Welch test behind ``below`` / ``above``."""

@@ -21,149 +21,19 @@ import csv
 import json
 import platform
 from collections import Counter, defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..protocols import STATISTICS, get_protocol
+from hindex_repr.rundir import BACKGROUNDS, read_eval
 
-LAST_K = 3
-"""The ``last3`` statistic: the mean eval_success over a run's last this-many logged evaluations."""
+from ..protocols import STATISTICS
+from .runs import LAST_K, RunRecord, check_cells, collect_runs
+
 SELECTION_FLAG = 0.10
 """A cell whose ``best`` statistic exceeds its ``last3`` mean by more than this is flagged
 ("best-of-training selection")."""
-CELL_KEYS_IGNORED = frozenset({"seed", "workers", "env_groups", "device", "extra"})
-"""Config keys in which the runs of one table cell may differ."""
-
-
-@dataclass(frozen=True)
-class RunRecord:
-    """What a report needs of one run folder."""
-
-    path: Path
-    task: str
-    encoder: str
-    seed: int
-    weights: str
-    """What the run's encoder weights are: 'pretrained', 'RANDOM WEIGHTS', 'user encoder, pretraining
-    not declared', or 'none' (the state reference): ``weights_label`` of its config.json."""
-    done: bool
-    steps: np.ndarray
-    success: np.ndarray
-    returns: np.ndarray
-    config: dict = field(default_factory=dict)
-    train_success: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    x: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """The learning curve's x: env steps (DAPG) or BC epochs (learner 'bc')."""
-    statistic: str = "last3"
-    """The statistic of the run's protocol (``score``)."""
-    machine: str = "unknown"
-    """The CPU (model, ISA, threads) the run recorded in config.json."""
-
-    @property
-    def random_weights(self) -> bool:
-        return self.weights == "RANDOM WEIGHTS"
-
-    def stat(self, name: str) -> float:
-        """A seed's score under a named statistic (``hindex_rl.protocols.STATISTICS``)."""
-        if name == "final":
-            return float(self.success[-1])
-        if name == "last3":
-            return float(np.mean(self.success[-LAST_K:]))
-        if name == "best":
-            return float(np.max(self.success))
-        if name == "train_rollouts":
-            return float(self.train_success[-1]) if len(self.train_success) else float("nan")
-        raise ValueError(f"unknown statistic {name!r}")
-
-    @property
-    def score(self) -> float:
-        """The seed's score under its protocol's statistic."""
-        return self.stat(self.statistic)
-
-    @property
-    def final_return(self) -> float:
-        return float(self.returns[-1])
-
-
-def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list[RunRecord], list[str]]:
-    """Every valid RL run folder below ``root`` (and notes on the folders left out, each with its
-    reason). ``trials``: the run folder names that belong (a sweep's grid); others are left out."""
-    from hindex_repr.errors import ConfigError, RunDirError
-    from hindex_repr.rundir import read_metrics, validate_run_dir
-
-    from ..config import TrainConfig
-    from ..features import weights_label
-
-    runs, notes = [], []
-    for cfg_path in sorted(Path(root).glob("*/config.json")):
-        folder = cfg_path.parent
-        if trials is not None and folder.name not in trials:
-            notes.append(f"left out {folder.name}: not a trial of this sweep's grid (sweep.json)")
-            continue
-        try:
-            summary = validate_run_dir(folder, "rl")
-            rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
-        except (RunDirError, ValueError, KeyError) as exc:
-            from hindex_repr.cli_app import one_line
-
-            notes.append(f"left out {folder.name}: {one_line(exc)}")
-            continue
-        if not rows:
-            notes.append(f"left out {folder.name}: no evaluations logged yet")
-            continue
-        c = TrainConfig.upgrade_json(summary.config, bc_only=(summary.done or {}).get("bc_only"))
-        bc = c.get("learner") == "bc"
-        protocol = c.get("protocol") or ("bc" if bc else "dapg")
-        try:
-            statistic = get_protocol(protocol).statistic
-        except ConfigError:  # a protocol this version does not know: the general learner's statistic
-            statistic = "last3"
-        runs.append(
-            RunRecord(
-                path=folder,
-                task=c["task"],
-                encoder="state" if c["obs"] == "state" else c["obs"].split(":", 1)[1],
-                seed=int(c["seed"]),
-                weights=weights_label(summary.document.get("features", {})),
-                done=summary.done is not None,
-                steps=np.array([r["env_steps"] for r in rows]),
-                success=np.array([r["eval_success"] for r in rows]),
-                returns=np.array([r["eval_return"] for r in rows]),
-                config=c,
-                train_success=np.array([r["train_success"] for r in rows if "train_success" in r]),
-                x=np.array([r["iteration"] if bc else r["env_steps"] for r in rows]),
-                statistic=statistic,
-                machine=str(summary.document.get("library", {}).get("machine", "not recorded")),
-            )
-        )
-        if summary.done is None:
-            notes.append(f"{folder.name} is unfinished (iteration {summary.last_iteration}); its latest rows are used")
-    return runs, notes
-
-
-def check_cells(runs: list[RunRecord]) -> None:
-    """Raise ``ConfigError`` when the runs of one (task, encoder) cell were made with settings that
-    differ in anything but the seed (and worker layout): averaging them would mix experiments."""
-    from hindex_repr.errors import ConfigError
-    from hindex_repr.rundir import config_changes
-
-    first: dict[tuple[str, str], RunRecord] = {}
-    for r in runs:
-        ref = first.setdefault((r.task, r.encoder), r)
-        if ref is r:
-            continue
-        a = {k: v for k, v in ref.config.items() if k not in CELL_KEYS_IGNORED}
-        b = {k: v for k, v in r.config.items() if k not in CELL_KEYS_IGNORED}
-        changes = config_changes(a, b)
-        if changes:
-            raise ConfigError(
-                f"runs {ref.path.name} and {r.path.name} of cell ({r.task}, {r.encoder}) were made with other "
-                f"settings ({'; '.join(changes[:4])}): their scores cannot be averaged; re-run one with the "
-                "other's settings (hindex-rl sweep --overwrite) or report them from separate folders"
-            )
 
 
 def _order(runs: list[RunRecord]) -> tuple[list[str], list[str]]:
@@ -177,10 +47,9 @@ def generalization_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
     each unseen background, from the trials' ``eval/backgrounds.json``."""
     groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
     for r in runs:
-        path = r.path / "eval" / "backgrounds.json"
-        if path.is_file():
-            for s in json.loads(path.read_text())["scenes"]:
-                groups[(r.task, r.encoder, s["scene"])].append(s)
+        doc = read_eval(r.path, BACKGROUNDS)
+        for s in (doc or {}).get("scenes", []):
+            groups[(r.task, r.encoder, s["scene"])].append(s)
     return [
         {
             "task": t,
@@ -328,7 +197,7 @@ def aggregate_statistics(mats: dict[str, np.ndarray], *, reps: int = 2000, seed:
 
 
 def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> Path | None:
-    from hindex_repr.io import atomic_savefig, new_figure
+    from hindex_repr.figures import atomic_savefig, new_figure
 
     tasks, encoders = _order(runs)
     if all(len(r.x) < 2 for r in runs):
@@ -369,7 +238,7 @@ def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> P
 def plot_normalized_scores(
     norm: dict[str, dict[str, list[float]]], path: Path, note: str = ""
 ) -> tuple[Path, list[dict]]:
-    from hindex_repr.io import atomic_savefig, new_figure
+    from hindex_repr.figures import atomic_savefig, new_figure
 
     rows = []
     for e, per_task in norm.items():
@@ -402,7 +271,7 @@ def plot_aggregates(
 ) -> list[Path]:
     from rliable import library as rly
 
-    from hindex_repr.io import atomic_savefig, new_figure
+    from hindex_repr.figures import atomic_savefig, new_figure
 
     if not stats:
         return []
@@ -482,6 +351,61 @@ def _wrap(text: str, width: int) -> str:
 
 
 # --- the report ----------------------------------------------------------------------------------
+
+
+def simulation_setups(runs: list[RunRecord]) -> list[dict[str, Any]]:
+    """The distinct simulation setups of ``runs`` (``simcheck.setup_id``, and for pixel runs the
+    render setup), with what each is and which runs used it; runs that recorded no fingerprint
+    form one 'not recorded' setup."""
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    for r in runs:
+        key = (r.simulation.get("setup", "not recorded"), r.simulation.get("render_setup") or "")
+        groups.setdefault(key, []).append(r)
+    rows = []
+    for (setup, render), members in groups.items():
+        fp = members[0].simulation
+        versions = ", ".join(f"{k} {v}" for k, v in (fp.get("versions") or {}).items() if v)
+        rows.append({
+            "setup": setup,
+            "render_setup": render or "(state: no frames)",
+            "verdict": fp.get("verdict", "not recorded"),
+            "versions": versions or "not recorded",
+            "gl": f"{(fp.get('gl') or {}).get('backend')} / {(fp.get('gl') or {}).get('renderer')}" if fp else "",
+            "quality": fp.get("quality", "") if render else "",
+            "runs": len(members),
+            "cells": ", ".join(sorted({f"{m.task}/{m.encoder}" for m in members})),
+        })  # fmt: skip
+    return rows
+
+
+def mixed_setups(setups: list[dict[str, Any]]) -> int:
+    """How many simulators a table mixes: distinct setups, or distinct render setups among its
+    pixel runs (state rows render nothing, so they never differ from pixel rows on that)."""
+    sims = {s["setup"] for s in setups}
+    renders = {s["render_setup"] for s in setups if not s["render_setup"].startswith("(state")}
+    return max(len(sims), len(renders))
+
+
+def cost_table(sweep: dict, sweep_dir: Path) -> list[dict[str, Any]]:
+    """Each trial's predicted cost (sweep.json, from the probe) beside what it took."""
+    rows = []
+    for name, t in (sweep.get("trials") or {}).items():
+        est = t.get("estimate")
+        if not est or t.get("status") != "done" or t.get("skipped") or not t.get("wall_s"):
+            continue
+        folder = sweep_dir / name
+        disk = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) / 2**20 if folder.is_dir() else 0.0
+        rows.append({
+            "trial": name,
+            "predicted_wall_s": est["wall_s"],
+            "actual_wall_s": round(t["wall_s"], 1),
+            "actual_over_predicted": round(t["wall_s"] / est["wall_s"], 3) if est["wall_s"] else float("nan"),
+            "predicted_peak_mem_mb": est["peak_mem_mb"],
+            "actual_peak_mem_mb": t.get("peak_mem_mb", ""),
+            "predicted_disk_mb": est["disk_mb"],
+            "run_folder_mb": round(disk, 2),
+        })  # fmt: skip
+    return rows
 
 
 def _write_csv(path: Path, rows: list[dict]) -> Path:
@@ -608,6 +532,13 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     for enc, why in (sweep.get("failed_encoders") or {}).items():
         md.append(f"- failed {enc}: {why}")
     md += [f"- {n}" for n in notes + agg_notes]
+    setups = simulation_setups(runs)
+    if mixed_setups(setups) > 1:
+        md.append(f"- ⚠ **this table mixes {mixed_setups(setups)} simulation setups** (see Simulation below): cells "
+                  "run on different simulators or renderers may not be comparable")  # fmt: skip
+    drifted = sum(s_["runs"] for s_ in setups if s_["verdict"] == "drifted")
+    if drifted:
+        md.append(f"- ⚠ {drifted} runs ran on a simulator that drifted from the library's reference setup")
     md += ["", "## Success", "", success_markdown(table), "Table: [success_table.csv](success_table.csv)", ""]
     md += published.markdown()
     if curves:
@@ -634,5 +565,35 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
             f"{g['n_seeds']} |"
             for g in gen
         ]
+    md += [
+        "",
+        "## Simulation",
+        "",
+        "Each run's simulation fingerprint (`hindex-rl simcheck`): versions, GL renderer, "
+        "render quality and the verdict of its replay and render checks against the library's reference.",
+        "",
+    ]
+    md += [
+        "| setup | verdict | versions | GL backend / renderer | quality | runs | cells |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    md += [f"| {r['setup']} | {r['verdict']} | {r['versions']} | {r['gl']} | {r['quality']} | {r['runs']} | "
+           f"{r['cells']} |" for r in setups]  # fmt: skip
+    cost = cost_table(sweep, sweep_dir)
+    if cost:
+        _write_csv(out / "cost.csv", cost)
+        ratios = np.array([c["actual_over_predicted"] for c in cost], float)
+        within = int(np.sum(np.abs(ratios - 1) <= 0.3))
+        md += ["", "## Cost: predicted before launch vs actual", "",
+               f"Predicted by the probe at the sweep's start (`sweep --dry-run` prints the same): {within} of "
+               f"{len(cost)} trials within 30 % of their wall time; actual / predicted median "
+               f"{np.median(ratios):.2f} (range {ratios.min():.2f}-{ratios.max():.2f}).", "",
+               "Predicted disk includes a new demo-feature cache entry (under `$HINDEX_HOME/features`, not the run "
+               "folder).", "",
+               "| trial | predicted wall (s) | actual wall (s) | actual / predicted | predicted disk (MB) | "
+               "run folder (MB) |", "|---|---|---|---|---|---|"]  # fmt: skip
+        md += [f"| {c['trial']} | {c['predicted_wall_s']:.0f} | {c['actual_wall_s']:.0f} | "
+               f"{c['actual_over_predicted']:.2f} | {c['predicted_disk_mb']:.1f} | {c['run_folder_mb']:.1f} |"
+               for c in cost]  # fmt: skip
     report = atomic_write_bytes(out / "REPORT.md", ("\n".join(md) + "\n").encode())
     return report

@@ -11,6 +11,7 @@ skipped with the reason, unless ``allow_random_weights`` (smoke runs), which lab
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 import traceback
@@ -20,19 +21,17 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from ..config import ENCODER_ONLY, TrainConfig
+from ..config import ENCODER_ONLY, TrainConfig, obs_setting
 from ..protocols import get_protocol
 
 log = logging.getLogger("hindex_rl.sweep")
 GRID_KEYS = ("task", "obs", "seed", "learner", "protocol")
 """TrainConfig fields a sweep sets per trial (from --tasks, --encoders, --seeds, --protocol)."""
-SAME_TRIAL_KEYS = frozenset({"iterations", "workers", "env_groups", "device"})
+SAME_TRIAL_KEYS = frozenset({"iterations", "workers", "env_groups", "device", "strict_sim"})
 """Settings in which a finished trial may differ from the sweep's and still count as its trial
 (more iterations resume it; the rest do not change what it computes beyond float rounding)."""
 SWEEP_FORMAT = "hindex.sweep/1"
 SWEEP_FILE = "sweep.json"
-BACKGROUNDS = Path("eval") / "backgrounds.json"
-"""Where a trial's unseen-scene evaluation lands inside its run folder."""
 
 
 @dataclass
@@ -80,6 +79,10 @@ class SweepConfig:
     allow_random_weights: bool = False
     """Run encoders whose official weights are missing with random weights (smoke runs; every
     output says RANDOM WEIGHTS) instead of skipping them."""
+    estimate: bool = True
+    """Probe this machine first (seconds per trial layout) to predict each trial's wall time, peak
+    memory and disk: printed, kept in sweep.json, used for the ETA and set beside the actual
+    cost in the report."""
     train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=SweepTrainConfig)
     """Settings of every trial (the same flags as `hindex-rl train`; task, obs and seed come from the grid)."""
 
@@ -132,7 +135,9 @@ class Trial:
 
 def slug(encoder: str) -> str:
     """An encoder name as a folder-name part (``timm:resnet18`` -> ``timm-resnet18``)."""
-    return encoder.replace(":", "-").replace("/", "-")
+    from hindex_repr.names import parse_encoder_name
+
+    return "state" if encoder == "state" else parse_encoder_name(encoder).slug
 
 
 def trial_config(
@@ -140,7 +145,7 @@ def trial_config(
 ) -> TrainConfig:
     """A trial's TrainConfig: the protocol's settings for ``task`` under the sweep's explicit ones,
     with the grid's task, observation and seed."""
-    obs = "state" if encoder == "state" else f"encoder:{encoder}"
+    obs = obs_setting(encoder)
     base = TrainConfig.from_json(base.to_json())  # a plain TrainConfig (not the sweep's CLI view)
     cfg = dataclasses.replace(get_protocol(protocol).train_config(base, task), task=task, obs=obs, seed=seed)
     if encoder == "state":
@@ -167,32 +172,18 @@ def enumerate_trials(cfg: SweepConfig, weights: dict[str, str] | None = None) ->
 
 
 def check_encoder_name(name: str) -> None:
-    """Raise ``ConfigError`` unless ``name`` is 'state', a zoo name, ``timm:<model>`` with a model
-    timm knows, or a ``package.module:factory`` (imported later, per trial)."""
-    import re
+    """Raise ``ConfigError`` unless ``name`` is 'state' or a known encoder name
+    (``hindex_repr.load.check_encoder_name``: a zoo name, a timm model, or a factory)."""
+    from hindex_repr.cli_app import one_line
+    from hindex_repr.errors import ConfigError, UnknownEncoderError
+    from hindex_repr.load import check_encoder_name as check
 
-    from hindex_repr import list_encoders
-    from hindex_repr.errors import ConfigError
-
-    if name == "state" or name.lower() in list_encoders():
+    if name == "state":
         return
-    if name.startswith("timm:"):
-        import timm
-
-        if timm.is_model(name[5:]):
-            return
-        hint = f"; similar: {', '.join(timm.list_models(f'*{name[5:][:6]}*')[:5])}" if len(name) > 5 else ""
-        raise ConfigError(f"encoder {name!r}: timm has no such model{hint}")
-    if re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*", name):
-        return
-    import difflib
-
-    close = difflib.get_close_matches(name.lower(), list_encoders(), n=1)
-    raise ConfigError(
-        f"unknown encoder {name!r}"
-        + (f" (did you mean {close[0]!r}?)" if close else "")
-        + f"; use state, one of {', '.join(list_encoders())}, timm:<model> or package.module:factory"
-    )
+    try:
+        check(name)
+    except UnknownEncoderError as exc:
+        raise ConfigError(one_line(exc).rstrip(".") + "; or state, the privileged-state reference") from None
 
 
 def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, str] | None:
@@ -203,16 +194,15 @@ def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, 
     from hindex_repr.cli_app import one_line
     from hindex_repr.errors import UnknownEncoderError
     from hindex_repr.external import is_external
+    from hindex_repr.load import has_task_weights
 
     if base.weights == "random" and not is_external(name):
         return None
     weights = None if base.weights == "random" else base.weights
     try:
-        if name == "hindex" and base.weights == "official" and base.adapter is None:
-            for t in tasks:
-                load_encoder(name, task=t)
-        else:
-            load_encoder(name, weights=weights, adapter=base.adapter)
+        per_task = weights == "official" and base.adapter is None and has_task_weights(name)
+        for t in tasks if per_task else [None]:  # an encoder with per-task weights: each task's
+            load_encoder(name, weights=weights, adapter=base.adapter, task=t)
     except UnknownEncoderError as exc:
         return ("broken", one_line(exc))
     except HindexError as exc:
@@ -226,7 +216,9 @@ def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, 
 
 def is_factory(name: str) -> bool:
     """``package.module:factory`` (a user's own encoder), not a zoo or timm name."""
-    return ":" in name and not name.startswith("timm:")
+    from hindex_repr.names import parse_encoder_name
+
+    return parse_encoder_name(name).kind == "factory"
 
 
 def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
@@ -260,6 +252,7 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     """Run one trial (a plain dict, so it travels to pool workers and Ray); never raises for a
     bad trial: the outcome says done, failed (a HindexError: the reason) or crashed (a bug)."""
     from hindex_repr.errors import HindexError
+    from hindex_repr.rundir import BACKGROUNDS, read_eval, write_eval
 
     from ..trainer import train
 
@@ -281,14 +274,16 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
             mode = "overwrite"
         skipped = mode == "skip"
         if not skipped:
-            train(cfg, out, mode=mode, progress=False)  # type: ignore[arg-type]
-        if trial.get("eval_backgrounds") and not (out / BACKGROUNDS).is_file():
-            from hindex_repr.io import atomic_write_json
+            from ..progress import PhaseLog
 
+            with PhaseLog(trial["name"]) as phases:  # a line per phase, never silent for more than 20 s
+                train(cfg, out, mode=mode, progress=phases)  # type: ignore[arg-type]
+        if trial.get("eval_backgrounds") and read_eval(out, BACKGROUNDS) is None:
             from ..evaluate import load_run
 
-            scenes = load_run(out).evaluate_backgrounds(trial["eval_backgrounds"])
-            atomic_write_json(out / BACKGROUNDS, {"scenes": scenes})
+            run = load_run(out)
+            scenes = run.evaluate_backgrounds(trial["eval_backgrounds"])
+            write_eval(out, BACKGROUNDS, {"iteration": run.iteration, "scenes": scenes})
     except HindexError as exc:
         from hindex_repr.cli_app import one_line
 
@@ -300,6 +295,45 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     if not skipped:
         result["wall_s"] = time.perf_counter() - t0
     return result
+
+
+def check_simulation(trials: list[Trial], *, strict: bool) -> dict[str, dict]:
+    """Each distinct simulation of ``trials`` fingerprinted once, before any trial starts: a
+    drifted one is logged (or, ``strict``, refuses the sweep) here rather than in every trial."""
+    from .. import simcheck
+
+    seen: dict[str, dict] = {}
+    for t in trials:
+        cfg = t.config.resolved()
+        kw = cfg.env_kwargs()
+        pixels = cfg.obs != "state"
+        key = json.dumps([cfg.task, pixels, {k: v for k, v in kw.items() if k not in ("width", "height")}],
+                         sort_keys=True, default=str)  # fmt: skip
+        if key in seen:
+            continue
+        fp = seen[key] = simcheck.fingerprint(cfg.task, kw, pixels=pixels)
+        simcheck.enforce(fp, strict=strict, where=f"{cfg.task} ({'pixels' if pixels else 'state'}): ")
+        log.info("%s %s: %s", cfg.task, "pixels" if pixels else "state", simcheck.describe(fp))
+    return seen
+
+
+def _log_probe(trial: Trial, probe) -> None:
+    log.info("probed %s's layout in %.1f s: %.1f ms per env step, %.1f ms per demo frame",
+             trial.name, probe.probe_s, 1e3 * probe.step_s, 1e3 * probe.demo_frame_s)  # fmt: skip
+
+
+def _eta(trials: dict, estimates: dict, spent: float, worked: int, left: int, parallel: int) -> str:
+    """The sweep's remaining time: the unfinished trials' predictions, scaled by how finished
+    trials compared with theirs; without predictions, the mean of finished trials."""
+    from .estimate import _dur
+
+    pending = [n for n, t in trials.items() if t.get("status") == "pending"]
+    if estimates and all(n in estimates for n in pending):
+        done = [n for n, t in trials.items() if t.get("status") == "done" and t.get("wall_s") and not t.get("skipped")]
+        pairs = [(trials[n]["wall_s"], estimates[n].wall_s) for n in done if n in estimates]
+        scale = sum(a for a, _ in pairs) / sum(p for _, p in pairs) if pairs else 1.0
+        return _dur(scale * sum(estimates[n].wall_s for n in pending) / max(parallel, 1))
+    return _dur(spent / max(worked, 1) * left)
 
 
 def _final(out: Path, row: dict | None = None) -> dict[str, Any]:
@@ -315,12 +349,11 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
     Refused before any work (``ConfigError``): an unknown encoder, and trial folders holding runs
     made with other settings (unless ``cfg.overwrite``). SIGTERM ends the sweep like Ctrl-C: its
     trial processes are stopped and every trial stays resumable."""
-    from filelock import FileLock, Timeout
     from tqdm.auto import tqdm
 
     from hindex_repr.errors import ConfigError, RunDirError
     from hindex_repr.io import atomic_write_json, read_json
-    from hindex_repr.rundir import CONFIG, check_writable, library_info
+    from hindex_repr.rundir import CONFIG, check_writable, folder_lock, library_info
 
     from .executors import run_local, run_ray, sigterm_as_interrupt
 
@@ -331,13 +364,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
         raise RunDirError(f"{out} is a run folder (it holds {CONFIG}), not a sweep folder; choose another --out")
     check_writable(out)
     out.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(str(out / ".sweep.lock"), timeout=0)
-    try:
-        lock.acquire()
-    except Timeout:
-        raise RunDirError(
-            f"sweep folder {out} is in use by another sweep; wait for it or choose another --out"
-        ) from None
+    lock = folder_lock(out / ".sweep.lock", f"sweep folder {out}", "choose another --out")
     try:
         skipped: dict[str, str] = {}
         broken: dict[str, str] = {}
@@ -374,6 +401,15 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                     f"{out} holds trials run with other settings: {' | '.join(conflicts[:2])}{more}; pass "
                     "--overwrite to re-run them, or choose a new --out"
                 )
+        to_run = [t for t in trials if states[t.name][0] not in ("skip", "failed")]
+        check_simulation(to_run, strict=cfg.train.strict_sim)
+        estimates = {}
+        if cfg.estimate and to_run:
+            from .estimate import estimate_trials, format_table
+
+            estimates = estimate_trials(to_run, on_probe=_log_probe)
+            for line in format_table(to_run, estimates, cfg.parallel):
+                log.info("%s", line)
         previous = {}
         if (out / SWEEP_FILE).is_file():
             try:
@@ -398,7 +434,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                     "encoder": t.encoder,
                     "seed": t.seed,
                     "status": "pending",
-                    **{k: v for k, v in previous.get(t.name, {}).items() if k == "wall_s"},
+                    **{k: v for k, v in previous.get(t.name, {}).items() if k in ("wall_s", "estimate")},
+                    **({"estimate": estimates[t.name].to_json()} if t.name in estimates else {}),
                 }
                 for t in trials
             },
@@ -437,8 +474,9 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
             if result.get("skipped"):
                 log.info("[%d/%d] %s already done (%s)", finished, len(jobs), result["name"], extra)
                 return
-            eta = (time.perf_counter() - started) / max(worked, 1) * (len(jobs) - finished)
-            log.info("[%d/%d] %s %s %s (ETA %.0f s)", finished, len(jobs), result["status"], result["name"], extra, eta)
+            spent = time.perf_counter() - started
+            eta = _eta(doc["trials"], estimates, spent, worked, len(jobs) - finished, cfg.parallel)
+            log.info("[%d/%d] %s %s %s (ETA %s)", finished, len(jobs), result["status"], result["name"], extra, eta)
 
         def on_start(job: dict[str, Any]) -> None:
             if job["state"] not in ("failed", "skip"):

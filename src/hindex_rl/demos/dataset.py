@@ -8,83 +8,22 @@ restricted unpickler); for the human demos, a download from the hand_dapg reposi
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from hindex_repr.errors import DataError, WeightsNotFoundError
+from hindex_repr.errors import DataError
 from hindex_repr.io import file_digest
 
 from ..tasks.spec import TaskSpec, get_task
+from .experts import expert_demos_file, release_demos_file
 from .restricted_pickle import load_demo_pickle
+from .sets import Demo, DemoSet, DemosNotFoundError, data_dirs, find_file
+
+__all__ = ["Demo", "DemoSet", "DemosNotFoundError", "Source", "data_dirs", "find_file", "load"]
 
 Source = Literal["human", "expert"]
-
-
-class DemosNotFoundError(WeightsNotFoundError):
-    """No demonstration file for a task and source (names where it looked and how to get one)."""
-
-
-@dataclass
-class Demo:
-    """One demonstration: stored observations (before each action), actions, rewards."""
-
-    init_state: dict[str, np.ndarray]
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-
-@dataclass
-class DemoSet:
-    """Demonstrations of one task from one source, with the file they came from."""
-
-    task: str
-    source: str
-    demos: list[Demo]
-    path: Path | None = None
-    sha256: str | None = None
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.demos)
-
-    def __iter__(self):
-        return iter(self.demos)
-
-    def __getitem__(self, i: int) -> Demo:
-        return self.demos[i]
-
-    @property
-    def num_steps(self) -> int:
-        return sum(len(d) for d in self.demos)
-
-
-def data_dirs(data_dir: str | os.PathLike[str] | None = None) -> list[Path]:
-    """Folders searched for demo files."""
-    from hindex_repr import hindex_home
-
-    dirs = [Path(data_dir)] if data_dir else []
-    if os.environ.get("HINDEX_DATA_DIR"):
-        dirs.append(Path(os.environ["HINDEX_DATA_DIR"]))
-    dirs.append(hindex_home() / "data")
-    return dirs
-
-
-def find_file(names: list[str], data_dir: str | os.PathLike[str] | None = None) -> Path | None:
-    for d in data_dirs(data_dir):
-        for sub in ("adroit-demos", "dexmv-demos", ""):
-            for name in names:
-                p = d / sub / name if sub else d / name
-                if p.is_file():
-                    return p
-    return None
 
 
 def load(
@@ -108,14 +47,14 @@ def load(
     spec = get_task(task)
     name = spec.name
     if source == "expert" and construction == "release":
-        path = _generate_release(spec, seed, count or spec.defaults.num_demos, scene)
+        path = release_demos_file(spec, seed, count or spec.defaults.num_demos, scene)
     elif source in ("human", "expert"):
         names = list(spec.demos.files.get(str(source), ()))
         path = find_file(names, data_dir) if names else None
         if path is None and source == "human" and download and spec.demos.human_url:
             path = _download_human(spec)
         if path is None and source == "expert" and spec.demos.expert_policy:
-            path = _generate_expert(spec)
+            path = expert_demos_file(spec)
         if path is None:
             where = ", ".join(str(d) for d in data_dirs(data_dir))
             how = (
@@ -225,74 +164,9 @@ def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
     return out
 
 
-def _generated_once(dst: Path, message: str, make: Callable[[], DemoSet]) -> Path:
-    """``dst``, written by ``make()`` (a ``DemoSet``) if it does not exist yet, under a file lock so
-    concurrent runs generate it once; the lock file goes afterwards (a later waiter finds ``dst``)."""
-    import sys
-
-    from filelock import FileLock
-
-    from .experts import save_demos
-
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    lock_path = Path(str(dst) + ".lock")
-    with FileLock(str(lock_path)):
-        if not dst.is_file():
-            print(message, file=sys.stderr)
-            save_demos(make(), dst)
-    lock_path.unlink(missing_ok=True)
-    return dst
-
-
-def _generate_release(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
-    """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
-    demo construction (see ``load``), generated once."""
-    from hindex_repr.io import hindex_home
-
-    from .experts import ExpertPolicy, generate
-
-    policy = ExpertPolicy.for_task(spec)  # raises DemosNotFoundError naming where it looked
-    length = int(getattr(spec.sim, "demo_length", spec.horizon))
-    suffix = "" if scene == "demos" else f"_{scene}"
-    dst = hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
-
-    def make() -> DemoSet:
-        return generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
-                        env_kwargs=spec.scene_kwargs(scene), progress=False)  # fmt: skip
-
-    message = f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}"
-    return _generated_once(dst, message, make)
-
-
-def _generate_expert(spec: TaskSpec) -> Path | None:
-    """``$HINDEX_HOME/data/<task>_expert_demos.npz``: the paper's number of noisy rollouts of the
-    bundled expert that meet the success rule (seed 123, as ``hindex-rl demos generate``),
-    generated once; ``None`` when the task's expert is not at hand."""
-    from hindex_repr.io import hindex_home
-
-    from .experts import ExpertPolicy, generate
-
-    try:
-        policy = ExpertPolicy.for_task(spec)
-    except DemosNotFoundError:
-        return None
-    n = spec.defaults.num_demos
-
-    def make() -> DemoSet:
-        ds = generate(spec, n, policy=policy, progress=False, env_kwargs=spec.scene_kwargs("demos"))
-        if len(ds) < n:
-            raise DemosNotFoundError(
-                f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "
-                f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
-            )
-        return ds
-
-    dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
-    return _generated_once(dst, f"generating {n} {spec.name} expert demos into {dst} (once)", make)
-
-
 def _download_human(spec: TaskSpec) -> Path | None:
-    from hindex_repr.io import DownloadError, download_url, hindex_home, is_offline
+    from hindex_repr.downloads import DownloadError, download_url
+    from hindex_repr.io import hindex_home, is_offline
 
     if is_offline() or spec.demos.human_url is None:
         return None

@@ -7,14 +7,25 @@ same and keeps only episodes that meet the paper's success rule.
 from __future__ import annotations
 
 import os
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
+from hindex_repr.io import hindex_home
+
 from ..tasks.spec import TaskSpec, get_task
-from .dataset import Demo, DemoSet, data_dirs
+from .sets import Demo, DemoSet, DemosNotFoundError, data_dirs
+
+
+def _dexmv_asset_roots() -> list[Path]:
+    """The DexMV asset folders: the DexMV experts live there."""
+    from ..envs.dexmv_assets import asset_roots  # mujoco: only for a DexMV task's expert
+
+    return asset_roots()
 
 
 def bundled_data_dir() -> Path:
@@ -63,13 +74,11 @@ class ExpertPolicy:
         """The bundled expert for ``task`` (its ``demos.expert_policy`` paths) from the data folders
         and, for suites with an asset folder (DexMV), from there."""
         spec = get_task(task)
-        roots = data_dirs(data_dir) + list(getattr(spec.sim, "asset_roots", list)()) + [bundled_data_dir()]
+        roots = data_dirs(data_dir) + (_dexmv_asset_roots() if spec.suite == "dexmv" else []) + [bundled_data_dir()]
         for d in roots:
             for rel in spec.demos.expert_policy:
                 if (d / rel).is_file():
                     return cls.from_npz(d / rel)
-        from .dataset import DemosNotFoundError
-
         raise DemosNotFoundError(
             f"no expert policy for {spec.name} ({list(spec.demos.expert_policy)}) in {[str(d) for d in roots]}; "
             "set HINDEX_DATA_DIR to the folder holding it"
@@ -184,3 +193,58 @@ def save_demos(demos: DemoSet, path: str | os.PathLike[str]) -> Path:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def generated_once(dst: Path, message: str, make: Callable[[], DemoSet]) -> Path:
+    """``dst``, written by ``make()`` (a ``DemoSet``) if it does not exist yet, under a file lock so
+    concurrent runs generate it once; the lock file goes afterwards (a later waiter finds ``dst``)."""
+
+    from filelock import FileLock
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = Path(str(dst) + ".lock")
+    with FileLock(str(lock_path)):
+        if not dst.is_file():
+            print(message, file=sys.stderr)
+            save_demos(make(), dst)
+    lock_path.unlink(missing_ok=True)
+    return dst
+
+
+def release_demos_file(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
+    """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
+    demo construction (see ``load``), generated once."""
+    policy = ExpertPolicy.for_task(spec)  # raises DemosNotFoundError naming where it looked
+    length = int(getattr(spec.sim, "demo_length", spec.horizon))
+    suffix = "" if scene == "demos" else f"_{scene}"
+    dst = hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
+
+    def make() -> DemoSet:
+        return generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
+                        env_kwargs=spec.scene_kwargs(scene), progress=False)  # fmt: skip
+
+    message = f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}"
+    return generated_once(dst, message, make)
+
+
+def expert_demos_file(spec: TaskSpec) -> Path | None:
+    """``$HINDEX_HOME/data/<task>_expert_demos.npz``: the paper's number of noisy rollouts of the
+    bundled expert that meet the success rule (seed 123, as ``hindex-rl demos generate``),
+    generated once; ``None`` when the task's expert is not at hand."""
+    try:
+        policy = ExpertPolicy.for_task(spec)
+    except DemosNotFoundError:
+        return None
+    n = spec.defaults.num_demos
+
+    def make() -> DemoSet:
+        ds = generate(spec, n, policy=policy, progress=False, env_kwargs=spec.scene_kwargs("demos"))
+        if len(ds) < n:
+            raise DemosNotFoundError(
+                f"the {spec.name} expert met the success rule on {len(ds)} of {int(ds.extra['attempts'])} "
+                f"attempts, fewer than the {n} demos needed; run `hindex-rl demos generate` with --keep-failures"
+            )
+        return ds
+
+    dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
+    return generated_once(dst, f"generating {n} {spec.name} expert demos into {dst} (once)", make)

@@ -7,16 +7,17 @@ task camera. Observations o_0..o_T are stored, so action t was taken at frame t.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from hindex_repr.io import read_video_dataset, write_video_dataset
+from hindex_repr.videos import read_video_dataset, write_video_dataset
 
 from ..tasks.spec import TaskSpec, get_task
-from .dataset import Demo, DemoSet
+from .sets import Demo, DemoSet
 
 EPISODE_ARRAYS = ("frames", "actions", "proprio", "states", "rewards", "goal", "success")
 
@@ -120,9 +121,10 @@ def render_demos(
     limit: int | None = None,
     progress: bool = True,
     env_kwargs: dict | None = None,
+    on_demo: Callable[[int, int], None] | None = None,
 ) -> list[Episode]:
     """Replay and render every demo (or the first ``limit``) with one persistent renderer;
-    ``env_kwargs`` go to ``make`` (a DexMV demo's ``scene``)."""
+    ``env_kwargs`` go to ``make`` (a DexMV demo's ``scene``); ``on_demo(done, total)`` after each."""
     from ..envs import make
 
     chosen = demos.demos[:limit] if limit else demos.demos
@@ -145,10 +147,12 @@ def render_demos(
         **env_kwargs,
     )
     try:
-        return [
-            replay(demos.task, d, env=env)
-            for d in tqdm(chosen, desc=f"render {demos.task}", unit="demo", disable=not progress)
-        ]
+        episodes = []
+        for d in tqdm(chosen, desc=f"render {demos.task}", unit="demo", disable=not progress):
+            episodes.append(replay(demos.task, d, env=env))
+            if on_demo is not None:
+                on_demo(len(episodes), len(chosen))
+        return episodes
     finally:
         env.close()
 

@@ -235,8 +235,9 @@ def _where_assets_are(archive: Path) -> str:
 def fetch_dexmv_assets(dest: str | os.PathLike[str] | None = None) -> Path:
     """Download dexmv-sim (pinned commit) and H-InDex's arenas, migrate them into ``dest``
     (default ``$HINDEX_HOME/dexmv``), atomically: a failed fetch leaves no half folder."""
+    from hindex_repr.downloads import download_url, host_reachable
     from hindex_repr.errors import DownloadError
-    from hindex_repr.io import download_url, hindex_home, host_reachable, is_offline
+    from hindex_repr.io import hindex_home, is_offline
 
     dest = Path(dest) if dest else hindex_home() / "dexmv"
     cache = hindex_home() / "downloads" / "dexmv-sim"

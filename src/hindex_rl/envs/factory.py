@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
 from typing import Any
 
 from ..tasks.spec import TaskSpec, get_task
@@ -23,4 +25,12 @@ def make(task: str | TaskSpec, obs: str = "pixels", **kwargs: Any) -> Any:
     ``$HINDEX_HOME/dexmv``) and ``arena`` (1..10: H-InDex's unseen table textures; 0 the original).
     """
     spec = get_task(task)
-    return spec.builder(spec, obs, **kwargs)
+    return builder_of(spec)(spec, obs, **kwargs)
+
+
+def builder_of(spec: TaskSpec) -> Callable[..., Any]:
+    """A task row's builder, imported from its import string where it names one."""
+    if callable(spec.builder):
+        return spec.builder
+    module, _, name = str(spec.builder).partition(":")
+    return getattr(importlib.import_module(module), name)

@@ -7,9 +7,12 @@ be imported before it; ``hindex_rl.envs`` does so. An explicit ``MUJOCO_GL`` alw
 from __future__ import annotations
 
 import ctypes.util
+import functools
 import os
 import sys
 from pathlib import Path
+
+from hindex_repr.import_guard import load_triton_first
 
 _SYSTEM_PACKAGE = {"egl": "libegl1 (plus the NVIDIA driver's EGL vendor library)", "osmesa": "libosmesa6"}
 
@@ -42,20 +45,8 @@ def configure() -> str:
     if backend in ("egl", "osmesa"):
         os.environ.setdefault("PYOPENGL_PLATFORM", backend)
     if backend == "osmesa":
-        _load_triton_first()
+        load_triton_first()  # the other order segfaults: see hindex_repr.import_guard
     return backend
-
-
-def _load_triton_first() -> None:
-    """Load triton's LLVM before OSMesa's llvmpipe: the other order segfaults.
-
-    ``import mujoco`` with OSMesa followed by ``import triton`` (which torchvision and timm pull
-    in through ``torch._dynamo``) kills the interpreter; triton first, then mujoco, is fine.
-    """
-    import importlib.util
-
-    if "triton" not in sys.modules and "mujoco" not in sys.modules and importlib.util.find_spec("triton"):
-        import triton  # noqa: F401
 
 
 def backend_in_use() -> str:
@@ -63,9 +54,47 @@ def backend_in_use() -> str:
     return os.environ.get("MUJOCO_GL", "glfw").lower() or "glfw"
 
 
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "swiftshader", "software rasterizer")
+"""Substrings of ``GL_RENDERER`` that name a CPU rasteriser (Mesa's, Google's)."""
+
+
+@functools.cache
+def renderer_string() -> str | None:
+    """``GL_RENDERER`` of a context made with the backend in use (e.g. ``llvmpipe (LLVM 15.0.6,
+    256 bits)``, ``NVIDIA H100 80GB HBM3/PCIe/SSE2``); None when no context can be made here.
+    One 1x1 context per process, made on first call and freed at once."""
+    try:
+        import mujoco
+        from OpenGL import GL
+    except ImportError:
+        return None
+    try:
+        ctx = mujoco.GLContext(1, 1)
+        ctx.make_current()
+    except Exception:  # no display, no EGL device, no libOSMesa: mujoco raises several types
+        return None
+    try:
+        raw = GL.glGetString(GL.GL_RENDERER)
+        return raw.decode(errors="replace") if raw else None
+    except Exception:
+        return None
+    finally:
+        ctx.free()
+
+
 def is_software_gl() -> bool:
-    """OSMesa renders on the CPU: shadows and multisampling cost far more there."""
-    return backend_in_use() == "osmesa"
+    """Whether frames are rasterised on the CPU, read from the GL context itself: OSMesa always,
+    and EGL or GLX whose ``GL_RENDERER`` is llvmpipe, softpipe, swrast or SwiftShader (Mesa's EGL on
+    a machine with no GPU). Shadows and multisampling cost far more there."""
+    if backend_in_use() == "osmesa":
+        return True
+    name = (renderer_string() or "").lower()
+    return any(s in name for s in SOFTWARE_RENDERERS)
+
+
+def gl_record() -> dict[str, str | bool | None]:
+    """The GL backend, its renderer string and whether it rasterises in software (run configs)."""
+    return {"backend": backend_in_use(), "renderer": renderer_string(), "software": is_software_gl()}
 
 
 def missing_backend_error(exc: BaseException) -> RuntimeError:

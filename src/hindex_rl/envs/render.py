@@ -3,7 +3,8 @@
 The Adroit XMLs ask for a 4096^2 shadow map and 8x multisampling, which limits software
 rendering (OSMesa) to a handful of frames/s at any size. ``quality="fast"`` turns off
 shadow casting and offscreen multisampling; frames look nearly the same and render an
-order of magnitude faster on CPU. ``"auto"`` is fast on software GL, full elsewhere.
+order of magnitude faster on CPU. ``"auto"`` is fast on software GL (OSMesa, or EGL whose
+renderer is llvmpipe: ``gl.is_software_gl``), full elsewhere.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ class RenderConfig:
     cameras: tuple[str, ...]
     quality: Literal["fast", "full"]
     gl_backend: str
+    gl_renderer: str | None = None
+    """``GL_RENDERER`` of the context (llvmpipe: software, whatever the backend's name)."""
 
     def as_dict(self) -> dict:
         d = asdict(self)

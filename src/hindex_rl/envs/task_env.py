@@ -56,7 +56,7 @@ class TaskEnv(gym.Env):
         """One persistent renderer per camera of ``self.model`` (the first is ``render()``'s)."""
         self.render_config = RenderConfig(
             width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
-            gl_backend=gl.backend_in_use(),
+            gl_backend=gl.backend_in_use(), gl_renderer=gl.renderer_string(),
         )  # fmt: skip
         apply_quality(self.model, self.render_config.quality)
         self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]

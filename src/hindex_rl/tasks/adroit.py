@@ -49,13 +49,6 @@ class AdroitSim:
     """qpos slice of the 24 hand joints the policy sees as proprioception."""
 
 
-def build(spec: TaskSpec, obs: str = "pixels", **kwargs: Any) -> Any:
-    """The Adroit builder: an ``AdroitEnv`` (imports mujoco and gymnasium-robotics)."""
-    from ..envs.adroit import AdroitEnv
-
-    return AdroitEnv(spec, obs, **kwargs)
-
-
 # --- door ------------------------------------------------------------------------------------
 
 
@@ -205,7 +198,7 @@ def _adroit(
         TaskSpec(
             name=name,
             suite="adroit",
-            builder=build,
+            builder="hindex_rl.envs.adroit:AdroitEnv",
             horizon=horizon,
             cameras=cameras,
             proprio_dim=24,

@@ -91,12 +91,6 @@ class DexMVSim:
     def object_body(self) -> str:
         return f"{self.obj}_0"
 
-    def asset_roots(self) -> list:
-        """The DexMV asset folders (searched for the bundled experts too)."""
-        from ..envs.dexmv_assets import asset_roots
-
-        return asset_roots()
-
 
 # --- per-kind maths (``env`` is a DexMVEnv: ``.model``, ``.data`` and cached ids) -----------
 
@@ -237,12 +231,6 @@ GOALS: dict[str, tuple[str, Any]] = {
 }
 
 
-def _build(spec: TaskSpec, obs: str = "pixels", **kwargs: Any):
-    from ..envs.dexmv import DexMVEnv
-
-    return DexMVEnv(spec, obs, **kwargs)
-
-
 def _dexmv(
     name: str, sim: DexMVSim, camera: str, *, trajectories: int, iterations: int, momentum: float, demos: int
 ) -> TaskSpec:
@@ -251,7 +239,7 @@ def _dexmv(
         TaskSpec(
             name=name,
             suite="dexmv",
-            builder=_build,
+            builder="hindex_rl.envs.dexmv:DexMVEnv",
             horizon=100,
             cameras=(camera,),
             proprio_dim=30,

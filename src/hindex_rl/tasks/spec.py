@@ -88,8 +88,10 @@ class TaskSpec:
 
     name: str
     suite: str
-    builder: Callable[..., Any]
-    """``builder(spec, obs, **kwargs)`` -> a gymnasium env (imports the simulator itself)."""
+    builder: Callable[..., Any] | str
+    """``builder(spec, obs, **kwargs)`` -> a gymnasium env, or its import string
+    ``"package.module:Name"`` (the registered suites': imported when an env is made, so the task
+    rows never import the simulator)."""
     horizon: int
     cameras: tuple[str, ...]
     """The paper's camera(s) for pixel observations; the first is the default."""

@@ -1,0 +1,127 @@
+"""State sampling against the physics limit: a raw ``mj_step`` loop vs the library's sampler.
+
+The raw row replays the very actions the library's sampler chose (same episodes, reset to the
+same states), setting ``ctrl`` the way the Adroit env maps an action to controls and calling
+``mujoco.mj_step(model, data, nstep=frame_skip)``: physics and nothing else, in as many processes
+as the sampler has workers, on the same cores. The library rows are ``Sampler.sample`` as
+training calls it (state observations, the paper's reward, a (256, 256) tanh policy drawing
+exploration noise), after a warm-up round; ``per_step`` is the vector-env path every state run
+took before the state rollout workers (one message per env step). Same machine, one run.
+
+    python benchmarks/state_sampler.py --task door --episodes 40 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import write_results
+
+from hindex_rl.algos import GaussianMLPPolicy
+from hindex_rl.envs.vector import default_context
+from hindex_rl.features import CombinedFeatures, StateFeatures
+from hindex_rl.sampler import Sampler
+from hindex_rl.tasks import get_task
+
+
+def raw_replay(task: str, episodes: list[tuple[int, np.ndarray]]) -> tuple[int, float]:
+    """(steps, seconds) of the physics alone for ``episodes`` (seed, actions) in this process."""
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    torch.set_num_threads(1)
+    env = make(task, "state")
+    sim, model, data = env.sim, env.model, env.data
+    steps, spent = 0, 0.0
+    for seed, actions in episodes:
+        env.reset(seed=seed)
+        ctrl = sim.act_mean + np.clip(actions, -1.0, 1.0) * sim.act_rng  # the env's action -> ctrl map
+        t0 = time.perf_counter()
+        for c in ctrl:
+            data.ctrl[:] = c
+            mujoco.mj_step(model, data, nstep=sim.frame_skip)
+        spent += time.perf_counter() - t0
+        steps += len(ctrl)
+    env.close()
+    return steps, spent
+
+
+def library(task: str, workers: int, episodes: int, per_step: bool, seed: int) -> tuple[dict, list]:
+    spec = get_task(task)
+    torch.manual_seed(seed)
+    policy = GaussianMLPPolicy(spec.state_dim, spec.act_dim, (256, 256))
+    features = CombinedFeatures({"state": StateFeatures(spec.state_dim)})
+    sampler = Sampler(spec, features, workers=workers, per_step=per_step)
+    noise = torch.Generator().manual_seed(seed + 1)
+    try:
+        sampler.sample(policy, list(range(10_000, 10_000 + episodes)), noise=noise)  # warm-up: workers, envs
+        t0 = time.perf_counter()
+        trajs, times = sampler.sample(policy, list(range(episodes)), noise=noise)
+        wall = time.perf_counter() - t0
+    finally:
+        sampler.close()
+    row = {
+        "path": "library, per-step vector env" if per_step else "library, state rollout workers",
+        "processes": workers,
+        "steps": times.steps,
+        "wall_s": round(wall, 3),
+        "env_steps_per_s": round(times.steps / wall, 1),
+        "policy_s": round(times.policy, 3),
+        "env_s": round(times.env, 3),
+    }
+    return row, [(s, t.actions) for s, t in zip(range(episodes), trajs, strict=True)]
+
+
+def raw(task: str, workers: int, episodes: list) -> dict:
+    shares = [episodes[j::workers] for j in range(workers)]
+    with mp.get_context(default_context()).Pool(workers) as pool:
+        pool.starmap(raw_replay, [(task, s[:1]) for s in shares])  # warm-up: imports, model
+        out = pool.starmap(raw_replay, [(task, s) for s in shares])
+    steps = sum(s for s, _ in out)
+    wall = max(t for _, t in out)
+    return {"path": "raw mj_step loop (same actions)", "processes": workers, "steps": steps,
+            "wall_s": round(wall, 3), "env_steps_per_s": round(steps / wall, 1)}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--task", default="door")
+    ap.add_argument("--episodes", type=int, default=40)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    rows = []
+    for w in args.workers:
+        fast, episodes = library(args.task, w, args.episodes, per_step=False, seed=args.seed)
+        slow, _ = library(args.task, w, args.episodes, per_step=True, seed=args.seed)
+        limit = raw(args.task, w, episodes)
+        for r in (limit, fast, slow):
+            r["vs_raw_physics"] = round(r["env_steps_per_s"] / limit["env_steps_per_s"], 3)
+            rows.append({"task": args.task, **r})
+            print(rows[-1], flush=True)
+    write_results(
+        "state_sampler",
+        rows,
+        f"State sampling vs raw physics ({args.task}, {args.episodes} episodes)",
+        notes=[
+            "raw: mj_step(nstep=frame_skip) on the actions the library sampler chose, same episodes and start states;"
+            " wall = the slowest process's loop time.",
+            "library: Sampler.sample (state, paper reward, (256, 256) tanh policy with exploration noise) after a"
+            " warm-up round; per-step = the vector-env path state runs took before the rollout workers.",
+            "vs_raw_physics: env-steps/s over the raw row with the same number of processes.",
+            "policy_s / env_s: summed over worker processes (the state rollout workers) or in the main process.",
+        ],
+    )
+
+
+if __name__ == "__main__":
+    main()

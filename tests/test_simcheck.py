@@ -1,0 +1,229 @@
+"""Sweeps that account for themselves: the simulation fingerprint, software GL detected by what it
+is, the cost estimate, and progress inside trials."""
+
+from __future__ import annotations
+
+import ctypes.util
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from hindex_repr.errors import SimulationDriftError
+from hindex_rl import simcheck
+from hindex_rl.cli import main
+from hindex_rl.config import TrainConfig
+from hindex_rl.progress import PhaseLog
+
+# --- software GL --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("renderer", "software", "quality"),
+    [
+        ("llvmpipe (LLVM 15.0.6, 256 bits)", True, "fast"),
+        ("softpipe", True, "fast"),
+        ("Google SwiftShader", True, "fast"),
+        ("NVIDIA H100 80GB HBM3/PCIe/SSE2", False, "full"),
+        (None, False, "full"),
+    ],
+)
+def test_auto_quality_reads_the_gl_renderer_not_the_backend_name(monkeypatch, renderer, software, quality) -> None:
+    from hindex_rl.envs import gl
+    from hindex_rl.envs.render import resolve_quality
+
+    monkeypatch.setattr(gl, "backend_in_use", lambda: "egl")
+    monkeypatch.setattr(gl, "renderer_string", lambda: renderer)
+    assert gl.is_software_gl() is software
+    assert resolve_quality("auto") == quality
+    assert gl.gl_record() == {"backend": "egl", "renderer": renderer, "software": software}
+    monkeypatch.setattr(gl, "backend_in_use", lambda: "osmesa")  # OSMesa is software whatever it says
+    assert gl.is_software_gl() and resolve_quality("auto") == "fast"
+
+
+@pytest.mark.skipif(ctypes.util.find_library("EGL") is None, reason="no libEGL on this machine")
+def test_a_real_egl_context_names_its_renderer_and_auto_follows_it(shared_data) -> None:
+    """In a fresh process with MUJOCO_GL=egl: the renderer string comes from the context, auto
+    quality follows it, and a frame renders (Mesa's EGL on a CPU machine: llvmpipe, fast)."""
+    code = textwrap.dedent("""
+        import json
+        from hindex_rl.envs import gl, make
+        from hindex_rl.envs.render import resolve_quality
+        name = gl.renderer_string()
+        if name is None:
+            print(json.dumps({"context": False}))
+        else:
+            env = make("door", "pixels", width=32, height=32)
+            obs, _ = env.reset(seed=0)
+            print(json.dumps({"context": True, "renderer": name, "software": gl.is_software_gl(),
+                              "quality": env.render_config.quality, "recorded": env.render_config.gl_renderer,
+                              "auto": resolve_quality("auto"), "mean": float(obs["pixels"].mean())}))
+            env.close()
+    """)
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    if not got["context"]:
+        pytest.skip("libEGL is installed but makes no context here (no EGL device)")
+    software = any(s in got["renderer"].lower() for s in ("llvmpipe", "softpipe", "swrast"))
+    assert got["software"] is software and got["recorded"] == got["renderer"]
+    assert got["quality"] == got["auto"] == ("fast" if software else "full")
+    assert got["mean"] > 0  # a frame, not a blank buffer
+
+
+# --- the simulation fingerprint -----------------------------------------------------------------
+
+
+def _patched(patch):
+    """An env factory that edits each built env's model (a changed simulator)."""
+    from hindex_rl.envs import make
+
+    def build(obs, **kw):
+        env = make("door", obs, **kw)
+        patch(env.model)
+        return env
+
+    return build
+
+
+def test_the_fingerprint_catches_a_patched_model_and_a_moved_light(shared_data, rendering, tmp_path, caplog) -> None:
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=("fast",))
+    same = simcheck.fingerprint("door", {"quality": "fast"}, pixels=True, references=ref)
+    assert same["verdict"] == "identical" and same["replay"]["max_abs_diff"] == 0.0
+    assert same["render"]["top"]["verdict"] == "identical"
+    assert same["versions"]["mujoco"] and same["gl"]["backend"] and same["quality"] == "fast"
+
+    def stronger(model):
+        model.actuator_gainprm[:, 0] *= 1.05  # 5 % stronger actuators
+
+    moved = simcheck.fingerprint("door", {"quality": "fast"}, references=ref, env_factory=_patched(stronger))
+    assert moved["verdict"] == "drifted" and moved["replay"]["max_abs_diff"] > simcheck.REPLAY_CLOSE
+    assert moved["setup"] != same["setup"]
+
+    def light(model):
+        model.light_pos[:] += np.array([0.6, -0.4, 0.0])  # every light moved sideways
+
+    lit = simcheck.fingerprint("door", {"quality": "fast"}, pixels=True, references=ref, env_factory=_patched(light))
+    assert lit["replay"]["verdict"] == "identical"  # the physics did not change...
+    assert lit["render"]["top"]["verdict"] == "drifted" and lit["verdict"] == "drifted"  # ...the pixels did
+    assert "top frame drifted" in simcheck.describe(lit)
+
+    with pytest.raises(SimulationDriftError, match=r"top frame drifted.*--strict-sim"):
+        simcheck.enforce(lit, strict=True)
+    with caplog.at_level("WARNING", logger="hindex_rl.simcheck"):
+        simcheck.enforce(lit, strict=False)
+    (warning,) = [r.getMessage() for r in caplog.records]
+    assert "simulation drifted" in warning and "\n" not in warning  # one line
+
+
+def test_the_shipped_reference_matches_this_machine(shared_data, rendering) -> None:
+    """The references under hindex_rl/data/sim-reference were recorded on one named setup; on
+    this one the door replay and frame are identical or within the documented tolerances."""
+    fp = simcheck.fingerprint("door", {"quality": "fast"}, pixels=True)
+    assert fp["reference"]["recorded_on"]["mujoco"]
+    assert fp["verdict"] in ("identical", "close"), simcheck.describe(fp)
+
+
+def test_strict_sim_refuses_a_drifted_run_in_one_line(shared_data, monkeypatch, tmp_path, capsys) -> None:
+    drifted = {"verdict": "drifted", "versions": {"mujoco": "9.9"}, "gl": {"renderer": "x"}, "setup": "s",
+               "replay": {"verdict": "drifted", "max_abs_diff": 0.5, "steps": 50}, "reference": None}  # fmt: skip
+    monkeypatch.setattr(simcheck, "fingerprint", lambda *a, **k: drifted)
+    argv = ["train", "--task", "door", "--obs", "state", "--out", str(tmp_path / "r"), "--strict-sim"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "replay drifted" in err[0] and "--strict-sim" in err[0]
+    assert not (tmp_path / "r" / "metrics.csv").exists()
+
+
+def test_a_run_records_its_fingerprint_and_the_report_flags_mixed_setups(shared_data, tmp_path) -> None:
+    from hindex_rl.bench import SweepConfig, build_report, run_sweep
+
+    train = TrainConfig(demos="expert", num_demos=2, horizon=8, eval_episodes=1, bc_epochs=1)
+    cfg = SweepConfig(encoders=("state",), tasks=("door",), seeds=("0", "1"), protocol="bc", train=train)
+    out = tmp_path / "s"
+    doc = json.loads(run_sweep(cfg, out, progress=False).read_text())
+    sim = json.loads((out / "door__state__s0" / "config.json").read_text())["simulation"]
+    assert sim["replay"]["verdict"] in ("identical", "close") and sim["setup"]
+    md = build_report(out).read_text()
+    assert "## Simulation" in md and "mixes" not in md
+    # predicted (the probe) beside actual
+    est = doc["trials"]["door__state__s0"]["estimate"]
+    assert est["wall_s"] > 0 and set(est["phases"]) == {"start", "demos", "bc", "eval", "rl"}
+    assert "## Cost: predicted before launch vs actual" in md
+    # another machine's run of the same cell: a different setup, flagged
+    path = out / "door__state__s1" / "config.json"
+    other = json.loads(path.read_text())
+    other["simulation"] = {**other["simulation"], "setup": "0123456789ab", "versions": {"mujoco": "4.0.1"}}
+    path.write_text(json.dumps(other))
+    md = build_report(out).read_text()
+    assert "this table mixes 2 simulation setups" in md and "mujoco 4.0.1" in md
+
+
+# --- the cost estimate --------------------------------------------------------------------------
+
+
+def test_sweep_dry_run_prints_an_estimate_per_trial_and_in_total(shared_data, capsys) -> None:
+    argv = ["sweep", "--dry-run", "--encoders", "state", "--tasks", "door", "--seeds", "0,1", "--protocol", "dapg",
+            "--iterations", "3", "--trajectories", "4", "--workers", "1", "--out", "unused"]  # fmt: skip
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    plan = json.loads(captured.out)
+    walls = [t["estimate"]["wall_s"] for t in plan]
+    assert len(walls) == 2 and all(w > 0 for w in walls) and walls[0] == walls[1]  # one layout, one probe
+    rl = plan[0]["estimate"]["phases"]["rl"]
+    assert rl > 0 and plan[0]["estimate"]["disk_mb"] > 0 and plan[0]["estimate"]["peak_mem_mb"] > 0
+    lines = captured.err.strip().splitlines()
+    assert lines[0].split() == ["trial", "wall", "peak", "mem", "disk"]
+    assert [ln.split()[0] for ln in lines[1:]] == ["door__state__s0", "door__state__s1", "total"]
+
+
+# --- progress inside trials ---------------------------------------------------------------------
+
+
+def test_phase_lines_are_throttled_but_never_silent_for_long(monkeypatch) -> None:
+    import hindex_rl.progress as progress
+
+    now = [0.0]
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: now[0])
+    lines: list[str] = []
+    log = PhaseLog("door__rrl__s0", every=20.0, emit=lines.append, heartbeat=False)
+    log.start("rendering demos", 25, "demos")
+    for k in range(1, 26):  # a demo every 4 s: a line every 20 s, not 25 lines
+        now[0] += 4.0
+        log.update(k)
+    log.end()
+    assert lines[0] == "door__rrl__s0: rendering demos: 0/25 demos"
+    assert len(lines) == 1 + 5 + 1
+    assert ("ETA" in lines[1] and "20/25" in lines[-2]) or "25/25" in lines[-2]
+    assert lines[-1].startswith("door__rrl__s0: rendering demos: 25/25 demos in")
+
+
+def test_a_step_without_news_still_gets_a_line() -> None:
+    """The heartbeat repeats the status when a phase gives no news (an encoder compiling)."""
+    import time
+
+    lines: list[str] = []
+    with PhaseLog("t", every=0.3, emit=lines.append) as log:
+        log.start("loading the encoder and starting env workers", 2, "workers")
+        time.sleep(1.2)
+    assert len(lines) >= 3 and "no news for" in lines[-1] and "loading the encoder" in lines[-1]
+
+
+def test_a_pixel_trial_reports_every_phase(shared_data, rendering, tmp_path) -> None:
+    from hindex_rl.trainer import train
+
+    lines: list[str] = []
+    cfg = TrainConfig(task="door", obs="encoder:rrl", weights="random", demos="expert", num_demos=2, horizon=6,
+                      eval_episodes=2, bc_epochs=2, iterations=1, trajectories=2, size=48, workers=1)  # fmt: skip
+    with PhaseLog("t", every=0.0, emit=lines.append) as log:
+        train(cfg, tmp_path / "r", progress=log)
+    text = "\n".join(lines)
+    for phase in ("rendering demos", "encoding demo frames", "behaviour cloning", "evaluating", "DAPG: 1/1"):
+        assert phase in text, text
+    assert "iteration 1: sampled 2/2 episodes" in text
