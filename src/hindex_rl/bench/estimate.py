@@ -152,8 +152,9 @@ class Estimate:
     """Seconds per phase: start, demos, bc, eval, rl."""
 
     def to_json(self) -> dict[str, Any]:
-        return {k: round(v, 1) if isinstance(v, float) else v for k, v in dataclasses.asdict(self).items()} | {
-            "phases": {k: round(v, 1) for k, v in self.phases.items()}
+        # 3 decimals: a tiny trial's prediction (a test's) must not round to 0
+        return {k: round(v, 3) if isinstance(v, float) else v for k, v in dataclasses.asdict(self).items()} | {
+            "phases": {k: round(v, 3) for k, v in self.phases.items()}
         }
 
 
