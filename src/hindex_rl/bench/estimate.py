@@ -71,8 +71,12 @@ def layout_key(cfg: TrainConfig) -> tuple:
 
 
 def _rss_mb() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+    """This process's resident size now (Linux), else its peak (``ru_maxrss``: KiB on Linux)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def probe(cfg: TrainConfig) -> Probe:
