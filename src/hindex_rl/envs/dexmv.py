@@ -4,7 +4,8 @@ Same API as ``AdroitEnv``: ``obs="state"`` gives the experts' observation (39-d 
 43-d pour / place-inside); ``obs="pixels"`` gives ``{"pixels", "proprio" (qpos[:30]),
 "state"}``. Actions are 30-d in [-1, 1], mapped to ``ctrl = mid + a * half-range``, 5 physics
 steps of 0.002 s each; episodes end at the horizon only (100 steps, the paper's). Everything
-task-specific (rewards, goals, resets' ranges) is in ``hindex_rl.tasks.dexmv``.
+task-specific (scene parts, targets, rewards, goals, resets' ranges) is the task row's
+``sim.kind`` (``hindex_rl.tasks.dexmv.DexMVKind``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from gymnasium import spaces
 
 from hindex_repr.errors import ConfigError
 
-from ..tasks import dexmv as tasks
+from ..tasks.dexmv import goal_measurement, observe_state
 from ..tasks.spec import CameraSpec, TaskSpec
 from .dexmv_assets import assets_record, scene_model
 from .render import Quality
@@ -91,16 +92,16 @@ class DexMVEnv(TaskEnv):
 
     def _lookup_ids(self) -> None:
         m, sim = self.model, self.task_spec.sim
+        kind = sim.kind
         self.palm_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, "S_grasp")
         self.obj_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, sim.object_body)
         self.target_body = self.target_site = -1
-        if sim.kind == "relocate":
-            self.target_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, "target")
-        elif sim.kind == "place_inside":
-            self.target_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, "mug_0")
+        what, name = kind.target
+        if what == "site":
+            self.target_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, name)
         else:
-            self.target_site = _id(m, mujoco.mjtObj.mjOBJ_SITE, "pouring_site")
-        self.particle_bodies = np.arange(m.nbody - tasks.POUR_PARTICLES, m.nbody) if sim.kind == "pour" else None
+            self.target_body = _id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        self.particle_bodies = np.arange(m.nbody - kind.particles, m.nbody) if kind.particles else None
         # contacts the rewards count: the object's named collision geoms against the hand's named geoms
         hand_root = _id(m, mujoco.mjtObj.mjOBJ_BODY, "forearm")
         named = [i for i in range(m.ngeom) if m.geom(i).name]
@@ -108,7 +109,7 @@ class DexMVEnv(TaskEnv):
             [i for i in named if m.geom_bodyid[i] == self.obj_body and m.geom(i).name.startswith("collision")]
         )
         self._hand_geoms = np.array([i for i in named if m.body_rootid[m.geom_bodyid[i]] == hand_root])
-        self._target_home = m.body_pos[self.target_body].copy() if sim.kind == "relocate" else None
+        self._target_home = m.body_pos[self.target_body].copy() if kind.movable_target else None
 
     # --- gymnasium API -------------------------------------------------------------------
 
@@ -121,31 +122,18 @@ class DexMVEnv(TaskEnv):
         else:
             self._randomise()
         mujoco.mj_forward(self.model, self.data)
-        return self._observe(), {**self._reset_goals(), "goal_measurement": tasks.goal_measurement(self)}
+        return self._observe(), {**self._reset_goals(), "goal_measurement": goal_measurement(self)}
 
     def _randomise(self) -> None:
-        """The release's ``_reset_internal`` ranges (``hindex_rl.tasks.dexmv``)."""
-        u, qpos, kind = self.np_random.uniform, self.data.qpos, self.task_spec.sim.kind
-        if kind == "relocate":
-            s = tasks.RELOCATE_RANDOMNESS
-            qpos[30] = u(0.15, 0.15) * s - 0.1  # (sic) a constant: x = -0.0625
-            qpos[31] = u(-0.15, 0.15) * s
-            self.model.body_pos[self.target_body] = (u(-0.30, 0.10), u(-0.15, 0.15), u(0.15, 0.25))
-        elif kind == "place_inside":
-            qpos[30] = u(-0.15, 0.15)
-            qpos[31] = u(0.0, 0.1) + 0.1
-        else:
-            offset = np.array([u(-0.06, 0.04), u(0.0, 0.1)])
-            n3 = 3 * tasks.POUR_PARTICLES
-            qpos[-n3 - 7 : -n3 - 5] = offset + np.asarray(tasks.POUR_MUG_OFFSET) + np.asarray(tasks.POUR_TANK_POS)
-            qpos[-n3:] = np.tile([offset[0], offset[1], 0.0], tasks.POUR_PARTICLES)
+        """The release's ``_reset_internal`` ranges (the task row's ``sim.kind.randomise``)."""
+        self.task_spec.sim.kind.randomise(self, self.np_random.uniform)
 
     def step(self, action):
         a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         self.data.ctrl[:] = self.act_mid + a * self.act_rng
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
         reward = float(self.task_spec.rewards[self.reward_mode](self))
-        info = {**self._count_goals(self), "goal_measurement": tasks.goal_measurement(self)}
+        info = {**self._count_goals(self), "goal_measurement": goal_measurement(self)}
         return self._observe(), reward, False, self._t >= self.horizon, info
 
     def in_contact(self) -> bool:
@@ -195,7 +183,7 @@ class DexMVEnv(TaskEnv):
         }
 
     def _observe(self):
-        state = tasks.observe_state(self)
+        state = observe_state(self)
         if self.obs_mode == "state":
             return state
         return {**self.render_all(), "proprio": self.proprio, "state": state}

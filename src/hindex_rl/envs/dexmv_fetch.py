@@ -30,7 +30,7 @@ import numpy as np
 
 from hindex_repr.errors import DataError
 
-from ..tasks.dexmv import YCB_SIZE
+from ..tasks.dexmv import EXPERTS, YCB, YCB_SIZE
 from .dexmv_assets import DEXMV_SIM, DEXMV_SIM_COMMIT
 
 HINDEX_COMMIT = "a0ccb9dbb8c63b7be306876ce6f9d84ae7962062"
@@ -45,9 +45,8 @@ HINDEX_EXTRA = [f"arenas/table_arena_{k}.xml" for k in range(1, 11)] + [
 ]  # fmt: skip
 """H-InDex's additions to dexmv-sim's assets (``arena_id`` 1..10)."""
 
-YCB_ID = {"sugar_box": "004", "tomato_soup_can": "005", "mustard_bottle": "006", "potted_meat_can": "010",
-          "banana": "011", "mug": "025", "large_clamp": "051", "foam_brick": "061"}  # fmt: skip
-EXPERTS = ["pour", "place_inside"] + [f"relocate-{o}" for o in YCB_ID if o not in ("banana",)]
+YCB_ID = {name: obj.ycb_id for name, obj in YCB.items()}
+"""The upstream folder number of each YCB object (``ycb/visual/<id>_<name>``)."""
 _PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -200,8 +199,8 @@ def migrate_dexmv_sim(repo: str | os.PathLike[str], out: str | os.PathLike[str],
     for folder in [src / "textures"] + ([Path(hindex_assets) / "textures"] if hindex_assets else []):
         for png in folder.glob("*.png"):
             shutil.copy(png, out / "textures" / png.name)
-    for name in YCB_ID:
-        for version in ("v0", "v1", "v2", "xml") if name == "mug" else (None,):
+    for name, obj in YCB.items():
+        for version in obj.versions:
             write_object(src / "ycb", name, out, version)
     from ..demos.mjrl_pickle import expert_arrays
 

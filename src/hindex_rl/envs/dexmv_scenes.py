@@ -35,33 +35,24 @@ import numpy as np
 
 from hindex_repr.errors import ConfigError, DataError
 
-from ..tasks.dexmv import POUR_PARTICLES, POUR_TANK_POS, POUR_TANK_SIZE, YCB_SIZE, SceneGeometry
+from ..tasks.dexmv import (
+    MUJOCO4_EDITS,
+    SIMS,
+    YCB,
+    PlacedObject,
+    SceneGeometry,
+    ScenePart,
+    Site,
+    TargetGhost,
+    Water,
+    WaterTank,
+)
 
 TABLE_FULL_SIZE, TABLE_FRICTION = (1.2, 1.2, 0.05), (1, 0.5, 0.01)
 TABLE_OFFSET, BOTTOM_POS = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
 
-YCB_ORIENTATION: dict[str, tuple[float, ...]] = {
-    "sugar_box": (1, 0, 0, 0),
-    "tomato_soup_can": (1, 0, 0, 0),
-    "mustard_bottle": (0.5, 0, 0, 0.866),
-    "potted_meat_can": (1, 0, 0, 0),
-    "banana": (1, 0, 0, 0),
-    "mug": (0.707, 0, 0, 0.707),
-    "large_clamp": (0, 0, 0, 1),
-    "foam_brick": (1, 0, 0, 0),
-}
-"""dexmv-sim ``models/objects.py``: each object's resting orientation (w x y z)."""
-
-COLLISION_RGBA = {"mustard_bottle": "0 1 0 1", "sugar_box": "0 0 0 1"}
-"""H-InDex's recoloured collision hulls (its ``YCB_OBJECT_COLOR_MAPPING``)."""
-
-RELOCATE_GEOM = {"friction": "1 0.5 0.01", "solref": "-6000 -300", "condim": "4", "margin": "0.003"}
-MIGRATIONS = {
-    "size_integers": {"njmax": "5000", "nconmax": "20000", "nstack": "5000000"},
-    "place_mug_margin": {"margin": "0", "gap": "0.03"},
-}
-
-HAND_FILE = {"relocate": "adroit_relocate.xml", "pour": "adroit_pour.xml", "place_inside": "adroit_placement.xml"}
+MIGRATIONS = MUJOCO4_EDITS
+"""The edits (3, 7) the scenes apply as attributes; the task rows name where."""
 
 
 def _s(values) -> str:
@@ -108,11 +99,17 @@ def _arena(assets: Path, arena: int) -> ET.Element:
     return root
 
 
-def _ycb(assets: Path, obj: str, *, version: str | None, scale: float, geom: dict[str, str],
-         pos, quat, free: bool = True) -> tuple[list[ET.Element], ET.Element]:  # fmt: skip
-    """(assets, body) of ``objects/<obj>/<obj>[_version].xml`` at ``scale`` with ``geom``
-    attributes on its collision geoms, placed at ``pos`` / ``quat`` (z from the table top)."""
-    name = f"{obj}_{version}" if version else obj
+def _on_table(pos) -> list[float]:
+    """A position given with z from the table top, in world coordinates."""
+    top = TABLE_OFFSET[2] + BOTTOM_POS[2]
+    return [pos[0], pos[1], pos[2] + top]
+
+
+def _ycb(assets: Path, part: PlacedObject) -> tuple[list[ET.Element], ET.Element]:
+    """(assets, body) of ``objects/<obj>/<obj>[_version].xml`` at the part's scale, with its
+    ``geom`` attributes on the collision geoms, placed at its ``pos`` / ``quat``."""
+    obj, scale = part.obj, part.scale
+    name = f"{obj}_{part.version}" if part.version else obj
     root = _load(assets / "objects" / obj / f"{name}.xml")
     asset = list(root.find("asset"))
     body = root.find("worldbody/body")
@@ -126,33 +123,35 @@ def _ycb(assets: Path, obj: str, *, version: str | None, scale: float, geom: dic
             for attr in ("size", "pos"):
                 if g.get(attr):
                     g.set(attr, _s(np.array(g.get(attr).split(), float) * scale))
-        for k, v in geom.items():
+        for k, v in part.geom.items():
             g.set(k, v)
-        if obj in COLLISION_RGBA:
-            g.set("rgba", COLLISION_RGBA[obj])
-    if not free:
+        if YCB[obj].collision_rgba:
+            g.set("rgba", YCB[obj].collision_rgba)
+    if not part.free:
         for j in body.findall("joint"):
             body.remove(j)
-    top = TABLE_OFFSET[2] + BOTTOM_POS[2]
-    body.set("pos", _s([pos[0], pos[1], pos[2] + top]))
-    body.set("quat", _s(quat))
+    body.set("pos", _s(_on_table(part.pos)))
+    body.set("quat", _s(part.quat))
     return asset, body
 
 
-def _target(obj: str) -> ET.Element:
-    size = np.asarray(YCB_SIZE[obj])
-    body = ET.Element("body", name="target", pos=_s(size / 2 + [0.05, 0.05, 0.12]), quat=_s(YCB_ORIENTATION[obj]))
-    alpha = "0.5" if obj == "large_clamp" else "0.125"  # H-InDex's ghost for the clamp
-    ET.SubElement(body, "geom", type="mesh", mesh=f"{obj}_visual_mesh", contype="0", conaffinity="0",
-                  rgba=f"0 1 0 {alpha}")  # fmt: skip
+def _ghost(part: TargetGhost) -> ET.Element:
+    body = ET.Element("body", name="target", pos=_s(part.pos), quat=_s(part.quat))
+    ET.SubElement(body, "geom", type="mesh", mesh=f"{part.obj}_visual_mesh", contype="0", conaffinity="0",
+                  rgba=f"0 1 0 {part.alpha}")  # fmt: skip
     return body
 
 
-def _tank(height: float, name: str = "water_tank", thickness: float = 0.006) -> ET.Element:
+def _site(part: Site) -> ET.Element:
+    """An invisible marker site."""
+    return ET.Element("site", name=part.name, size="0.01", group="1", type="sphere", pos=_s(part.pos), rgba="0 1 0 0")
+
+
+def _tank(part: WaterTank, name: str = "water_tank", thickness: float = 0.006) -> ET.Element:
     """dexmv-sim ``create_water_tank``: five boards, each a visual and a collision box."""
-    x, y, z = np.asarray([*POUR_TANK_SIZE[:2], height]) / 2
+    x, y, z = np.asarray(part.size) / 2
     t = thickness / 2
-    body = ET.Element("body", name=name, pos=_s([*POUR_TANK_POS, 0]), quat="1 0 0 0")
+    body = ET.Element("body", name=name, pos=_s([*part.pos, 0]), quat="1 0 0 0")
     positions = [(0, 0, t), (x - t, 0, z), (0, y - t, z), (-x + t, 0, z), (0, -y + t, z)]
     c = 4 * t
     collision = [(x, y, c), (c, y, z), (x, c, z), (c, y, z), (x, c, z)]
@@ -165,9 +164,10 @@ def _tank(height: float, name: str = "water_tank", thickness: float = 0.006) -> 
     return body
 
 
-def _water(mug_pos, block=(0.06, 0.06, 0.08), centre=(0, 0, 0.06), ball=0.01) -> list[ET.Element]:
+def _water(part: Water, block=(0.06, 0.06, 0.08), centre=(0, 0, 0.06), ball=0.01) -> list[ET.Element]:
     """Edit 4: the ``particle`` composite as MuJoCo 2's ``MakeParticle`` laid it out:
     body i at offset + spacing * (i - count / 2), with x, y, z slide joints."""
+    mug_pos = _on_table(part.pos)
     spacing = ball + 0.002
     count = (np.asarray(block) / 2 / spacing).astype(np.uint8)
     offset = np.asarray(centre) + np.asarray(mug_pos)
@@ -184,9 +184,22 @@ def _water(mug_pos, block=(0.06, 0.06, 0.08), centre=(0, 0, 0.06), ball=0.01) ->
                 ET.SubElement(b, "geom", name=name, type="sphere", condim="1", priority="1", group="0",
                               size=_s([ball]), rgba="0.3216 0.3569 0.9804 0.6")  # fmt: skip
                 bodies.append(b)
-    if len(bodies) != POUR_PARTICLES:
-        raise AssertionError(f"pour expects {POUR_PARTICLES} particles, the layout gives {len(bodies)}")
+    if len(bodies) != part.count:
+        raise AssertionError(f"the scene expects {part.count} water particles, the layout gives {len(bodies)}")
     return bodies
+
+
+def _element(part: ScenePart) -> list[ET.Element]:
+    """The MJCF elements of a part that is not a placed object."""
+    if isinstance(part, TargetGhost):
+        return [_ghost(part)]
+    if isinstance(part, Site):
+        return [_site(part)]
+    if isinstance(part, WaterTank):
+        return [_tank(part)]
+    if isinstance(part, Water):
+        return _water(part)
+    raise TypeError(f"a DexMV scene part must be one of {ScenePart}, got {type(part).__name__}")
 
 
 def build_scene_xml(
@@ -197,37 +210,20 @@ def build_scene_xml(
     and mug scale (place-inside); default the demo-collection scene's (0.08, 1.5), the bundled
     ``scenes/``."""
     assets = Path(assets)
-    geo = geometry or SceneGeometry()
-    kind = "relocate" if scene.startswith("relocate-") else scene
-    if kind not in HAND_FILE:
-        raise ConfigError(f"unknown DexMV scene {scene!r}; use relocate-<object>, pour or place_inside")
-    hand = _load(assets / "adroit" / HAND_FILE[kind])
+    sim = SIMS.get(scene)
+    if sim is None:
+        raise ConfigError(f"unknown DexMV scene {scene!r}; the scenes are {', '.join(SIMS)}")
+    hand = _load(assets / "adroit" / sim.kind.hand_file)
+    if sim.kind.hand_size:
+        hand.find("size").attrib.update(sim.kind.hand_size)
     arena_root = _arena(assets, arena)
     objects: list[tuple[list[ET.Element], ET.Element]] = []
     extra: list[ET.Element] = []
-    if kind == "relocate":
-        obj = scene.removeprefix("relocate-")
-        if obj not in YCB_SIZE:
-            raise ConfigError(f"unknown relocate object {obj!r}; use one of {sorted(YCB_SIZE)}")
-        objects.append(_ycb(assets, obj, version="v0" if obj == "mug" else None, scale=0.8, geom=RELOCATE_GEOM,
-                            pos=(0, 0, YCB_SIZE[obj][2] / 2), quat=YCB_ORIENTATION[obj]))  # fmt: skip
-        extra.append(_target(obj))
-    elif kind == "pour":
-        mug_pos = (0.22 + POUR_TANK_POS[0], 0.0 + POUR_TANK_POS[1], YCB_SIZE["mug"][2] / 2)
-        objects.append(_ycb(assets, "mug", version="v2", scale=1.0, geom={"condim": "4", "margin": "0.003"},
-                            pos=mug_pos, quat=(0.707, 0, 0, 0.707)))  # fmt: skip
-        site = [POUR_TANK_POS[0] + 0.05, POUR_TANK_POS[1], geo.tank_height + 0.12]
-        extra.append(ET.Element("site", name="pouring_site", size="0.01", group="1", type="sphere", pos=_s(site),
-                                rgba="0 1 0 0"))  # fmt: skip
-        extra.append(_tank(geo.tank_height))
-        extra += _water([float(v) for v in objects[0][1].get("pos").split()])
-        hand.find("size").attrib.update(MIGRATIONS["size_integers"])
-    else:
-        objects.append(_ycb(assets, "banana", version=None, scale=0.8, geom={"condim": "4"},
-                            pos=(0, 0.1, YCB_SIZE["banana"][2] * 0.8 / 2), quat=(0.707, 0, 0, 0.707)))  # fmt: skip
-        k = geo.mug_scale
-        objects.append(_ycb(assets, "mug", version="xml", scale=k, geom=MIGRATIONS["place_mug_margin"],
-                            pos=(0, 0, YCB_SIZE["mug"][2] * k / 2), quat=(1, 0, 0, 0), free=False))  # fmt: skip
+    for part in sim.scene_parts(geometry or SceneGeometry()):
+        if isinstance(part, PlacedObject):
+            objects.append(_ycb(assets, part))
+        else:
+            extra += _element(part)
     asset, world = hand.find("asset"), hand.find("worldbody")
     for el in arena_root.find("asset"):
         asset.append(el)

@@ -6,7 +6,7 @@ Numbers come from the code the paper ran (YanjieZe/H-InDex, ``third_party/dexmv-
 - env parameters: ``stage3_RL/rrl/utils.py`` (relocate ``object_scale=0.8``,
   ``randomness_scale=0.25``; pour tank 0.15 x 0.15 x 0.08; place-inside banana 0.8, mug 1.5),
   the parameters the bundled scenes were generated with;
-- rewards, resets and observations: ``hand_imitation/env/environments/{ycb_relocate,
+- scenes, rewards, resets and observations: ``hand_imitation/env/environments/{ycb_relocate,
   mug_pour_water, mug_place_object}_env.py``;
 - success: ``stage3_RL/mjrl/mjrl/samplers/core.py`` ~127-147, which scores DexMV episodes by
   ``goal_measurement`` on at least 10 steps (relocate distance <= 0.1 m, pour water fraction
@@ -15,37 +15,70 @@ Numbers come from the code the paper ran (YanjieZe/H-InDex, ``third_party/dexmv-
 - cameras, demos, iterations and EMA momenta: ``stage3_RL/examples/config/dexmv/*_dapg.yaml``
   (200 trajectories x 100 steps per iteration; the paper's Table 4).
 
+What the three families do differently is one ``DexMVKind`` each (``RELOCATE_KIND``,
+``POUR_KIND``, ``PLACE_INSIDE_KIND``): the scene's parts, the target the observation measures
+against, the reset ranges, the reward and the goal. ``hindex_rl.envs.dexmv`` and
+``hindex_rl.envs.dexmv_scenes`` read these objects and hold the MuJoCo mechanics only.
+
 Importing this module registers the rows; it does not import mujoco.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
-from .spec import DemoSources, PaperDefaults, SuccessRule, TaskSpec, register_task
+from .spec import DemoSources, PaperDefaults, RewardFn, SuccessRule, TaskSpec, register_task
 
 Kind = Literal["relocate", "pour", "place_inside"]
 
-YCB_SIZE: dict[str, tuple[float, float, float]] = {
-    "sugar_box": (0.0495, 0.0940, 0.1760),
-    "tomato_soup_can": (0.0677, 0.0679, 0.1018),
-    "mustard_bottle": (0.0576, 0.0959, 0.1913),
-    "potted_meat_can": (0.0576, 0.1015, 0.0835),
-    "banana": (0.1088, 0.1784, 0.0366),
-    "mug": (0.1169, 0.0930, 0.0813),
-    "large_clamp": (0.1659, 0.1216, 0.0364),
-    "foam_brick": (0.05263, 0.077842, 0.051131),
+
+@dataclass(frozen=True)
+class YCBObject:
+    """One YCB object as dexmv-sim's ``models/objects.py`` describes it."""
+
+    ycb_id: str
+    """The YCB dataset number: the upstream folders are ``<ycb_id>_<name>``."""
+    size: tuple[float, float, float]
+    """The unscaled bounding box (m), used by the rewards and the relocate target."""
+    orientation: tuple[float, ...]
+    """The resting orientation (w x y z)."""
+    collision_rgba: str | None = None
+    """H-InDex's recoloured collision hulls (its ``YCB_OBJECT_COLOR_MAPPING``), or None."""
+    versions: tuple[str | None, ...] = (None,)
+    """The object files the scenes read: ``None`` is ``<name>.xml``, ``v`` is ``<name>_<v>.xml``
+    (the mug's mesh versions v0-v2 and ``xml``, dexmv-sim's primitive ``build_mug``)."""
+
+
+YCB: dict[str, YCBObject] = {
+    "sugar_box": YCBObject("004", (0.0495, 0.0940, 0.1760), (1, 0, 0, 0), "0 0 0 1"),
+    "tomato_soup_can": YCBObject("005", (0.0677, 0.0679, 0.1018), (1, 0, 0, 0)),
+    "mustard_bottle": YCBObject("006", (0.0576, 0.0959, 0.1913), (0.5, 0, 0, 0.866), "0 1 0 1"),
+    "potted_meat_can": YCBObject("010", (0.0576, 0.1015, 0.0835), (1, 0, 0, 0)),
+    "banana": YCBObject("011", (0.1088, 0.1784, 0.0366), (1, 0, 0, 0)),
+    "mug": YCBObject("025", (0.1169, 0.0930, 0.0813), (0.707, 0, 0, 0.707), versions=("v0", "v1", "v2", "xml")),
+    "large_clamp": YCBObject("051", (0.1659, 0.1216, 0.0364), (0, 0, 0, 1)),
+    "foam_brick": YCBObject("061", (0.05263, 0.077842, 0.051131), (1, 0, 0, 0)),
 }
-"""Unscaled YCB bounding boxes (dexmv-sim ``models/objects.py``), used by the rewards."""
+"""The eight YCB objects the DexMV tasks use."""
+
+YCB_SIZE: dict[str, tuple[float, float, float]] = {name: o.size for name, o in YCB.items()}
+"""Unscaled YCB bounding boxes by name (``YCB[name].size``)."""
 
 RELOCATE_RANDOMNESS = 0.25
-PLACE_OBJECT_SCALE, PLACE_MUG_SCALE = 0.8, 1.5
+RELOCATE_OBJECT_SCALE, PLACE_OBJECT_SCALE, PLACE_MUG_SCALE = 0.8, 0.8, 1.5
 POUR_TANK_SIZE, POUR_TANK_POS, POUR_MUG_OFFSET = (0.15, 0.15, 0.08), (-0.08, -0.1), (0.22, 0.0)
 POUR_PARTICLES = 12
+
+MUJOCO4_EDITS: dict[str, dict[str, str]] = {
+    "size_integers": {"njmax": "5000", "nconmax": "20000", "nstack": "5000000"},
+    "place_mug_margin": {"margin": "0", "gap": "0.03"},
+}
+"""The asset README's edits 3 and 7 that the scenes carry: integer ``<size>`` values for pour's
+hand file, and place-inside's mug at ``margin=0 gap=0.03`` instead of ``margin=gap=0.03``."""
 
 
 @dataclass(frozen=True)
@@ -68,13 +101,113 @@ trajectories and evaluation episodes run)."""
 _SAME = {"demos": SceneGeometry(source="stage3_RL/rrl/utils.py make_env"), "rl": SceneGeometry(source="same")}
 
 
+# --- a scene's parts: what the scene builder adds to the hand and the table arena ----------
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """A YCB object file (``objects/<obj>/<obj>[_version].xml``) placed on the table."""
+
+    obj: str
+    version: str | None
+    scale: float
+    geom: Mapping[str, str]
+    """Attributes set on its collision geoms."""
+    pos: tuple[float, float, float]
+    """Position, z measured from the table top."""
+    quat: tuple[float, ...]
+    free: bool = True
+    """Whether it keeps its free joint (False: fixed to the world)."""
+
+
+@dataclass(frozen=True)
+class TargetGhost:
+    """Relocate's ``target`` body: a non-colliding green copy of the object's visual mesh."""
+
+    obj: str
+    pos: tuple[float, ...]
+    quat: tuple[float, ...]
+    alpha: float
+
+
+@dataclass(frozen=True)
+class Site:
+    """A named site on the world body."""
+
+    name: str
+    pos: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class WaterTank:
+    """dexmv-sim's ``create_water_tank``: a five-board open box at ``pos`` (x, y on the table)."""
+
+    size: tuple[float, float, float]
+    pos: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Water:
+    """Pour's water: ``count`` particles laid out as MuJoCo 2's ``particle`` composite laid them,
+    in a block centred on ``pos`` (z from the table top) shifted by the composite's offset."""
+
+    pos: tuple[float, float, float]
+    count: int
+
+
+ScenePart = PlacedObject | TargetGhost | Site | WaterTank | Water
+
+
+@dataclass(frozen=True)
+class DexMVKind:
+    """Everything one DexMV task family does differently from the others.
+
+    ``env`` arguments are a ``DexMVEnv`` (``.model``, ``.data`` and the ids it looked up:
+    ``palm_site``, ``obj_body``, ``target_body``, ``target_site``, ``particle_bodies``)."""
+
+    name: Kind
+    hand_file: str
+    """The Adroit hand XML in the assets' ``adroit/``."""
+    parts: Callable[[DexMVSim, SceneGeometry], tuple[ScenePart, ...]]
+    """The bodies and sites the scene adds to the hand and the arena, in order."""
+    target: tuple[Literal["body", "site"], str]
+    """What the observation's palm-target and obj-target vectors measure against."""
+    randomise: Callable[[Any, Callable[..., Any]], None]
+    """The release's ``_reset_internal``: ``randomise(env, uniform)`` writes the reset state."""
+    reward: RewardFn
+    goal: str
+    """The per-step goal, in words."""
+    reached: Callable[[float], bool]
+    """Whether a ``goal_measurement`` meets the goal."""
+    measure: Callable[[Any], float]
+    """What the paper's sampler thresholds (distance or water fraction)."""
+    hand_size: Mapping[str, str] = field(default_factory=dict)
+    """Attributes set on the hand file's ``<size>`` (the MuJoCo-4 edits)."""
+    particles: int = 0
+    """Water particles (the model's last bodies)."""
+    movable_target: bool = False
+    """The target body moves at each reset and is part of the saved state (``target_pos``)."""
+    object_quat: bool = True
+    """The observation ends with the object's quaternion (w x y z)."""
+
+    @property
+    def state_dim(self) -> int:
+        """qpos[:30] and three 3-d vectors, plus the object's quaternion where observed."""
+        return 39 + 4 * self.object_quat
+
+    @property
+    def init_keys(self) -> tuple[str, ...]:
+        """The keys of a demo's initial state."""
+        return ("qpos", "qvel", "target_pos") if self.movable_target else ("qpos", "qvel")
+
+
 @dataclass(frozen=True)
 class DexMVSim:
     """What the DexMV env reads from a task row."""
 
     scene: str
     """Scene file stem in the assets' ``scenes/`` (``relocate-mug``, ``pour``, ``place_inside``)."""
-    kind: Kind
+    kind: DexMVKind
     obj: str
     """The manipulated YCB object (banana for place-inside, mug for pour)."""
     expert: str
@@ -91,8 +224,12 @@ class DexMVSim:
     def object_body(self) -> str:
         return f"{self.obj}_0"
 
+    def scene_parts(self, geometry: SceneGeometry | None = None) -> tuple[ScenePart, ...]:
+        """The parts of this task's scene built with ``geometry`` (default: the demos' scene)."""
+        return self.kind.parts(self, geometry or self.geometry["demos"])
 
-# --- per-kind maths (``env`` is a DexMVEnv: ``.model``, ``.data`` and cached ids) -----------
+
+# --- the maths the families share (``env`` is a DexMVEnv) -----------------------------------
 
 
 def _palm(env) -> np.ndarray:
@@ -105,7 +242,7 @@ def _obj(env) -> np.ndarray:
 
 def _target(env) -> np.ndarray:
     """Relocate: the target body; pour: ``pouring_site``; place-inside: the mug body."""
-    if env.task_spec.sim.kind == "pour":
+    if env.task_spec.sim.kind.target[0] == "site":
         return env.data.site_xpos[env.target_site].copy()
     return env.data.xpos[env.target_body].copy()
 
@@ -114,18 +251,25 @@ def observe_state(env) -> np.ndarray:
     """The experts' observation: qpos[:30], palm-obj, palm-target, obj-target (+ obj quat wxyz)."""
     palm, obj, target = _palm(env), _obj(env), _target(env)
     parts = [env.data.qpos[:30], palm - obj, palm - target, obj - target]
-    if env.task_spec.sim.kind != "relocate":
+    if env.task_spec.sim.kind.object_quat:
         parts.append(env.data.xquat[env.obj_body])
     return np.concatenate(parts)
 
 
 def goal_measurement(env) -> float:
     """What the paper's sampler thresholds: distance (relocate, place-inside) or water fraction."""
-    kind = env.task_spec.sim.kind
-    if kind == "relocate":
-        return float(np.linalg.norm(_obj(env) - _target(env)))
-    if kind == "place_inside":
-        return float(np.linalg.norm(_obj(env)[:2] - _target(env)[:2]))
+    return env.task_spec.sim.kind.measure(env)
+
+
+def _distance(env) -> float:
+    return float(np.linalg.norm(_obj(env) - _target(env)))
+
+
+def _xy_distance(env) -> float:
+    return float(np.linalg.norm(_obj(env)[:2] - _target(env)[:2]))
+
+
+def _water_fraction(env) -> float:
     return float(particles_in_tank(env).mean())
 
 
@@ -223,18 +367,101 @@ def place_inside_reward(env) -> float:
     return r
 
 
-REWARDS = {"relocate": relocate_reward, "pour": pour_reward, "place_inside": place_inside_reward}
-GOALS: dict[str, tuple[str, Any]] = {
-    "relocate": ("object within 0.1 m of the target", lambda env: goal_measurement(env) <= 0.1),
-    "pour": (">= 30% of the water in the tank", lambda env: goal_measurement(env) >= 0.3),
-    "place_inside": ("banana within 0.1 m (xy) of the mug", lambda env: goal_measurement(env) <= 0.1),
-}
+# --- the three families -----------------------------------------------------------------------
+
+
+def _relocate_parts(sim: DexMVSim, geometry: SceneGeometry) -> tuple[ScenePart, ...]:
+    obj = YCB[sim.obj]
+    ghost = np.asarray(obj.size) / 2 + [0.05, 0.05, 0.12]
+    return (
+        PlacedObject(
+            sim.obj,
+            "v0" if sim.obj == "mug" else None,
+            RELOCATE_OBJECT_SCALE,
+            {"friction": "1 0.5 0.01", "solref": "-6000 -300", "condim": "4", "margin": "0.003"},
+            (0, 0, obj.size[2] / 2),
+            obj.orientation,
+        ),
+        TargetGhost(sim.obj, tuple(ghost), obj.orientation, 0.5 if sim.obj == "large_clamp" else 0.125),
+    )
+
+
+def _relocate_reset(env, u) -> None:
+    s, qpos = RELOCATE_RANDOMNESS, env.data.qpos
+    qpos[30] = u(0.15, 0.15) * s - 0.1  # (sic) a constant: x = -0.0625
+    qpos[31] = u(-0.15, 0.15) * s
+    env.model.body_pos[env.target_body] = (u(-0.30, 0.10), u(-0.15, 0.15), u(0.15, 0.25))
+
+
+def _pour_parts(sim: DexMVSim, geometry: SceneGeometry) -> tuple[ScenePart, ...]:
+    mug = (POUR_MUG_OFFSET[0] + POUR_TANK_POS[0], POUR_MUG_OFFSET[1] + POUR_TANK_POS[1], YCB["mug"].size[2] / 2)
+    return (
+        PlacedObject("mug", "v2", 1.0, {"condim": "4", "margin": "0.003"}, mug, (0.707, 0, 0, 0.707)),
+        Site("pouring_site", (POUR_TANK_POS[0] + 0.05, POUR_TANK_POS[1], geometry.tank_height + 0.12)),
+        WaterTank((*POUR_TANK_SIZE[:2], geometry.tank_height), POUR_TANK_POS),
+        Water(mug, POUR_PARTICLES),
+    )
+
+
+def _pour_reset(env, u) -> None:
+    qpos = env.data.qpos
+    offset = np.array([u(-0.06, 0.04), u(0.0, 0.1)])
+    n3 = 3 * POUR_PARTICLES
+    qpos[-n3 - 7 : -n3 - 5] = offset + np.asarray(POUR_MUG_OFFSET) + np.asarray(POUR_TANK_POS)
+    qpos[-n3:] = np.tile([offset[0], offset[1], 0.0], POUR_PARTICLES)
+
+
+def _place_inside_parts(sim: DexMVSim, geometry: SceneGeometry) -> tuple[ScenePart, ...]:
+    k, banana = geometry.mug_scale, YCB["banana"].size
+    return (
+        PlacedObject(
+            "banana",
+            None,
+            PLACE_OBJECT_SCALE,
+            {"condim": "4"},
+            (0, 0.1, banana[2] * PLACE_OBJECT_SCALE / 2),
+            (0.707, 0, 0, 0.707),
+        ),
+        PlacedObject(
+            "mug",
+            "xml",
+            k,
+            MUJOCO4_EDITS["place_mug_margin"],
+            (0, 0, YCB["mug"].size[2] * k / 2),
+            (1, 0, 0, 0),
+            free=False,
+        ),
+    )
+
+
+def _place_inside_reset(env, u) -> None:
+    qpos = env.data.qpos
+    qpos[30] = u(-0.15, 0.15)
+    qpos[31] = u(0.0, 0.1) + 0.1
+
+
+RELOCATE_KIND = DexMVKind(
+    "relocate", "adroit_relocate.xml", _relocate_parts, ("body", "target"), _relocate_reset, relocate_reward,
+    "object within 0.1 m of the target", lambda env: _distance(env) <= 0.1, _distance,
+    movable_target=True, object_quat=False,
+)  # fmt: skip
+POUR_KIND = DexMVKind(
+    "pour", "adroit_pour.xml", _pour_parts, ("site", "pouring_site"), _pour_reset, pour_reward,
+    ">= 30% of the water in the tank", lambda env: _water_fraction(env) >= 0.3, _water_fraction,
+    hand_size=MUJOCO4_EDITS["size_integers"], particles=POUR_PARTICLES,
+)  # fmt: skip
+PLACE_INSIDE_KIND = DexMVKind(
+    "place_inside", "adroit_placement.xml", _place_inside_parts, ("body", "mug_0"), _place_inside_reset,
+    place_inside_reward, "banana within 0.1 m (xy) of the mug", lambda env: _xy_distance(env) <= 0.1, _xy_distance,
+)  # fmt: skip
+KINDS: dict[str, DexMVKind] = {k.name: k for k in (RELOCATE_KIND, POUR_KIND, PLACE_INSIDE_KIND)}
+"""The three DexMV task families by name."""
 
 
 def _dexmv(
     name: str, sim: DexMVSim, camera: str, *, trajectories: int, iterations: int, momentum: float, demos: int
 ) -> TaskSpec:
-    goal_text, goal = GOALS[sim.kind]
+    kind = sim.kind
     return register_task(
         TaskSpec(
             name=name,
@@ -243,16 +470,16 @@ def _dexmv(
             horizon=100,
             cameras=(camera,),
             proprio_dim=30,
-            state_dim=39 if sim.kind == "relocate" else 43,
+            state_dim=kind.state_dim,
             act_dim=30,
-            goal=goal,
-            success=SuccessRule(goal_text, 10, at_least=True),
-            rewards={"paper": REWARDS[sim.kind]},
+            goal=kind.reached,
+            success=SuccessRule(kind.goal, 10, at_least=True),
+            rewards={"paper": kind.reward},
             defaults=PaperDefaults(
                 trajectories=trajectories, iterations=iterations, ema_momentum=momentum, num_demos=demos
             ),
             demos=DemoSources(
-                init_keys=("qpos", "qvel", "target_pos") if sim.kind == "relocate" else ("qpos", "qvel"),
+                init_keys=kind.init_keys,
                 files={"expert": (f"{name}_expert_demos.npz",)},
                 expert_policy=(f"dexmv/experts/{sim.expert}.npz", f"experts/{sim.expert}.npz"),
                 construction="release",  # examples/train_dexmv.py:187-252
@@ -278,9 +505,9 @@ PLACE_GEOMETRY = {
     "demos": SceneGeometry(mug_scale=1.5, source=DEMO_ENV),
     "rl": SceneGeometry(mug_scale=1.7, source=RL_ENV),
 }
-POUR = _dexmv("pour", DexMVSim("pour", "pour", "mug", "pour", POUR_GEOMETRY, demo_length=100), "backview",
+POUR = _dexmv("pour", DexMVSim("pour", POUR_KIND, "mug", "pour", POUR_GEOMETRY, demo_length=100), "backview",
               trajectories=200, iterations=400, momentum=0.0, demos=50)  # fmt: skip
-PLACE_INSIDE_SIM = DexMVSim("place_inside", "place_inside", "banana", "place_inside", PLACE_GEOMETRY)
+PLACE_INSIDE_SIM = DexMVSim("place_inside", PLACE_INSIDE_KIND, "banana", "place_inside", PLACE_GEOMETRY)
 PLACE_INSIDE = _dexmv("place_inside", PLACE_INSIDE_SIM, "backview",
                       trajectories=200, iterations=300, momentum=0.001, demos=50)  # fmt: skip
 
@@ -297,7 +524,7 @@ RELOCATE_OBJECTS: dict[str, tuple[str, int, float, int]] = {
 RELOCATE = {
     obj: _dexmv(
         f"relocate_{obj}",
-        DexMVSim(f"relocate-{obj}", "relocate", obj, f"relocate-{obj}"),
+        DexMVSim(f"relocate-{obj}", RELOCATE_KIND, obj, f"relocate-{obj}"),
         cam,
         trajectories=200,
         iterations=iters,
@@ -306,3 +533,10 @@ RELOCATE = {
     )
     for obj, (cam, iters, m, n) in RELOCATE_OBJECTS.items()
 }
+
+TASKS: tuple[TaskSpec, ...] = (POUR, PLACE_INSIDE, *RELOCATE.values())
+"""The suite's rows, in registration order."""
+SIMS: dict[str, DexMVSim] = {t.sim.scene: t.sim for t in TASKS}
+"""Each task's ``DexMVSim`` by scene name (``relocate-<object>``, ``pour``, ``place_inside``)."""
+EXPERTS: tuple[str, ...] = tuple(t.sim.expert for t in TASKS)
+"""The expert file stems the suite's tasks read (dexmv-sim's ``pretrained_model/<stem>.pickle``)."""
