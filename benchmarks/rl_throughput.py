@@ -92,8 +92,11 @@ def batched(
     scope: str = "all",
 ) -> dict:
     spec = get_task(task)
-    enc = load_encoder(encoder_name, weights=None)
-    pixels = EncoderFeatures(enc, dtype=dtype, backend=backend, momentum=momentum, ema_scope=scope)
+    precision = "bf16" if dtype == torch.bfloat16 else "fp32"
+    enc = load_encoder(
+        encoder_name, weights=None, backend=backend, precision=precision, momentum=momentum, ema_scope=scope
+    )
+    pixels = EncoderFeatures(enc)
     feats = CombinedFeatures({"pixels": pixels, "proprio": ProprioFeatures(spec.proprio_dim)})
     policy = GaussianMLPPolicy(feats.features_dim, spec.act_dim)
     sampler = Sampler(
@@ -138,9 +141,9 @@ def bf16_drift(encoder_name: str) -> float:
 
     frames = np.random.default_rng(0).integers(0, 256, (8, 256, 256, 3), dtype=np.uint8)
     enc = load_encoder(encoder_name, weights=None)
-    twin = copy.deepcopy(enc)
+    twin = copy.deepcopy(enc).to(torch.bfloat16)
     f32 = EncoderFeatures(enc).encode_frames(frames).numpy()
-    f16 = EncoderFeatures(twin, dtype=torch.bfloat16).encode_frames(frames).numpy()
+    f16 = EncoderFeatures(twin).encode_frames(frames).numpy()
     return float(np.mean(np.linalg.norm(f16 - f32, axis=1) / np.linalg.norm(f32, axis=1)))
 
 

@@ -73,7 +73,7 @@ def test_ema_bn_runs_exactly_on_the_backend(scope) -> None:
     """The functional export: fp32 features and statistics equal the torch EMA path after N
     batches (1e-5), paused batches leave the statistics alone, and the model converted once
     serves every later batch (its statistics are inputs, not constants)."""
-    from hindex_repr.adapters import convert_to_ema_bn, ema_bn_layers, ema_bn_paused, revert_ema_bn
+    from hindex_repr.adapters import convert_to_ema_bn, ema_bn_layers, ema_bn_paused, ema_bn_settings, revert_ema_bn
     from hindex_repr.backends import accelerate
 
     from .upstream_layouts import randomise_bn
@@ -111,6 +111,10 @@ def test_ema_bn_runs_exactly_on_the_backend(scope) -> None:
     with torch.no_grad():
         fast(x)
     assert torch.equal(fast.trunk.bn1.running_var, frozen)
+    # the one call the RL side makes: EMA-BN converted before the backend compiles the encoder
+    one = load_encoder("rrl", weights=None, momentum=0.1, ema_scope=scope, backend="openvino")
+    assert one.backend_info()["ema_bn_layers"] == (53 if scope == "all" else 1)
+    assert ema_bn_settings(one) == {"momentum": 0.1, "scope": scope} and ema_bn_settings(fast)["momentum"] == 0.0
 
 
 def test_backend_requests_that_cannot_run_say_why(monkeypatch) -> None:

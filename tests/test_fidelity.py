@@ -20,8 +20,8 @@ def _bn_stats(enc) -> dict[str, torch.Tensor]:
 
 @pytest.mark.parametrize(("scope", "layers"), [("all", 53), ("stem", 1)])
 def test_ema_scope_converts_and_moves_only_its_layers(scope, layers) -> None:
-    enc = load_encoder("frankmocap_hand", weights=None)
-    feats = EncoderFeatures(enc, momentum=0.5, ema_scope=scope)
+    enc = load_encoder("frankmocap_hand", weights=None, momentum=0.5, ema_scope=scope)
+    feats = EncoderFeatures(enc)
     assert len(feats.ema_layers()) == layers and feats.fingerprint()["ema_bn_layers"] == layers
     before = _bn_stats(enc)
     feats({"pixels": np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)})

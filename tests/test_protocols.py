@@ -179,23 +179,34 @@ def test_cortexbench_compares_the_suite_score(tmp_path, capsys) -> None:
 # --- precision follows the hardware -------------------------------------------------------------
 
 
-def test_bf16_without_native_support_warns_and_runs_fp32(monkeypatch) -> None:
+def test_bf16_has_one_meaning_and_without_native_support_warns_and_runs_fp32(monkeypatch) -> None:
+    """``--bf16`` / ``precision`` resolve in one place (hindex_repr.hardware) for every backend:
+    bf16 where native, else fp32 with one warning; ``auto`` silently fp32 there."""
     import torch
 
     import hindex_repr.hardware as hw
-    from hindex_rl.agent import use_bf16
+    from hindex_rl.agent import build_features
 
-    cfg = TrainConfig(obs="encoder:rrl", bf16=True)
     monkeypatch.setattr(hw, "native_bf16", lambda device="cpu": (False, "CPU X has no native bf16"))
     with pytest.warns(UserWarning, match="bf16 asked for, but CPU X has no native bf16: running fp32"):
-        assert use_bf16(cfg, "cpu") is False
-    auto = TrainConfig(obs="encoder:rrl", precision="auto")
+        assert hw.resolve_precision("bf16") == "fp32"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert use_bf16(auto, "cpu") is False  # auto: silently fp32
+        assert hw.resolve_precision("auto") == "fp32"  # auto: silently fp32
+    cfg, spec = TrainConfig(task="door", obs="encoder:rrl", weights="random", bf16=True).resolve()
+    with pytest.warns(UserWarning, match="no native bf16"):
+        fp32 = build_features(cfg, spec, device="cpu")
+    assert fp32.pixels.encoder.dtype == torch.float32
+    assert fp32.fingerprint()["extractors"]["pixels"]["dtype"] == "float32"
     monkeypatch.setattr(hw, "native_bf16", lambda device="cpu": (True, "CPU Y has amx_bf16"))
-    assert use_bf16(cfg, "cpu") is True and use_bf16(auto, "cpu") is True
-    assert torch.float32  # dtype chosen by build_features from use_bf16
+    assert hw.resolve_precision("bf16") == "bf16" and hw.resolve_precision("auto") == "bf16"
+    assert hw.resolve_precision("fp32") == "fp32"
+    bf16 = build_features(cfg, spec, device="cpu")
+    assert bf16.pixels.encoder.dtype == torch.bfloat16  # torch backend: the encoder is cast
+    out = bf16({"pixels": np.zeros((2, 64, 64, 3), np.uint8), "proprio": np.zeros((2, 24), np.float32)})
+    assert out.dtype == torch.float32 and out.shape == (2, 2048 + 24)
+    with pytest.raises(ValueError, match="precision must be 'fp32', 'bf16' or 'auto'"):
+        hw.resolve_precision("fp16")
 
 
 def test_native_bf16_reads_the_cpu_flags(monkeypatch) -> None:

@@ -66,6 +66,11 @@ class Encoder(nn.Module):
     def device(self) -> torch.device:
         return next(self.parameters()).device
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of the trunk's weights: what the torch forward computes in."""
+        return next(self.parameters()).dtype
+
     def preprocess(self, images: ImageBatch, *, layout: Layout = "auto") -> torch.Tensor:
         """Images -> the normalised (N, 3, S, S) float32 tensor this network expects, on its device."""
         x = to_float_nchw(images, device=self.device, layout=layout)
@@ -79,8 +84,9 @@ class Encoder(nn.Module):
         return self.torch_forward(x)
 
     def torch_forward(self, x: torch.Tensor) -> torch.Tensor:
-        """The reference torch forward pass (what every backend is checked against)."""
-        return self.trunk(x).float()
+        """The reference torch forward pass (what every backend is checked against), in the
+        trunk's dtype (bf16 after ``load_encoder(precision="bf16")``), features float32."""
+        return self.trunk(x.to(self.dtype)).float()
 
     def backend_info(self) -> dict[str, Any]:
         """Which inference backend runs this encoder's no-grad passes, and why."""
@@ -143,4 +149,4 @@ class ResNetEncoder(Encoder):
         return t.layer4(t.layer3(t.layer2(t.layer1(x))))
 
     def torch_forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.flatten(self.trunk.avgpool(self.forward_spatial(x)), 1).float()
+        return torch.flatten(self.trunk.avgpool(self.forward_spatial(x.to(self.dtype))), 1).float()

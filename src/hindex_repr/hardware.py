@@ -77,3 +77,22 @@ def machine_line(threads: int | None = None) -> str:
     """'CPU name (ISA), N threads': how every benchmark file names the machine it ran on."""
     n = threads if threads is not None else torch.get_num_threads()
     return f"{cpu_name()} ({cpu_isa()}), {n} threads"
+
+
+def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str:
+    """The precision an encoder runs at, ``"fp32"`` or ``"bf16"``, for a requested ``precision``.
+
+    ``"fp32"`` is fp32; ``"auto"`` is bf16 exactly where ``device`` computes it natively;
+    ``"bf16"`` is bf16 where native, and elsewhere fp32 with a one-line warning, since emulated
+    bf16 is many times slower than fp32 (0.06x on an AVX2-only CPU). One meaning for every
+    backend: torch casts the encoder, OpenVINO sets its inference precision."""
+    if precision not in ("fp32", "bf16", "auto"):
+        raise ValueError(f"precision must be 'fp32', 'bf16' or 'auto', not {precision!r}")
+    if precision == "fp32":
+        return "fp32"
+    native, why = native_bf16(device)
+    if precision == "bf16" and not native:
+        import warnings
+
+        warnings.warn(f"bf16 asked for, but {why}: running fp32 (emulated bf16 is far slower)", stacklevel=3)
+    return "bf16" if native else "fp32"

@@ -29,7 +29,9 @@ def load_encoder(
     adapter: str | os.PathLike[str] | None = None,
     task: str | None = None,
     backend: Backend = "torch",
-    precision: Precision = "fp32",
+    precision: Precision | Literal["auto"] = "fp32",
+    momentum: float = 0.0,
+    ema_scope: Literal["all", "stem"] = "all",
 ) -> Encoder:
     """Build a zoo encoder and load its weights.
 
@@ -57,10 +59,19 @@ def load_encoder(
             ``openvino`` extra; converted once and cached by the weights' fingerprint) or
             ``"auto"`` (openvino on CPU when installed). See ``hindex_repr.backends``;
             ``encoder.backend_info()`` says which runs.
-        precision: the backend's precision, ``"fp32"`` or ``"bf16"`` (openvino only).
+        precision: the precision inference runs at, one meaning for every backend: ``"fp32"``,
+            ``"bf16"`` (torch casts the encoder, OpenVINO sets its inference precision; where the
+            hardware has no native bf16, fp32 with a warning) or ``"auto"`` (bf16 exactly where
+            native). ``hindex_repr.hardware.resolve_precision``; features are float32 either way.
+        momentum: EMA-BN momentum m: > 0 converts the BatchNorm layers in ``ema_scope`` to
+            ``EmaBatchNorm2d`` (stage 3's statistics adaptation) before a backend compiles the
+            encoder; an encoder without BatchNorm (the ViTs) has nothing to convert.
+        ema_scope: ``"all"`` (every BatchNorm layer, the paper) or ``"stem"`` (the trunk's
+            ``bn1``, the release).
 
     Returns:
-        The encoder in ``eval()`` mode with gradients disabled.
+        The encoder in ``eval()`` mode with gradients disabled; ``ema_bn_settings`` and
+        ``backend_info()`` say how it runs.
     """
     from .external import is_external, load_external
 
@@ -71,7 +82,7 @@ def load_encoder(
 
             load_adapter(enc, Path(str(adapter)).expanduser())
             enc.adapter = str(adapter)
-        return _with_backend(enc, backend, precision)
+        return _finish(enc, backend, precision, momentum, ema_scope)
     entry = get_entry(name)
     cfg = entry.cfg
     if task is not None and adapter is None and _per_task(entry) and weights == "official":
@@ -99,7 +110,7 @@ def load_encoder(
         load_adapter(enc, path)
         enc.adapter = ref
     enc.requires_grad_(False)
-    return _with_backend(enc.to(device or "cpu").eval(), backend, precision)
+    return _finish(enc.to(device or "cpu").eval(), backend, precision, momentum, ema_scope)
 
 
 def has_task_weights(name: str) -> bool:
@@ -114,16 +125,23 @@ def _per_task(entry: EncoderEntry) -> bool:
     return "{task}" in "".join(s.file_name for s in entry.cfg.sources)
 
 
-def _with_backend(enc: Encoder, backend: Backend, precision: Precision) -> Encoder:
-    if precision != "fp32" and backend == "torch":
-        raise ValueError(
-            "precision='bf16' is the openvino backend's; for torch cast the encoder (enc.to(torch.bfloat16))"
-        )
-    if backend == "torch":
-        return enc
+def _finish(enc: Encoder, backend: Backend, precision: str, momentum: float, ema_scope: str) -> Encoder:
+    """EMA-BN, then the backend at the resolved precision: the order a compiled model needs (the
+    EMA layers' statistics are its inputs)."""
+    from .adapters.ema_bn import convert_to_ema_bn
     from .backends import accelerate
+    from .hardware import resolve_precision
 
-    return accelerate(enc, backend, precision)
+    if momentum > 0:
+        convert_to_ema_bn(enc, momentum, scope=ema_scope, allow_empty=True)
+    else:
+        enc.ema_bn_settings = {"momentum": 0.0, "scope": ema_scope}
+    prec = resolve_precision(precision, enc.device)
+    if backend != "torch":
+        accelerate(enc, backend, prec)  # "auto" may pick torch: backend_info says why
+    if enc.backend_info()["backend"] == "torch" and prec == "bf16":
+        enc.to(dtype=torch.bfloat16)  # a backend's torch copy stays fp32: the reference it is checked against
+    return enc
 
 
 def _resolve(entry: EncoderEntry, weights: WeightsArg, *, composing: bool) -> Weights | None:

@@ -7,6 +7,7 @@ Shared by the trainer (which also has a value baseline and optimisers) and ``loa
 from __future__ import annotations
 
 from collections.abc import Mapping
+from contextlib import nullcontext
 
 import numpy as np
 import torch
@@ -24,48 +25,26 @@ one costs."""
 
 
 def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = None) -> CombinedFeatures:
-    """The extractor a (resolved) config asks for, with its EMA-BN momentum. Random weights are
-    drawn from ``RANDOM_WEIGHTS_SEED`` without touching the global RNG."""
+    """The extractor a resolved config asks for: its encoder, weights, adapter, EMA-BN momentum and
+    scope, backend and precision (``--bf16`` is ``precision='bf16'``) handed to ``make_features``.
+    Random weights are drawn from ``RANDOM_WEIGHTS_SEED`` without touching the global RNG."""
     dev = device or cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
-    if cfg.weights == "random" and cfg.obs != "state":
-        with torch.random.fork_rng(devices=[]):
+    random = cfg.weights == "random" and cfg.obs != "state"
+    with torch.random.fork_rng(devices=[]) if random else nullcontext():
+        if random:
             torch.manual_seed(RANDOM_WEIGHTS_SEED)
-            return _make(cfg, spec, dev)
-    return _make(cfg, spec, dev)
-
-
-def _make(cfg: TrainConfig, spec: TaskSpec, dev: str) -> CombinedFeatures:
-    return make_features(
-        cfg.obs,
-        spec,
-        cameras=cfg.cameras,
-        weights=None if cfg.weights == "random" else cfg.weights,
-        adapter=cfg.adapter,
-        momentum=cfg.momentum or 0.0,
-        ema_scope=cfg.ema_scope or spec.defaults.ema_scope,
-        device=dev,
-        dtype=torch.bfloat16 if use_bf16(cfg, dev) else torch.float32,
-        backend=cfg.encoder_backend,
-    )
-
-
-def use_bf16(cfg: TrainConfig, device: str) -> bool:
-    """Whether the encoder runs in bfloat16: ``precision='auto'`` where ``device`` has native bf16;
-    ``--bf16`` / ``precision='bf16'`` too, except that without native bf16 it warns (one line) and
-    runs fp32, since emulated bf16 is many times slower than fp32 (0.06x on an AVX2-only CPU)."""
-    if cfg.obs == "state":
-        return False
-    want = "bf16" if cfg.bf16 else cfg.precision
-    if want == "fp32":
-        return False
-    from hindex_repr.hardware import native_bf16
-
-    native, why = native_bf16(device)
-    if want == "bf16" and not native:
-        import warnings
-
-        warnings.warn(f"bf16 asked for, but {why}: running fp32 (emulated bf16 is far slower)", stacklevel=2)
-    return native
+        return make_features(
+            cfg.obs,
+            spec,
+            cameras=cfg.cameras,
+            weights=None if cfg.weights == "random" else cfg.weights,
+            adapter=cfg.adapter,
+            momentum=cfg.momentum or 0.0,
+            ema_scope=cfg.ema_scope,
+            device=dev,
+            precision="bf16" if cfg.bf16 else cfg.precision,
+            backend=cfg.encoder_backend,
+        )
 
 
 def build_policy(

@@ -11,9 +11,9 @@ extractor per observation key and concatenates their outputs in a fixed order:
 
 So a ResNet encoder on one camera gives 2048 + 24 = 2072 inputs, on three cameras
 3 x 2048 + 24 = 6168. A user's own ``nn.Module`` plugs in as
-``EncoderFeatures(module, preprocess=...)``. EMA BatchNorm (momentum > 0) lives inside the
-encoder, updates on the batches it encodes, and is paused by ``paused()`` (evaluation, demo
-features); its statistics are saved by layer name (``adaptive_state_dict``).
+``EncoderFeatures(module, preprocess=...)``. EMA BatchNorm (``load_encoder(momentum=m)``, m > 0)
+lives inside the encoder, updates on the batches it encodes, and is paused by ``paused()``
+(evaluation, demo features); its statistics are saved by layer name (``adaptive_state_dict``).
 """
 
 from __future__ import annotations
@@ -71,11 +71,14 @@ class ProprioFeatures(StateFeatures):
 class EncoderFeatures(FeaturesExtractor):
     """Encoder features of one or more camera frames, concatenated in camera order.
 
-    ``encoder`` is an ``hindex_repr.Encoder`` (its own preprocessing is used) or any
-    ``nn.Module`` with a ``preprocess`` callable (uint8 NHWC numpy -> model input tensor).
-    ``keys`` are the observation keys of the cameras (``("pixels",)`` for one camera).
-    ``dtype=torch.bfloat16`` casts the encoder for speed (an option, never a default;
-    features drift slightly from fp32). Features are always returned as float32.
+    ``encoder`` is a ready encoder, as stable-baselines3's extractors receive theirs: an
+    ``hindex_repr.Encoder`` from ``load_encoder(name, ..., momentum=, ema_scope=, backend=,
+    precision=)`` (its own preprocessing is used), or any ``nn.Module`` with a ``preprocess``
+    callable (uint8 NHWC numpy -> model input tensor), converted to EMA-BN or cast by its owner
+    (``convert_to_ema_bn``, ``.to(torch.bfloat16)``). This extractor only maps observations to
+    tensors: its EMA-BN momentum, precision and backend are the encoder's, read here for the
+    fingerprint. ``keys`` are the observation keys of the cameras (``("pixels",)`` for one
+    camera). Features are always returned as float32.
     """
 
     def __init__(
@@ -84,17 +87,20 @@ class EncoderFeatures(FeaturesExtractor):
         *,
         keys: Sequence[str] = ("pixels",),
         preprocess: Callable[[np.ndarray], torch.Tensor] | None = None,
-        momentum: float = 0.0,
-        ema_scope: str = "all",
-        dtype: torch.dtype = torch.float32,
         batch_size: int = 64,
         channels_last: bool = True,
-        backend: str = "torch",
+        **settings: Any,
     ) -> None:
         super().__init__()
         from hindex_repr import Encoder
-        from hindex_repr.adapters import convert_to_ema_bn
+        from hindex_repr.adapters import ema_bn_settings
 
+        if settings:
+            raise ConfigError(
+                f"EncoderFeatures takes a ready encoder, not {', '.join(sorted(settings))}=: pass momentum, "
+                "ema_scope, backend and precision to load_encoder(...) (or convert_to_ema_bn / .to(dtype) on "
+                "your own module) and give EncoderFeatures the result"
+            )
         if not keys:
             raise ConfigError("EncoderFeatures needs at least one camera key")
         self.encoder = encoder.eval()
@@ -105,25 +111,14 @@ class EncoderFeatures(FeaturesExtractor):
             preprocess = encoder.preprocess
         self.preprocess = preprocess
         self.keys = tuple(keys)
-        self.momentum = float(momentum)
-        if self.momentum > 0:
-            # Encoders without BatchNorm (the ViTs) have nothing to adapt: momentum is then moot,
-            # and the fingerprint says so (ema_bn_layers = 0).
-            convert_to_ema_bn(self.encoder, self.momentum, scope=ema_scope, allow_empty=True)
-        self.ema_scope = ema_scope
+        ema = ema_bn_settings(encoder)
+        self.momentum, self.ema_scope = float(ema["momentum"]), ema["scope"]
         self.batch_size = batch_size
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.backend = encoder.backend_info() if isinstance(encoder, Encoder) else {"backend": "torch"}
-        if backend != "torch" and isinstance(encoder, Encoder):
-            from hindex_repr.backends import accelerate
-
-            # the backend takes fp32 input and runs at its own precision; the torch copy stays fp32
-            accelerate(encoder, backend, "bf16" if dtype == torch.bfloat16 else "fp32")  # type: ignore[arg-type]
-            self.backend = encoder.backend_info()
-            if self.backend["backend"] != "torch":
-                dtype = torch.float32
-        self.dtype = dtype
-        self.encoder.to(dtype=dtype, memory_format=self.memory_format)
+        # a compiled backend takes fp32 input and runs at its own precision; torch runs in the weights' dtype
+        self.dtype = next(encoder.parameters()).dtype if self.backend["backend"] == "torch" else torch.float32
+        self.encoder.to(memory_format=self.memory_format)
         self.device = next(self.encoder.parameters()).device
         self.frame_dim = int(getattr(encoder, "feature_dim", 0)) or self._probe_dim()
         self.features_dim = self.frame_dim * len(self.keys)
@@ -297,13 +292,17 @@ def make_features(
     momentum: float = 0.0,
     ema_scope: str = "all",
     device: str | None = None,
-    dtype: torch.dtype = torch.float32,
+    precision: str = "fp32",
     backend: str = "torch",
 ) -> CombinedFeatures:
     """``"state"`` or ``"encoder:<name>"`` (any of ``hindex_repr.list_encoders()``) for ``task``.
 
-    ``cameras`` default to the task's paper cameras; with several, one encoder sees all.
+    ``cameras`` default to the task's paper cameras; with several, one encoder sees all. The
+    encoder settings go to ``load_encoder`` unchanged (``precision``: ``fp32``, ``bf16`` or
+    ``auto``, one meaning for every backend); the extractor receives the ready encoder.
     """
+    from hindex_repr import load_encoder
+
     from .tasks.spec import camera_key, get_task
 
     spec = get_task(task)
@@ -311,21 +310,20 @@ def make_features(
         return CombinedFeatures({"state": StateFeatures(spec.state_dim)})
     if not obs.startswith("encoder:"):
         raise ConfigError(f"obs={obs!r}: use 'state' or 'encoder:<name>'")
-    from hindex_repr import load_encoder
-
-    name = obs_encoder(obs)
-    # the task travels with every encoder: one with per-task weights (hindex) picks them
-    enc = load_encoder(name, weights=weights, adapter=adapter or None, task=spec.name, device=device)
+    enc = load_encoder(
+        obs_encoder(obs),
+        weights=weights,
+        adapter=adapter or None,
+        task=spec.name,  # every encoder gets the task: one with per-task weights (hindex) picks them
+        device=device,
+        backend=backend,
+        precision=precision,
+        momentum=momentum,
+        ema_scope=ema_scope,
+    )
     cams = tuple(cameras) or spec.cameras
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
-    return CombinedFeatures(
-        {
-            "pixels": EncoderFeatures(
-                enc, keys=keys, momentum=momentum, ema_scope=ema_scope, dtype=dtype, backend=backend
-            ),
-            "proprio": ProprioFeatures(spec.proprio_dim),
-        }
-    )
+    return CombinedFeatures({"pixels": EncoderFeatures(enc, keys=keys), "proprio": ProprioFeatures(spec.proprio_dim)})
 
 
 class FrameHistory:

@@ -8,7 +8,14 @@ from .bn_affine import (
     unfreeze_bn_stats,
 )
 from .diff import CheckpointDiff, adapter_from_checkpoint, diff_state_dicts
-from .ema_bn import EmaBatchNorm2d, convert_to_ema_bn, ema_bn_layers, ema_bn_paused, revert_ema_bn
+from .ema_bn import (
+    EmaBatchNorm2d,
+    convert_to_ema_bn,
+    ema_bn_layers,
+    ema_bn_paused,
+    ema_bn_settings,
+    revert_ema_bn,
+)
 from .files import adapter_tensors, load_adapter, read_adapter, save_adapter
 from .hub import download_adapter, push_adapter
 
@@ -25,6 +32,7 @@ __all__ = [
     "download_adapter",
     "ema_bn_layers",
     "ema_bn_paused",
+    "ema_bn_settings",
     "freeze_all_but_bn_affine",
     "load_adapter",
     "push_adapter",

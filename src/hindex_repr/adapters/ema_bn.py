@@ -97,7 +97,14 @@ def convert_to_ema_bn(
             f"{type(root).__name__} has no BatchNorm2d layers to convert (ViT encoders use "
             "LayerNorm); pass allow_empty=True to accept this"
         )
+    model.ema_bn_settings = {"momentum": float(momentum), "scope": scope}
     return model
+
+
+def ema_bn_settings(model: nn.Module) -> dict[str, float | str]:
+    """``{"momentum", "scope"}`` the model's BatchNorm was converted with (``convert_to_ema_bn``;
+    ``load_encoder(momentum=, ema_scope=)``), momentum 0 and scope ``all`` for a model never converted."""
+    return dict(getattr(model, "ema_bn_settings", None) or {"momentum": 0.0, "scope": "all"})
 
 
 def revert_ema_bn(model: nn.Module) -> nn.Module:
@@ -111,6 +118,7 @@ def revert_ema_bn(model: nn.Module) -> nn.Module:
             bn.train(child.training)
             setattr(parent, name, bn)
     weights_changed(model)  # frozen statistics again: constants in a compiled model
+    model.ema_bn_settings = None
     return model
 
 
