@@ -18,6 +18,8 @@ import tyro
 
 from hindex_repr.cli_app import App, RunFolderArgs, Verb
 from hindex_repr.errors import ConfigError
+from hindex_repr.io import read_json
+from hindex_repr.rundir import BACKGROUNDS, check_writable, eval_file, write_eval
 
 from .bench.sweep import SweepConfig
 from .config import TrainConfig, _task_choices
@@ -127,8 +129,6 @@ class EvalArgs:
 def cmd_eval(args: EvalArgs) -> int:
     import numpy as np
 
-    from hindex_repr.rundir import write_eval
-
     from .evaluate import load_run
 
     if args.backgrounds < 0:
@@ -168,8 +168,6 @@ def cmd_eval(args: EvalArgs) -> int:
 
 def _eval_backgrounds(run, args: EvalArgs) -> int:
     import numpy as np
-
-    from hindex_repr.rundir import BACKGROUNDS, eval_file, write_eval
 
     from .envs import make
     from .plots import contact_sheet
@@ -218,7 +216,6 @@ class DemosRenderArgs:
 
 
 def cmd_demos_render(args: DemosRenderArgs) -> int:
-    from hindex_repr.rundir import check_writable
 
     from . import demos
     from .plots import contact_sheet
@@ -274,7 +271,6 @@ class DemosGenerateArgs:
 
 
 def cmd_demos_generate(args: DemosGenerateArgs) -> int:
-    from hindex_repr.rundir import check_writable
 
     from . import demos
 
@@ -394,7 +390,6 @@ class VerifyArgs:
 
 def cmd_verify(args: VerifyArgs) -> int:
     """Exit 0 when every compared cell agrees, 1 when any is below, above or too few seeds, 2 on bad input."""
-    from hindex_repr.io import read_json
 
     from .bench.references import REFERENCE_SETS, against_published
     from .bench.report import check_cells, collect_runs

@@ -15,6 +15,9 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import tyro
 
+from hindex_repr.errors import ConfigError, HindexError
+from hindex_repr.names import parse_encoder_name
+
 if TYPE_CHECKING:
     from .tasks import TaskSpec
 
@@ -238,7 +241,6 @@ class TrainConfig:
 
     def validate(self, spec: TaskSpec | None = None) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""
-        from hindex_repr.errors import ConfigError, HindexError
 
         errs = []
 
@@ -251,8 +253,7 @@ class TrainConfig:
             f"obs={self.obs!r}: use 'state' or 'encoder:<name>'",
         )
         if self.obs.startswith("encoder:") and len(self.obs) > len("encoder:"):
-            from hindex_repr import list_encoders
-            from hindex_repr.names import parse_encoder_name
+            from hindex_repr import list_encoders  # the zoo registers its builders: torch; config stays torch-free
 
             try:
                 parsed = parse_encoder_name(obs_encoder(self.obs) or "")
@@ -375,7 +376,6 @@ class TrainConfig:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TrainConfig:
         """Rebuild from ``to_json()``; unknown keys are an error."""
-        from hindex_repr.errors import ConfigError
 
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known

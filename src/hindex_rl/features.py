@@ -29,7 +29,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from hindex_repr import Encoder, load_encoder
+from hindex_repr.adapters import EmaBatchNorm2d, ema_bn_paused, ema_bn_settings
 from hindex_repr.errors import ConfigError, DataError
+from hindex_repr.io import atomic_write_json
+from hindex_repr.tensors import read_safetensors, save_safetensors_atomic, tensors_digest
 
 from .config import obs_encoder
 
@@ -92,8 +96,6 @@ class EncoderFeatures(FeaturesExtractor):
         **settings: Any,
     ) -> None:
         super().__init__()
-        from hindex_repr import Encoder
-        from hindex_repr.adapters import ema_bn_settings
 
         if settings:
             raise ConfigError(
@@ -126,8 +128,6 @@ class EncoderFeatures(FeaturesExtractor):
         # weights from no file (random init, a user's module) are identified by their bytes
         self.weights_digest = None
         if getattr(encoder, "weights_sha256", None) is None:
-            from hindex_repr.tensors import tensors_digest
-
             self.weights_digest = tensors_digest(
                 {k: v for k, v in self.encoder.state_dict().items() if "running_" not in k and "num_batches" not in k}
             )
@@ -165,13 +165,11 @@ class EncoderFeatures(FeaturesExtractor):
 
     def paused(self):
         """Context in which encoding leaves the EMA-BN statistics untouched."""
-        from hindex_repr.adapters import ema_bn_paused
 
         return ema_bn_paused(self.encoder)
 
     def ema_layers(self) -> list[tuple[str, nn.Module]]:
         """(name, layer) of every EMA-BN layer in the encoder, by module name."""
-        from hindex_repr.adapters import EmaBatchNorm2d
 
         return [(n, m) for n, m in self.encoder.named_modules() if isinstance(m, EmaBatchNorm2d)]
 
@@ -301,7 +299,6 @@ def make_features(
     encoder settings go to ``load_encoder`` unchanged (``precision``: ``fp32``, ``bf16`` or
     ``auto``, one meaning for every backend); the extractor receives the ready encoder.
     """
-    from hindex_repr import load_encoder
 
     from .tasks.spec import camera_key, get_task
 
@@ -413,8 +410,6 @@ def cached_features(
     the result then depends on the statistics' history, so it is neither read from nor written
     to the cache. ``on_episode(done, total)`` after each episode is encoded.
     """
-    from hindex_repr.io import atomic_write_json
-    from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
 
     def encode(observations) -> list[np.ndarray]:
         out = []

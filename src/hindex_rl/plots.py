@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hindex_repr.figures import atomic_save_image
+
 
 def contact_sheet(
     rows: Sequence[np.ndarray],
@@ -31,6 +33,5 @@ def contact_sheet(
         for r, text in enumerate(labels):
             draw.rectangle((0, r * h, 8 * len(text) + 6, r * h + 14), fill=(0, 0, 0))
             draw.text((3, r * h + 1), text, fill=(255, 255, 255))
-    from hindex_repr.figures import atomic_save_image
 
     return atomic_save_image(img, path)

@@ -24,6 +24,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from hindex_repr.errors import ConfigError
+
 from .config import TrainConfig
 
 Statistic = Literal["final", "last3", "best", "train_rollouts"]
@@ -91,8 +93,6 @@ def get_protocol(name: str) -> Protocol:
     try:
         return _PROTOCOLS[name]
     except KeyError:
-        from hindex_repr.errors import ConfigError
-
         raise ConfigError(f"unknown protocol {name!r}; protocols: {', '.join(_PROTOCOLS)}") from None
 
 

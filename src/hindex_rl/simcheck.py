@@ -34,6 +34,9 @@ from typing import Any
 import numpy as np
 
 from hindex_repr.errors import SimulationDriftError
+from hindex_repr.figures import atomic_save_image
+from hindex_repr.hardware import machine_line
+from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
 
 from .tasks.spec import TaskSpec, camera_key, get_task
 
@@ -87,8 +90,6 @@ class Reference:
 
     @classmethod
     def load(cls, key: str, folder: Path | None = None) -> Reference | None:
-        from hindex_repr.tensors import read_safetensors
-
         folder = folder or reference_dir()
         path = folder / f"{key}.safetensors"
         if not path.is_file():
@@ -276,10 +277,6 @@ def enforce(fp: dict[str, Any], *, strict: bool, where: str = "") -> None:
 def record(task: str | TaskSpec, out: Path, *, scene: str | None = None, qualities=("fast", "full")) -> list[Path]:
     """Write ``task``'s reference (episode and frames) into ``out``; returns the files written."""
     import torch
-
-    from hindex_repr.figures import atomic_save_image
-    from hindex_repr.hardware import machine_line
-    from hindex_repr.tensors import save_safetensors_atomic
 
     from .envs import gl, make
 

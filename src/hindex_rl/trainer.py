@@ -18,9 +18,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from hindex_repr.errors import HindexError
+from hindex_repr.errors import DataError, HindexError
 from hindex_repr.io import hindex_home
-from hindex_repr.rundir import RunDir, StartMode, check_writable
+from hindex_repr.rundir import RunDir, StartMode, check_writable, read_metrics
 from hindex_repr.tensors import flatten_optimizer, unflatten_optimizer
 
 from . import simcheck
@@ -165,8 +165,6 @@ class Trainer:
         )
         chosen = ds.demos[: cfg.num_demos]
         if not chosen or any(len(d) == 0 for d in chosen):
-            from hindex_repr.errors import DataError
-
             raise DataError(f"demo file {ds.path} has no usable demos ({len(chosen)} demos, some may be empty)")
         if self.features.obs_mode == "state":
             # As the released code does: observations come from replaying each demo in this
@@ -477,7 +475,6 @@ class Trainer:
             f", {label}" if label not in ("none", "pretrained") else ""
         )
         plot_learning_curve(metrics, self.out / "learning_curve.png", title)
-        from hindex_repr.rundir import read_metrics
 
         last = read_metrics(metrics)[-1]
         self.rundir.finish(

@@ -15,6 +15,9 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from hindex_repr.downloads import host_reachable
+from hindex_repr.errors import ConfigError
+
 Job = dict[str, Any]
 Outcome = dict[str, Any]
 RAY_CONNECT_TIMEOUT_S = 30.0
@@ -89,8 +92,6 @@ def run_ray(
     try:
         import ray
     except ImportError:
-        from hindex_repr.errors import ConfigError
-
         raise ConfigError("the ray backend needs Ray: pip install 'hindex-dex[ray]'") from None
     address = address or os.environ.get("RAY_ADDRESS")
     started_here = not ray.is_initialized()
@@ -121,7 +122,6 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
     """Raise ``ConfigError`` in one line, within ``timeout`` seconds, when ``address`` (``host:port``,
     ``ray://host:port``) does not accept a connection; ``None``, ``local`` and ``auto`` pass (Ray
     starts or finds its own)."""
-    from hindex_repr.errors import ConfigError
 
     if not address or address in ("local", "auto"):
         return
@@ -129,7 +129,6 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
     host, _, port = hostport.rpartition(":")
     if not host or not port.isdigit():
         raise ConfigError(f"ray address {address!r}: expected host:port (e.g. 127.0.0.1:6379), 'auto' or 'local'")
-    from hindex_repr.downloads import host_reachable
 
     if not host_reachable(f"ray://{host}:{port}", timeout=timeout):
         raise ConfigError(
@@ -141,7 +140,6 @@ def check_ray_address(address: str | None, timeout: float = RAY_CONNECT_TIMEOUT_
 def _ray_init(ray: Any, address: str | None, **kwargs: Any) -> None:
     """``ray.init``, with a cluster that cannot be joined (``auto`` and none running, a dead head)
     turned into one ``ConfigError`` line."""
-    from hindex_repr.errors import ConfigError
 
     try:
         ray.init(address=address, **kwargs)

@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hindex_repr.errors import ConfigError
+
 if TYPE_CHECKING:
     from .runs import RunRecord
 
@@ -100,8 +102,6 @@ def _rows(name: str) -> list[dict[str, str]]:
 def load_references(name: str) -> list[Reference]:
     """The published cells of reference set ``name`` (``ConfigError`` for an unknown name)."""
     if name not in REFERENCE_SETS:
-        from hindex_repr.errors import ConfigError
-
         raise ConfigError(f"unknown reference {name!r}; use one of {', '.join(REFERENCE_SETS)}")
     rs = REFERENCE_SETS[name]
     rows = _rows(rs.file)

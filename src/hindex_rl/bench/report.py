@@ -26,6 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from hindex_repr.errors import RunDirError
+from hindex_repr.figures import atomic_savefig, new_figure
+from hindex_repr.hardware import machine_line
+from hindex_repr.io import atomic_write_bytes, read_json
 from hindex_repr.rundir import BACKGROUNDS, read_eval
 
 from ..protocols import STATISTICS
@@ -197,7 +201,6 @@ def aggregate_statistics(mats: dict[str, np.ndarray], *, reps: int = 2000, seed:
 
 
 def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> Path | None:
-    from hindex_repr.figures import atomic_savefig, new_figure
 
     tasks, encoders = _order(runs)
     if all(len(r.x) < 2 for r in runs):
@@ -238,7 +241,6 @@ def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> P
 def plot_normalized_scores(
     norm: dict[str, dict[str, list[float]]], path: Path, note: str = ""
 ) -> tuple[Path, list[dict]]:
-    from hindex_repr.figures import atomic_savefig, new_figure
 
     rows = []
     for e, per_task in norm.items():
@@ -270,8 +272,6 @@ def plot_aggregates(
     stats: list[dict], mats: dict[str, np.ndarray], path: Path, profile_path: Path, note: str = ""
 ) -> list[Path]:
     from rliable import library as rly
-
-    from hindex_repr.figures import atomic_savefig, new_figure
 
     if not stats:
         return []
@@ -411,8 +411,6 @@ def cost_table(sweep: dict, sweep_dir: Path) -> list[dict[str, Any]]:
 def _write_csv(path: Path, rows: list[dict]) -> Path:
     import io
 
-    from hindex_repr.io import atomic_write_bytes
-
     buf = io.StringIO()
     if rows:
         w = csv.DictWriter(buf, fieldnames=list(rows[0]))
@@ -469,9 +467,6 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     With a ``sweep.json``, only the trials of its grid are read. Runs of one cell made with
     different settings are refused (``check_cells``). ``notes_out`` receives the notes (run folders
     left out and why) so a CLI can print them."""
-    from hindex_repr.errors import RunDirError
-    from hindex_repr.hardware import machine_line
-    from hindex_repr.io import atomic_write_bytes, read_json
 
     from .references import against_published
 

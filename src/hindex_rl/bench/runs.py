@@ -8,6 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hindex_repr.cli_app import one_line
+from hindex_repr.errors import ConfigError, RunDirError
+from hindex_repr.rundir import config_changes, read_metrics, validate_run_dir
+
 from ..config import TrainConfig, obs_encoder
 from ..protocols import get_protocol
 
@@ -72,8 +76,6 @@ class RunRecord:
 def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list[RunRecord], list[str]]:
     """Every valid RL run folder below ``root`` (and notes on the folders left out, each with its
     reason). ``trials``: the run folder names that belong (a sweep's grid); others are left out."""
-    from hindex_repr.errors import ConfigError, RunDirError
-    from hindex_repr.rundir import read_metrics, validate_run_dir
 
     from ..features import weights_label
 
@@ -87,8 +89,6 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
             summary = validate_run_dir(folder, "rl")
             rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
         except (RunDirError, ValueError, KeyError) as exc:
-            from hindex_repr.cli_app import one_line
-
             notes.append(f"left out {folder.name}: {one_line(exc)}")
             continue
         if not rows:
@@ -128,8 +128,6 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
 def check_cells(runs: list[RunRecord]) -> None:
     """Raise ``ConfigError`` when the runs of one (task, encoder) cell were made with settings that
     differ in anything but the seed (and worker layout): averaging them would mix experiments."""
-    from hindex_repr.errors import ConfigError
-    from hindex_repr.rundir import config_changes
 
     first: dict[tuple[str, str], RunRecord] = {}
     for r in runs:

@@ -21,6 +21,28 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
+from hindex_repr import load_encoder
+from hindex_repr.cli_app import one_line
+from hindex_repr.errors import ConfigError, HindexError, RunDirError, UnknownEncoderError
+from hindex_repr.external import is_external
+from hindex_repr.io import atomic_write_json, read_json
+from hindex_repr.load import check_encoder_name as check
+from hindex_repr.load import has_task_weights
+from hindex_repr.names import parse_encoder_name
+from hindex_repr.rundir import (
+    BACKGROUNDS,
+    CHECKPOINT,
+    CONFIG,
+    DONE,
+    check_writable,
+    config_changes,
+    folder_lock,
+    library_info,
+    read_eval,
+    read_metrics,
+    write_eval,
+)
+
 from ..config import ENCODER_ONLY, TrainConfig, obs_setting
 from ..protocols import get_protocol
 
@@ -88,7 +110,6 @@ class SweepConfig:
 
     def grid(self) -> tuple[list[str], list[str], list[int]]:
         """(tasks, encoders, seeds) with suite names expanded and comma lists split, validated."""
-        from hindex_repr.errors import ConfigError
 
         from ..tasks import get_task, list_suites, list_tasks
 
@@ -135,7 +156,6 @@ class Trial:
 
 def slug(encoder: str) -> str:
     """An encoder name as a folder-name part (``timm:resnet18`` -> ``timm-resnet18``)."""
-    from hindex_repr.names import parse_encoder_name
 
     return "state" if encoder == "state" else parse_encoder_name(encoder).slug
 
@@ -174,9 +194,6 @@ def enumerate_trials(cfg: SweepConfig, weights: dict[str, str] | None = None) ->
 def check_encoder_name(name: str) -> None:
     """Raise ``ConfigError`` unless ``name`` is 'state' or a known encoder name
     (``hindex_repr.load.check_encoder_name``: a zoo name, a timm model, or a factory)."""
-    from hindex_repr.cli_app import one_line
-    from hindex_repr.errors import ConfigError, UnknownEncoderError
-    from hindex_repr.load import check_encoder_name as check
 
     if name == "state":
         return
@@ -190,11 +207,6 @@ def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, 
     """Whether ``name``'s weights (as ``base`` asks for them) can be had here: None if so, else
     ``("missing", why)`` (official weights absent: skipped, or random with --allow-random-weights)
     or ``("broken", why)`` (a user factory that cannot be imported or raises: its trials fail)."""
-    from hindex_repr import HindexError, load_encoder
-    from hindex_repr.cli_app import one_line
-    from hindex_repr.errors import UnknownEncoderError
-    from hindex_repr.external import is_external
-    from hindex_repr.load import has_task_weights
 
     if base.weights == "random" and not is_external(name):
         return None
@@ -216,7 +228,6 @@ def check_encoder(name: str, base: TrainConfig, tasks: list[str]) -> tuple[str, 
 
 def is_factory(name: str) -> bool:
     """``package.module:factory`` (a user's own encoder), not a zoo or timm name."""
-    from hindex_repr.names import parse_encoder_name
 
     return parse_encoder_name(name).kind == "factory"
 
@@ -225,9 +236,6 @@ def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
     """What a sweep does with trial folder ``out`` for ``cfg``: ``("new" | "skip" | "resume" |
     "overwrite" | "conflict", differences)``. A folder holding a run made with other settings is a
     conflict (never skipped, never counted as this sweep's trial)."""
-    from hindex_repr.errors import HindexError
-    from hindex_repr.io import read_json
-    from hindex_repr.rundir import CHECKPOINT, CONFIG, DONE, config_changes
 
     if not (out / CONFIG).is_file():
         return ("overwrite" if out.exists() else "new"), []
@@ -251,8 +259,6 @@ def trial_state(out: Path, cfg: TrainConfig) -> tuple[str, list[str]]:
 def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     """Run one trial (a plain dict, so it travels to pool workers and Ray); never raises for a
     bad trial: the outcome says done, failed (a HindexError: the reason) or crashed (a bug)."""
-    from hindex_repr.errors import HindexError
-    from hindex_repr.rundir import BACKGROUNDS, read_eval, write_eval
 
     from ..trainer import train
 
@@ -285,8 +291,6 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
             scenes = run.evaluate_backgrounds(trial["eval_backgrounds"])
             write_eval(out, BACKGROUNDS, {"iteration": run.iteration, "scenes": scenes})
     except HindexError as exc:
-        from hindex_repr.cli_app import one_line
-
         return {"name": trial["name"], "status": "failed", "error": one_line(exc), "wall_s": time.perf_counter() - t0}
     except Exception as exc:  # a bug: keep the traceback beside the trial, go on with the sweep
         (out.parent / f"{trial['name']}.error.txt").write_text(traceback.format_exc())
@@ -337,7 +341,6 @@ def _eta(trials: dict, estimates: dict, spent: float, worked: int, left: int, pa
 
 
 def _final(out: Path, row: dict | None = None) -> dict[str, Any]:
-    from hindex_repr.rundir import read_metrics
 
     row = row or read_metrics(out / "metrics.csv")[-1]
     return {"eval_success": row.get("eval_success"), "eval_return": row.get("eval_return")}
@@ -350,10 +353,6 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
     made with other settings (unless ``cfg.overwrite``). SIGTERM ends the sweep like Ctrl-C: its
     trial processes are stopped and every trial stays resumable."""
     from tqdm.auto import tqdm
-
-    from hindex_repr.errors import ConfigError, RunDirError
-    from hindex_repr.io import atomic_write_json, read_json
-    from hindex_repr.rundir import CONFIG, check_writable, folder_lock, library_info
 
     from .executors import run_local, run_ray, sigterm_as_interrupt
 

@@ -13,8 +13,9 @@ from typing import Literal
 
 import numpy as np
 
+from hindex_repr.downloads import DownloadError, download_url
 from hindex_repr.errors import DataError
-from hindex_repr.io import file_digest
+from hindex_repr.io import file_digest, hindex_home, is_offline
 
 from ..tasks.spec import TaskSpec, get_task
 from .experts import expert_demos_file, release_demos_file
@@ -165,8 +166,6 @@ def _read_pickle(path: Path, spec: TaskSpec) -> list[Demo]:
 
 
 def _download_human(spec: TaskSpec) -> Path | None:
-    from hindex_repr.downloads import DownloadError, download_url
-    from hindex_repr.io import hindex_home, is_offline
 
     if is_offline() or spec.demos.human_url is None:
         return None

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from hindex_repr.io import hindex_home
+from hindex_repr.io import atomic_write_bytes, hindex_home
 
 from ..tasks.spec import TaskSpec, get_task
 from .sets import Demo, DemoSet, DemosNotFoundError, data_dirs
@@ -174,8 +174,6 @@ def generate(
 def save_demos(demos: DemoSet, path: str | os.PathLike[str]) -> Path:
     """Write demos in the pickle-free npz layout ``load`` reads (compressed, atomic)."""
     import io
-
-    from hindex_repr.io import atomic_write_bytes
 
     arrays: dict[str, np.ndarray] = {
         "num_demos": np.array(len(demos)),

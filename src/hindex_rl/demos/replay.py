@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from hindex_repr.errors import DataError
 from hindex_repr.videos import read_video_dataset, write_video_dataset
 
 from ..tasks.spec import TaskSpec, get_task
@@ -129,8 +130,6 @@ def render_demos(
 
     chosen = demos.demos[:limit] if limit else demos.demos
     if not chosen:
-        from hindex_repr.errors import DataError
-
         raise DataError(f"no demos to render in {demos.path or demos.source}")
     horizon = max(len(d) for d in chosen)
     if env_kwargs is None:

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from hindex_repr.errors import DataError, UnsafeCheckpointError
+
 
 def _numpy_global(module: str, name: str) -> Any:
     from numpy._core import multiarray  # numpy >= 2; numpy.core is a deprecated alias
@@ -49,7 +51,6 @@ def load_demo_pickle(path: str | Path) -> Any:
     A file that asks for anything else raises ``UnsafeCheckpointError``; a truncated or
     non-pickle file raises ``DataError``; both name the file.
     """
-    from hindex_repr.errors import DataError, UnsafeCheckpointError
 
     data = Path(path).read_bytes()
     try:

@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 
 from hindex_repr.errors import ConfigError, DataError
+from hindex_repr.io import hindex_home
 
 DEXMV_SIM = "https://github.com/yzqin/dexmv-sim"
 DEXMV_SIM_COMMIT = "d857c16e4d6888a60560b12f5eca20c36e4073f6"
@@ -28,7 +29,6 @@ class DexMVAssetsNotFoundError(DataError):
 
 def asset_roots(assets_dir: str | os.PathLike[str] | None = None) -> list[Path]:
     """The folders searched for DexMV assets, first match wins."""
-    from hindex_repr import hindex_home
 
     roots = [Path(assets_dir)] if assets_dir else []
     if os.environ.get("HINDEX_DEXMV_ASSETS", "").strip():

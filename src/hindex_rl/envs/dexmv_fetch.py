@@ -28,7 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hindex_repr.errors import DataError
+from hindex_repr.downloads import download_url, host_reachable
+from hindex_repr.errors import DataError, DownloadError
+from hindex_repr.io import hindex_home, is_offline
 
 from ..tasks.dexmv import EXPERTS, YCB, YCB_SIZE
 from .dexmv_assets import DEXMV_SIM, DEXMV_SIM_COMMIT
@@ -234,9 +236,6 @@ def _where_assets_are(archive: Path) -> str:
 def fetch_dexmv_assets(dest: str | os.PathLike[str] | None = None) -> Path:
     """Download dexmv-sim (pinned commit) and H-InDex's arenas, migrate them into ``dest``
     (default ``$HINDEX_HOME/dexmv``), atomically: a failed fetch leaves no half folder."""
-    from hindex_repr.downloads import download_url, host_reachable
-    from hindex_repr.errors import DownloadError
-    from hindex_repr.io import hindex_home, is_offline
 
     dest = Path(dest) if dest else hindex_home() / "dexmv"
     cache = hindex_home() / "downloads" / "dexmv-sim"

@@ -12,6 +12,7 @@ import os
 import sys
 from pathlib import Path
 
+from hindex_repr.errors import RenderBackendError
 from hindex_repr.import_guard import load_triton_first
 
 _SYSTEM_PACKAGE = {"egl": "libegl1 (plus the NVIDIA driver's EGL vendor library)", "osmesa": "libosmesa6"}
@@ -99,7 +100,6 @@ def gl_record() -> dict[str, str | bool | None]:
 
 def missing_backend_error(exc: BaseException) -> RuntimeError:
     """An error (a ``HindexError``) that names the system package to install for the active backend."""
-    from hindex_repr.errors import RenderBackendError
 
     backend = backend_in_use()
     if backend not in _SYSTEM_PACKAGE:

@@ -13,6 +13,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from hindex_repr.errors import ConfigError
+
 RewardFn = Callable[[Any], float]
 """Reward of the current simulator state (the builder's simulator object)."""
 
@@ -186,8 +188,6 @@ def unregister_task(name: str) -> None:
 def list_tasks(suite: str | None = None) -> list[str]:
     """Registered task names (of one ``suite`` when given), in registration order."""
     if suite is not None and suite not in list_suites():
-        from hindex_repr.errors import ConfigError
-
         raise ConfigError(f"unknown suite {suite!r}; suites: {', '.join(list_suites())}")
     return [n for n, s in _TASKS.items() if suite is None or s.suite == suite]
 
@@ -204,8 +204,6 @@ def get_task(name: str | TaskSpec) -> TaskSpec:
     try:
         return _TASKS[name]
     except (KeyError, TypeError):
-        from hindex_repr.errors import ConfigError  # imports torch: only on this error path
-
         close = difflib.get_close_matches(str(name), list(_TASKS), n=1)
         hint = f" Did you mean {close[0]!r}?" if close else ""
         raise ConfigError(f"unknown task {name!r}.{hint} Valid tasks: {', '.join(_TASKS)}.") from None
