@@ -27,7 +27,7 @@ from torch import nn
 from .cfg import EncoderCfg, PreprocessCfg, Source
 from .encoder import Encoder
 from .errors import CheckpointLayoutError, ConfigError, UnknownEncoderError
-from .names import parse_encoder_name
+from .names import EncoderName, parse_encoder_name
 
 
 def is_external(name: str) -> bool:
@@ -35,9 +35,13 @@ def is_external(name: str) -> bool:
     return parse_encoder_name(name).external
 
 
-def load_external(name: str, weights: Any = "official", *, device: torch.device | str | None = None) -> Encoder:
-    """The encoder ``name`` names; ``weights``: ``"official"``, a file path or None (random)."""
-    parsed = parse_encoder_name(name)
+def load_external(
+    name: str | EncoderName, weights: Any = "official", *, device: torch.device | str | None = None
+) -> Encoder:
+    """The encoder ``name`` names (as given, or already parsed); ``weights``: ``"official"``, a
+    file path or None (random)."""
+    parsed = name if isinstance(name, EncoderName) else parse_encoder_name(name)
+    name = parsed.text
     if parsed.kind == "timm":
         enc = _timm_encoder(parsed.target, weights)
     elif parsed.kind == "factory":

@@ -22,7 +22,7 @@ WeightsArg = Literal["official"] | str | os.PathLike[str] | None
 
 
 def load_encoder(
-    name: str,
+    name: str | EncoderName,
     weights: WeightsArg = "official",
     *,
     device: torch.device | str | None = None,
@@ -73,17 +73,18 @@ def load_encoder(
         The encoder in ``eval()`` mode with gradients disabled; ``ema_bn_settings`` and
         ``backend_info()`` say how it runs.
     """
-    from .external import is_external, load_external
+    from .external import load_external
 
-    if is_external(name):  # timm:<model> or package.module:factory
-        enc = load_external(name, weights, device=device)
+    parsed = name if isinstance(name, EncoderName) else parse_encoder_name(name)  # the one parse of the name
+    if parsed.external:  # timm:<model> or package.module:factory
+        enc = load_external(parsed, weights, device=device)
         if adapter is not None:
             from .adapters.files import load_adapter
 
             load_adapter(enc, Path(str(adapter)).expanduser())
             enc.adapter = str(adapter)
         return _finish(enc, backend, precision, momentum, ema_scope)
-    entry = get_entry(name)
+    entry = get_entry(parsed.text)
     cfg = entry.cfg
     if task is not None and adapter is None and _per_task(entry) and weights == "official":
         adapter, weights = _task_weights(entry, task, weights)

@@ -21,6 +21,7 @@ from hindex_repr.errors import ConfigError
 from hindex_repr.io import read_json
 from hindex_repr.rundir import BACKGROUNDS, check_writable, eval_file, write_eval
 
+from .bench.runs import SWEEP_FILE
 from .bench.sweep import SweepConfig
 from .config import TrainConfig, _task_choices
 
@@ -394,7 +395,7 @@ def cmd_verify(args: VerifyArgs) -> int:
     from .bench.references import REFERENCE_SETS, against_published
     from .bench.report import check_cells, collect_runs
 
-    sweep_file = args.sweep / "sweep.json"
+    sweep_file = args.sweep / SWEEP_FILE
     if not sweep_file.is_file():
         raise ConfigError(f"{args.sweep} has no sweep.json; give a folder written by `hindex-rl sweep`")
     doc = read_json(sweep_file, what="sweep file")

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from hindex_repr.errors import RunDirError
-from hindex_repr.rundir import CHECKPOINT, load_checkpoint, read_metrics, validate_run_dir
+from hindex_repr.rundir import CHECKPOINT, METRICS, load_checkpoint, read_metrics, validate_run_dir
 
 from .agent import build_features, build_policy, load_agent_state
 from .algos import GaussianMLPPolicy
@@ -193,7 +193,7 @@ class Run:
 
     def metrics(self) -> list[dict[str, float]]:
         """The run's ``metrics.csv`` rows."""
-        return read_metrics(self.path / "metrics.csv")
+        return read_metrics(self.path / METRICS)
 
 
 def _same_fingerprint(recorded: Any, now: Any) -> bool:

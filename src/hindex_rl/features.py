@@ -29,10 +29,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from hindex_repr import Encoder, load_encoder
 from hindex_repr.adapters import EmaBatchNorm2d, ema_bn_paused, ema_bn_settings
+from hindex_repr.encoder import Encoder
 from hindex_repr.errors import ConfigError, DataError
 from hindex_repr.io import atomic_write_json
+from hindex_repr.load import load_encoder
 from hindex_repr.tensors import read_safetensors, save_safetensors_atomic, tensors_digest
 
 from .config import obs_encoder

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from hindex_repr.errors import DataError, HindexError
 from hindex_repr.io import hindex_home
-from hindex_repr.rundir import RunDir, StartMode, check_writable, read_metrics
+from hindex_repr.rundir import CHECKPOINT, METRICS, RunDir, StartMode, check_writable, read_metrics
 from hindex_repr.tensors import flatten_optimizer, unflatten_optimizer
 
 from . import simcheck
@@ -378,7 +378,7 @@ class Trainer:
         ]
         if bad_val or bad_par:
             kept = (
-                f"the last good checkpoint (iteration {self.iteration}) is {self.out / 'checkpoint.safetensors'}"
+                f"the last good checkpoint (iteration {self.iteration}) is {self.out / CHECKPOINT}"
                 if self.rundir.has_checkpoint
                 else "no checkpoint was written yet"
             )
@@ -469,7 +469,7 @@ class Trainer:
         finally:
             bar.close()
             log.close()
-        metrics = self.out / "metrics.csv"
+        metrics = self.out / METRICS
         label = weights_label(self.features.fingerprint())
         title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (
             f", {label}" if label not in ("none", "pretrained") else ""

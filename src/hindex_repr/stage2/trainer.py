@@ -19,17 +19,22 @@ import torch
 from tqdm.auto import tqdm
 
 from ..adapters import bn_layers, freeze_all_but_bn_affine, save_adapter
+from ..adapters.files import ADAPTER_FILENAME
 from ..encoder import ResNetEncoder
 from ..errors import ConfigError
 from ..figures import atomic_save_image, atomic_savefig, new_figure
 from ..io import read_json
-from ..rundir import RunDir, StartMode, read_metrics_rows
+from ..rundir import CHECKPOINT, CONFIG, METRICS, RunDir, StartMode, read_metrics_rows
 from ..tensors import flatten_optimizer, read_safetensors, save_safetensors_atomic, unflatten_optimizer
 from .config import RESUMABLE, AdaptConfig
 from .data import FramePairs, load_videos
 from .loss import PerceptualLoss
 from .model import KeypointModel
 from .ttp import load_head_init
+
+BASE_BN = "base_bn.safetensors"
+"""The BN affine tensors before training (what the shift report compares the adapter with)."""
+LOSS_PLOT = "loss.png"
 
 KIND = "stage2"
 METRIC_COLUMNS = ("iteration", "loss", "raw_loss", "wall_s")
@@ -84,10 +89,8 @@ class Stage2Trainer:
         self.encoder.requires_grad_(False)
         self.stats = freeze_all_but_bn_affine(self.encoder)
         if not self.rundir.resumed:
-            save_safetensors_atomic(
-                self.out / "base_bn.safetensors", {k: v.detach() for k, v in self._bn_affine().items()}
-            )
-        (self.out / "adapter.safetensors").unlink(missing_ok=True)  # stale until this run ends
+            save_safetensors_atomic(self.out / BASE_BN, {k: v.detach() for k, v in self._bn_affine().items()})
+        (self.out / ADAPTER_FILENAME).unlink(missing_ok=True)  # stale until this run ends
         self.model = KeypointModel(
             self.encoder,
             trunk_channels=trunk_channels,
@@ -97,7 +100,7 @@ class Stage2Trainer:
             base_channels=base_channels,
         ).to(self.device)
         if self.rundir.resumed:  # the checkpoint restores the head; keep the recorded provenance
-            head = read_json(self.out / "config.json", what="run config").get("head_init")
+            head = read_json(self.out / CONFIG, what="run config").get("head_init")
         else:
             head = load_head_init(self.model, cfg.head_init or "random")
         if cfg.channels_last:
@@ -164,7 +167,7 @@ class Stage2Trainer:
         if not torch.isfinite(loss):
             raise FloatingPointError(
                 f"stage-2 loss is {float(loss)} at iteration {self.iteration}; "
-                f"the last good checkpoint is {self.out / 'checkpoint.safetensors'}"
+                f"the last good checkpoint is {self.out / CHECKPOINT}"
             )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -205,7 +208,7 @@ class Stage2Trainer:
         rows: list[dict[str, str]] = []
         if self.rundir.resumed:
             self.load_checkpoint()
-            rows = [r for r in read_metrics_rows(self.out / "metrics.csv") if int(r["iteration"]) <= self.iteration]
+            rows = [r for r in read_metrics_rows(self.out / METRICS) if int(r["iteration"]) <= self.iteration]
         log = self.rundir.metrics(METRIC_COLUMNS, resume_iteration=self.iteration if self.rundir.resumed else None)
         t0 = time.perf_counter() - (float(rows[-1]["wall_s"]) if rows else 0.0)
         bar = tqdm(total=self.cfg.iters, initial=self.iteration, desc="stage 2", unit="it", disable=not self.progress)
@@ -236,7 +239,7 @@ class Stage2Trainer:
             bar.close()
         adapter = save_adapter(
             self.encoder,
-            self.out / "adapter.safetensors",
+            self.out / ADAPTER_FILENAME,
             task=self.cfg.task,
             metadata={
                 "iterations": self.iteration,
@@ -246,7 +249,7 @@ class Stage2Trainer:
                 "num_keypoints": self.cfg.num_keypoints,
             },
         )
-        plot_loss(self.out / "metrics.csv", self.out / "loss.png")
+        plot_loss(self.out / METRICS, self.out / LOSS_PLOT)
         self.rundir.finish({"iteration": self.iteration, "final_loss": loss, "adapter": adapter.name})
         return adapter
 
@@ -312,13 +315,13 @@ def bn_shift_report(run: str | Path) -> tuple[list[dict], Path]:
     from ..errors import RunDirError
 
     run = Path(run)
-    if not (run / "adapter.safetensors").is_file() or not (run / "base_bn.safetensors").is_file():
+    if not (run / ADAPTER_FILENAME).is_file() or not (run / BASE_BN).is_file():
         raise RunDirError(
             f"{run} is not a finished stage-2 run folder (needs adapter.safetensors and base_bn.safetensors); "
             "finish it with `hindex-repr adapt ... --resume`"
         )
-    tensors, _ = read_adapter(run / "adapter.safetensors")
-    base_sd, _ = read_safetensors(run / "base_bn.safetensors")
+    tensors, _ = read_adapter(run / ADAPTER_FILENAME)
+    base_sd, _ = read_safetensors(run / BASE_BN)
     rows = []
     names = [k[: -len(".weight")] for k in base_sd if k.endswith(".weight")]
     for name in names:

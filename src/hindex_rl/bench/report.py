@@ -30,10 +30,10 @@ from hindex_repr.errors import RunDirError
 from hindex_repr.figures import atomic_savefig, new_figure
 from hindex_repr.hardware import machine_line
 from hindex_repr.io import atomic_write_bytes, read_json
-from hindex_repr.rundir import BACKGROUNDS, read_eval
+from hindex_repr.rundir import BACKGROUNDS, CONFIG, read_eval
 
 from ..protocols import STATISTICS
-from .runs import LAST_K, RunRecord, check_cells, collect_runs
+from .runs import LAST_K, SWEEP_FILE, RunRecord, check_cells, collect_runs
 
 SELECTION_FLAG = 0.10
 """A cell whose ``best`` statistic exceeds its ``last3`` mean by more than this is flagged
@@ -472,7 +472,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
 
     sweep_dir = Path(sweep_dir)
     out = Path(out) if out is not None else sweep_dir / "report"
-    sweep = read_json(sweep_dir / "sweep.json", what="sweep file") if (sweep_dir / "sweep.json").is_file() else {}
+    sweep = read_json(sweep_dir / SWEEP_FILE, what="sweep file") if (sweep_dir / SWEEP_FILE).is_file() else {}
     trials = set(sweep["trials"]) if sweep.get("trials") else None
     runs, notes = collect_runs(sweep_dir, trials)
     if notes_out is not None:
@@ -503,7 +503,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     if published.rows:
         _write_csv(out / "against_published.csv", published.rows)
 
-    lib = sweep.get("library") or json.loads((runs[0].path / "config.json").read_text()).get("library", {})
+    lib = sweep.get("library") or json.loads((runs[0].path / CONFIG).read_text()).get("library", {})
     title = "# Benchmark report" + (" — RANDOM-WEIGHT ENCODERS, NOT A RESULT" if random_encoders else "")
     md = [title, ""]
     if random_encoders:

@@ -10,10 +10,13 @@ import numpy as np
 
 from hindex_repr.cli_app import one_line
 from hindex_repr.errors import ConfigError, RunDirError
-from hindex_repr.rundir import config_changes, read_metrics, validate_run_dir
+from hindex_repr.rundir import CONFIG, METRICS, config_changes, read_metrics, validate_run_dir
 
 from ..config import TrainConfig, obs_encoder
 from ..protocols import get_protocol
+
+SWEEP_FILE = "sweep.json"
+"""A sweep folder's record of its grid, protocol, estimates and trials (``bench.sweep`` writes it)."""
 
 LAST_K = 3
 """The ``last3`` statistic: the mean eval_success over a run's last this-many logged evaluations."""
@@ -80,14 +83,14 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
     from ..features import weights_label
 
     runs, notes = [], []
-    for cfg_path in sorted(Path(root).glob("*/config.json")):
+    for cfg_path in sorted(Path(root).glob(f"*/{CONFIG}")):
         folder = cfg_path.parent
         if trials is not None and folder.name not in trials:
             notes.append(f"left out {folder.name}: not a trial of this sweep's grid (sweep.json)")
             continue
         try:
             summary = validate_run_dir(folder, "rl")
-            rows = [r for r in read_metrics(folder / "metrics.csv") if "eval_success" in r]
+            rows = [r for r in read_metrics(folder / METRICS) if "eval_success" in r]
         except (RunDirError, ValueError, KeyError) as exc:
             notes.append(f"left out {folder.name}: {one_line(exc)}")
             continue

@@ -21,13 +21,12 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from hindex_repr import load_encoder
 from hindex_repr.cli_app import one_line
 from hindex_repr.errors import ConfigError, HindexError, RunDirError, UnknownEncoderError
 from hindex_repr.external import is_external
 from hindex_repr.io import atomic_write_json, read_json
 from hindex_repr.load import check_encoder_name as check
-from hindex_repr.load import has_task_weights
+from hindex_repr.load import has_task_weights, load_encoder
 from hindex_repr.names import parse_encoder_name
 from hindex_repr.rundir import (
     BACKGROUNDS,
@@ -45,6 +44,7 @@ from hindex_repr.rundir import (
 
 from ..config import ENCODER_ONLY, TrainConfig, obs_setting
 from ..protocols import get_protocol
+from .runs import SWEEP_FILE
 
 log = logging.getLogger("hindex_rl.sweep")
 GRID_KEYS = ("task", "obs", "seed", "learner", "protocol")
@@ -53,7 +53,6 @@ SAME_TRIAL_KEYS = frozenset({"iterations", "workers", "env_groups", "device", "s
 """Settings in which a finished trial may differ from the sweep's and still count as its trial
 (more iterations resume it; the rest do not change what it computes beyond float rounding)."""
 SWEEP_FORMAT = "hindex.sweep/1"
-SWEEP_FILE = "sweep.json"
 
 
 @dataclass
