@@ -8,7 +8,7 @@ training calls it (state observations, the paper's reward, a (256, 256) tanh pol
 exploration noise), after a warm-up round; ``per_step`` is the vector-env path every state run
 took before the state rollout workers (one message per env step). Same machine, one run.
 
-    python benchmarks/state_sampler.py --task door --episodes 40 --workers 2
+    python benchmarks/state_sampler.py --task door --episodes 80 --workers 1 2 --repeats 3
 """
 
 from __future__ import annotations
@@ -95,18 +95,26 @@ def raw(task: str, workers: int, episodes: list) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--task", default="door")
-    ap.add_argument("--episodes", type=int, default=40)
+    ap.add_argument("--episodes", type=int, default=80)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeats", type=int, default=3, help="paired (library, raw) measurements per worker count")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rows = []
     for w in args.workers:
-        fast, episodes = library(args.task, w, args.episodes, per_step=False, seed=args.seed)
+        pairs = []
+        for _ in range(args.repeats):  # library then raw, back to back: the machine's speed drifts
+            fast, episodes = library(args.task, w, args.episodes, per_step=False, seed=args.seed)
+            pairs.append((fast, raw(args.task, w, episodes)))
+        pairs.sort(key=lambda p: p[0]["env_steps_per_s"] / p[1]["env_steps_per_s"])
+        ratios = [f["env_steps_per_s"] / r["env_steps_per_s"] for f, r in pairs]
+        mid = pairs[len(pairs) // 2]
         slow, _ = library(args.task, w, args.episodes, per_step=True, seed=args.seed)
-        limit = raw(args.task, w, episodes)
-        for r in (limit, fast, slow):
+        limit = mid[1]
+        spread = f"{ratios[0]:.3f}-{ratios[-1]:.3f} over {len(ratios)} pairs"
+        for r, note in ((limit, ""), (mid[0], spread), (slow, "")):
             r["vs_raw_physics"] = round(r["env_steps_per_s"] / limit["env_steps_per_s"], 3)
-            rows.append({"task": args.task, **r})
+            rows.append({"task": args.task, **r, "paired_ratios": note})
             print(rows[-1], flush=True)
     write_results(
         "state_sampler",
@@ -117,6 +125,9 @@ def main() -> None:
             " wall = the slowest process's loop time.",
             "library: Sampler.sample (state, paper reward, (256, 256) tanh policy with exploration noise) after a"
             " warm-up round; per-step = the vector-env path state runs took before the rollout workers.",
+            f"The rollout-worker row is the median of {args.repeats} (library, raw) pairs, each measured back to back"
+            " (this shared machine's speed drifts by a quarter within minutes); paired_ratios gives their range,"
+            " and the raw row shown is that pair's. The per-step row is one run against the same raw row.",
             "vs_raw_physics: env-steps/s over the raw row with the same number of processes.",
             "policy_s / env_s: summed over worker processes (the state rollout workers) or in the main process.",
         ],

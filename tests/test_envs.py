@@ -251,3 +251,40 @@ def test_unseen_backgrounds_change_the_scene_not_the_task(rendering) -> None:
     assert np.abs(frames[0][0].astype(int) - frames[None][0]).mean() > 10
     assert np.abs(frames[1][0].astype(int) - frames[0][0]).mean() > 10
     np.testing.assert_array_equal(frames[0][1], frames[None][1])  # physics and state untouched
+
+
+@pytest.mark.parametrize("task", ["door", "hammer", "pen", "relocate"])
+def test_direct_physics_step_is_gymnasium_robotics_step(task) -> None:
+    """Where the reward is the task's, the env steps the physics itself (no dense reward, no force
+    quantities): its states, and its per-step success flag, equal gymnasium-robotics' own ``step``
+    bit for bit on the same actions (a second env stepped through ``sim.step``)."""
+    fast, slow = make(task, "state", reward="v0"), make(task, "state", reward="v0")
+    rng = np.random.default_rng(3)
+    for seed in (0, 1):
+        fast.reset(seed=seed)
+        slow.reset(seed=seed)
+        for _ in range(60):
+            # actions pushed towards the bounds so the clip and several contacts happen
+            a = np.clip(rng.normal(0.0, 0.9, fast.action_space.shape), -1.2, 1.2).astype(np.float32)
+            obs, reward, *_, info = fast.step(a)
+            want, _, _, _, inner = slow.sim.step(a)
+            np.testing.assert_array_equal(obs, want)
+            assert reward == get_task(task).rewards["v0"](slow.sim)
+            assert info["success"] == bool(inner["success"])
+    assert fast.data.qvel.tolist() == slow.data.qvel.tolist()
+    with pytest.raises(ValueError, match="actions have shape"):
+        fast.step(np.zeros(3, np.float32))
+
+
+def test_gymnasium_robotics_success_flags_are_reproduced_when_the_goal_holds() -> None:
+    """The recomputed flags against gymnasium-robotics' on states where its goal holds (door open
+    past 1.35 rad): not only on the all-False random rollouts."""
+    env = make("door", "state", reward="v0")
+    env.reset(seed=0)
+    hinge = env.sim.door_hinge_addrs
+    for angle, expect in ((1.34, False), (1.36, True)):
+        env.data.qpos[hinge] = angle
+        mujoco.mj_forward(env.model, env.data)
+        assert get_task("door").sim.success(env.sim) is expect
+        _, _, _, _, inner = env.sim.step(np.zeros(env.action_space.shape, np.float32))
+        assert bool(inner["success"]) == get_task("door").sim.success(env.sim)

@@ -65,7 +65,14 @@ class StateRollouts:
         the workers in turn, one job per worker (the policy travels once)."""
         times = SampleTimes()
         if self._pool is None:
-            results = _run_rounds(policy, rounds)
+            # one torch thread, as in a worker process: at these batch sizes a second thread only
+            # spins beside MuJoCo (door, 40 episodes in this process: 500 -> 316 us per env step)
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                results = _run_rounds(policy, rounds)
+            finally:
+                torch.set_num_threads(threads)
         else:
             k = min(self.processes, len(rounds))  # one job per process: the policy travels once
             futures = [self._pool.submit(_run_rounds, policy, rounds[j::k]) for j in range(k)]
