@@ -92,6 +92,44 @@ def raw(task: str, workers: int, episodes: list) -> dict:
             "wall_s": round(wall, 3), "env_steps_per_s": round(steps / wall, 1)}  # fmt: skip
 
 
+def env_step_alone(task: str, steps: int = 4000, repeats: int = 3) -> list[dict]:
+    """One env in this process on the same random actions: raw ``mj_step`` against ``env.step``
+    (the state observation, the paper's reward, the goal counts), interleaved ``repeats`` times;
+    the medians, us per step: the env's own Python cost without lockstep or a policy."""
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    torch.set_num_threads(1)
+    env = make(task, "state")
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+    sim, model, data = env.sim, env.model, env.data
+
+    def raw() -> None:
+        for a in actions:
+            data.ctrl[:] = sim.act_mean + np.clip(a, -1.0, 1.0) * sim.act_rng
+            mujoco.mj_step(model, data, nstep=sim.frame_skip)
+
+    def library() -> None:
+        for a in actions:
+            env.step(a)
+
+    times: dict[str, list[float]] = {"raw mj_step (one env alone)": [], "env.step (one env alone)": []}
+    for _ in range(repeats):
+        for name, fn in zip(times, (raw, library), strict=True):
+            env.reset(seed=0)
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) / steps * 1e6)
+    env.close()
+    base = float(np.median(times["raw mj_step (one env alone)"]))
+    return [
+        {"task": task, "path": name, "processes": 1, "steps": steps, "us_per_step": round(float(np.median(t)), 1),
+         "vs_raw_physics": round(base / float(np.median(t)), 3)}
+        for name, t in times.items()
+    ]  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--task", default="door")
@@ -100,7 +138,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="paired (library, raw) measurements per worker count")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    rows = []
+    rows = env_step_alone(args.task)
+    for r in rows:
+        print(r, flush=True)
     for w in args.workers:
         pairs = []
         for _ in range(args.repeats):  # library then raw, back to back: the machine's speed drifts
@@ -129,6 +169,8 @@ def main() -> None:
             " (this shared machine's speed drifts by a quarter within minutes); paired_ratios gives their range,"
             " and the raw row shown is that pair's. The per-step row is one run against the same raw row.",
             "vs_raw_physics: env-steps/s over the raw row with the same number of processes.",
+            "The first two rows: one env alone in one process, the same 4,000 random actions, raw mj_step and"
+            " env.step interleaved 3 times (medians): the env's own Python cost, without lockstep or a policy.",
             "policy_s / env_s: summed over worker processes (the state rollout workers) or in the main process.",
         ],
     )

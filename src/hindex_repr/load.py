@@ -133,7 +133,7 @@ def _finish(enc: Encoder, backend: Backend, precision: str, momentum: float, ema
     from .backends import accelerate
     from .hardware import resolve_precision
 
-    if momentum > 0:
+    if momentum != 0:  # a negative momentum is refused there, with the valid range
         convert_to_ema_bn(enc, momentum, scope=ema_scope, allow_empty=True)
     else:
         enc.ema_bn_settings = {"momentum": 0.0, "scope": ema_scope}

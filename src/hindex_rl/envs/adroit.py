@@ -108,32 +108,15 @@ class AdroitEnv(TaskEnv):
         return self._observe(state), {**info, **self._reset_goals()}
 
     def step(self, action):
-        reward_fn = self.task_spec.rewards[self.reward_mode]
-        if reward_fn is None:  # gymnasium-robotics' own dense reward: its step computes it
-            state, reward, _, _, inner = self.sim.step(action)
-            success = inner["success"]
-        else:
-            state, success = self._physics_step(action)
-            reward = reward_fn(self.sim)
+        state, dense, _, _, inner = self.sim.step(action)
         goals = self._count_goals(self.sim)
+        reward_fn = self.task_spec.rewards[self.reward_mode]
+        reward = dense if reward_fn is None else reward_fn(self.sim)
         fell = self.task_spec.fell
         terminated = bool(fell(self.sim)) if fell is not None else False
         truncated = self._t >= self.horizon and not terminated
-        info = {"success": bool(success), **goals}  # success: gymnasium-robotics' own per-step flag
+        info = {"success": bool(inner["success"]), **goals}  # success: gymnasium-robotics' own per-step flag
         return self._observe(state), float(reward), terminated, truncated, info
-
-    def _physics_step(self, action) -> tuple[np.ndarray, bool]:
-        """gymnasium-robotics' ``step`` without its dense reward and the force quantities
-        (``mj_rnePostConstraint``) nothing here reads: the same ``ctrl``, physics and observation,
-        bit for bit (``tests/test_envs.py``), at a third of the Python cost per step (the state
-        sampler's; ``benchmarks/results/state_sampler.md``). Returns (state, success flag)."""
-        sim = self.sim
-        a = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip's values, without its dispatch layers
-        if a.shape != sim.act_mean.shape:
-            raise ValueError(f"{self.task} actions have shape {sim.act_mean.shape}, got {np.shape(action)}")
-        self.data.ctrl[:] = sim.act_mean + a * sim.act_rng
-        mujoco.mj_step(self.model, self.data, nstep=sim.frame_skip)
-        return sim._get_obs(), self.task_spec.sim.success(sim)
 
     def close(self) -> None:
         super().close()

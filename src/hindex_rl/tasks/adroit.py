@@ -19,7 +19,6 @@ are concatenated: 3 x 2048 + 24 = 6,168 inputs for ResNets, ``rrl/utils.py`` ~63
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,10 +47,6 @@ class AdroitSim:
     gym_id: str
     proprio: slice
     """qpos slice of the 24 hand joints the policy sees as proprioception."""
-    success: Callable[[Any], bool] | None = None
-    """gymnasium-robotics' own per-step ``success`` flag (its ``step``'s ``goal_achieved``),
-    recomputed here so the env can step the physics itself where the reward is the task's
-    (``hindex_rl.envs.adroit``); a test holds it equal to gymnasium-robotics' flag."""
 
 
 # --- door ------------------------------------------------------------------------------------
@@ -71,11 +66,6 @@ def door_reward_v0(env) -> float:
     palm = env.data.site_xpos[env.grasp_site_id]
     handle = env.data.site_xpos[env.handle_site_id]
     return -0.1 * float(np.linalg.norm(palm - handle)) + door_reward(env) - 1e-5 * float(np.sum(env.data.qvel**2))
-
-
-def door_success_gr(env) -> bool:
-    """gymnasium-robotics ``AdroitHandDoorEnv.step``: hinge >= 1.35 rad."""
-    return bool(env.data.qpos[env.door_hinge_addrs] >= 1.35)
 
 
 def door_goal(env) -> bool:
@@ -118,13 +108,6 @@ def hammer_reward_v0(env) -> float:
     return r + 25.0 * (depth < 0.020) + 75.0 * (depth < 0.010)
 
 
-def hammer_success_gr(env) -> bool:
-    """gymnasium-robotics ``AdroitHandHammerEnv.step``: nail within 0.01 of the goal."""
-    return bool(
-        np.linalg.norm(env.data.site_xpos[env.target_obj_site_id] - env.data.site_xpos[env.goal_site_id]) < 0.01
-    )
-
-
 def hammer_goal(env) -> bool:
     return _nail_depth(env) < 0.010
 
@@ -158,16 +141,6 @@ def pen_reward_v0(env) -> float:
     return r - 5.0 * pen_fell(env)
 
 
-def pen_success_gr(env) -> bool:
-    """gymnasium-robotics ``AdroitHandPenEnv.step``: within 0.075 of the target and orientation
-    similarity > 0.95, with the orientations divided by the model's pen lengths (not normalised)."""
-    sx = env.data.site_xpos
-    distance = np.linalg.norm(env.data.xpos[env.obj_body_id] - sx[env.eps_ball_site_id])
-    pen = (sx[env.obj_t_site_id] - sx[env.obj_b_site_id]) / env.pen_length
-    target = (sx[env.tar_t_site_id] - sx[env.tar_b_site_id]) / env.tar_length
-    return bool(distance < 0.075 and np.dot(pen, target) > 0.95)
-
-
 def pen_goal(env) -> bool:
     return pen_orientation_similarity(env) > 0.95
 
@@ -196,12 +169,6 @@ def relocate_reward(env) -> float:
     return r + 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
 
 
-def relocate_success_gr(env) -> bool:
-    """gymnasium-robotics ``AdroitHandRelocateEnv.step``: ball within 0.1 of the target."""
-    obj, target = env.data.xpos[env.obj_body_id], env.data.site_xpos[env.target_obj_site_id]
-    return float(np.linalg.norm(obj - target)) < 0.1
-
-
 def relocate_goal(env) -> bool:
     obj, _, target = _relocate_positions(env)
     return float(np.linalg.norm(obj - target)) < 0.1
@@ -224,7 +191,6 @@ def _adroit(
     v0: Any,
     defaults: PaperDefaults,
     init_keys: tuple[str, ...],
-    success_gr: Any,
     fell: Any = None,
     alt_goals: Any = None,
 ) -> TaskSpec:
@@ -254,7 +220,7 @@ def _adroit(
             fell=fell,
             alt_goals=alt_goals or {},
             extra_cameras=extra_cameras,
-            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio, success_gr),
+            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio),
         )
     )
 
@@ -271,7 +237,6 @@ DOOR = _adroit(
     state_dim=39,
     act_dim=28,
     goal=door_goal,
-    success_gr=door_success_gr,
     goal_text="door hinge > 1.4 rad",
     min_steps=25,
     paper=door_reward,
@@ -290,7 +255,6 @@ HAMMER = _adroit(
     state_dim=46,
     act_dim=26,
     goal=hammer_goal,
-    success_gr=hammer_success_gr,
     goal_text="nail within 0.01 m of the goal",
     min_steps=25,
     paper=hammer_reward,
@@ -308,7 +272,6 @@ PEN = _adroit(
     state_dim=45,
     act_dim=24,
     goal=pen_goal,
-    success_gr=pen_success_gr,
     goal_text="pen orientation similarity > 0.95",
     min_steps=20,
     paper=pen_reward,
@@ -327,7 +290,6 @@ RELOCATE = _adroit(
     state_dim=39,
     act_dim=30,
     goal=relocate_goal,
-    success_gr=relocate_success_gr,
     goal_text="ball within 0.1 m of the target",
     min_steps=25,
     paper=relocate_reward,
