@@ -29,6 +29,15 @@ def test_ema_scope_converts_and_moves_only_its_layers(scope, layers) -> None:
     assert moved == ({"bn1.running_mean"} if scope == "stem" else set(before))
 
 
+def test_load_encoder_records_its_ema_settings_and_refuses_a_bad_momentum() -> None:
+    from hindex_repr.adapters import ema_bn_settings
+
+    frozen = load_encoder("rrl", weights=None)
+    assert ema_bn_settings(frozen) == {"momentum": 0.0, "scope": "all"} and not EncoderFeatures(frozen).ema_layers()
+    with pytest.raises(ValueError, match=r"momentum must be a number in \[0, 1\], got -0.1"):
+        load_encoder("rrl", weights=None, momentum=-0.1)
+
+
 def test_ema_updates_release_moves_statistics_during_evaluation(rendering) -> None:
     from hindex_rl.sampler import Sampler, evaluate_policy
 
