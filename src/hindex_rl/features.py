@@ -98,7 +98,10 @@ class EncoderFeatures(FeaturesExtractor):
     ) -> None:
         super().__init__()
 
-        if settings:
+        unknown = set(settings) - {"momentum", "ema_scope", "dtype", "backend"}
+        if unknown:
+            raise TypeError(f"EncoderFeatures got unexpected keyword arguments {sorted(unknown)}")
+        if settings:  # what earlier versions took here: the encoder's settings now
             raise ConfigError(
                 f"EncoderFeatures takes a ready encoder, not {', '.join(sorted(settings))}=: pass momentum, "
                 "ema_scope, backend and precision to load_encoder(...) (or convert_to_ema_bn / .to(dtype) on "

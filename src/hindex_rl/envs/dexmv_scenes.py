@@ -10,13 +10,14 @@ MuJoCo-4 migrations that the bundled ``scenes/`` carry (asset README, edits 1-7)
 
 1. no ``apirate`` (the component files are already edited);
 2. ``frontview``'s quaternion as MuJoCo 2 parsed it (already in ``arenas/``);
-3. integer ``<size>`` values for pour (``MIGRATIONS["size_integers"]``);
+3. integer ``<size>`` values for pour (``tasks.dexmv.MUJOCO4_EDITS["size_integers"]``, the pour row's ``hand_size``);
 4. pour's water: the MuJoCo-2 ``particle`` composite expanded into 12 bodies with three slide
    joints each, placed as MuJoCo 2's ``MakeParticle`` placed them (``_water``);
 5. the 7 missing YCB textures: a grey material (already in ``objects/``);
 6. paths made absolute here (the scene is compiled from a string);
 7. place-inside's mug: ``margin=0 gap=0.03`` instead of ``margin=gap=0.03``
-   (``MIGRATIONS["place_mug_margin"]``; the hand's ``DC_Hand`` class is edited in its file).
+   (``tasks.dexmv.MUJOCO4_EDITS["place_mug_margin"]``, in the place-inside row; the hand's
+   ``DC_Hand`` class is edited in its file).
 
 ``build_scene_xml`` returns the MJCF text; ``build_scene`` compiles it. A test compiles all
 nine scenes this way and compares them with the bundled ``scenes/`` (sizes, bodies, geoms,
@@ -36,7 +37,6 @@ import numpy as np
 from hindex_repr.errors import ConfigError, DataError
 
 from ..tasks.dexmv import (
-    MUJOCO4_EDITS,
     SIMS,
     YCB,
     PlacedObject,
@@ -50,9 +50,6 @@ from ..tasks.dexmv import (
 
 TABLE_FULL_SIZE, TABLE_FRICTION = (1.2, 1.2, 0.05), (1, 0.5, 0.01)
 TABLE_OFFSET, BOTTOM_POS = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
-
-MIGRATIONS = MUJOCO4_EDITS
-"""The edits (3, 7) the scenes apply as attributes; the task rows name where."""
 
 
 def _s(values) -> str:
@@ -219,7 +216,7 @@ def build_scene_xml(
     arena_root = _arena(assets, arena)
     objects: list[tuple[list[ET.Element], ET.Element]] = []
     extra: list[ET.Element] = []
-    for part in sim.scene_parts(geometry or SceneGeometry()):
+    for part in sim.scene_parts(geometry):  # None: the demos scene's geometry
         if isinstance(part, PlacedObject):
             objects.append(_ycb(assets, part))
         else:

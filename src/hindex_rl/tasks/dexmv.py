@@ -454,8 +454,6 @@ PLACE_INSIDE_KIND = DexMVKind(
     "place_inside", "adroit_placement.xml", _place_inside_parts, ("body", "mug_0"), _place_inside_reset,
     place_inside_reward, "banana within 0.1 m (xy) of the mug", lambda env: _xy_distance(env) <= 0.1, _xy_distance,
 )  # fmt: skip
-KINDS: dict[str, DexMVKind] = {k.name: k for k in (RELOCATE_KIND, POUR_KIND, PLACE_INSIDE_KIND)}
-"""The three DexMV task families by name."""
 
 
 def _dexmv(
