@@ -105,6 +105,15 @@ def main() -> None:
             "each on both cores.",
             "Before the fidelity fixes, seed 1 did not reach 90% within 90 iterations (best 56% at 0.94 M steps; "
             "from the fidelity issue's measurement, not re-run here).",
+            "The `state rollout workers` rows: seed 0's wall time includes about 1.5 min of another job sharing the "
+            "cores at iterations 101-107; seed 1 was stopped at iteration 76 (not converging within the 15-minute "
+            "budget the stage-3 speed issue asked about). The same code under mujoco 4.0.1 had seed 0 at 4% after "
+            "75 iterations (stopped; not in the table).",
+            "`state rollout workers, batched Adroit step`: the same, with the Adroit step computed for a whole "
+            "lockstep batch at once (AdroitEnv.step_batch) and the Fisher product's forward pass run once per "
+            "update (GaussianMLPPolicy.mean_jvp). Seed 0's metrics equal the row before's in every logged value "
+            "of all 131 rows (same machine, run alone on both cores): only the wall time moved. The two variants "
+            "interleaved on the same machine: `iteration_ab.md`.",
         ],
     )
     figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
@@ -136,7 +145,7 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
         "reward": reward,
         "seed": seed,
         "defaults": "mjrl",
-        "sampler": "state rollout workers",
+        "sampler": "state rollout workers, batched Adroit step",
         "bc_only_success": m[0]["eval_success"],
         "final_success": m[-1]["eval_success"],
         "best_success": max(r["eval_success"] for r in m),

@@ -130,6 +130,52 @@ def env_step_alone(task: str, steps: int = 4000, repeats: int = 3) -> list[dict]
     ]  # fmt: skip
 
 
+def lockstep_raw(task: str, envs: int = 40, steps: int = 100, repeats: int = 3) -> list[dict]:
+    """Physics alone over ``envs`` MjData: each env's ``steps`` in turn (one episode at a time)
+    against step t of every env before step t + 1 (lockstep, as the rollout workers must step
+    them), the same random actions, interleaved ``repeats`` times (medians, us per step): what
+    lockstep costs MuJoCo itself, with no Python between the steps."""
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    torch.set_num_threads(1)
+    made = [make(task, "state") for _ in range(envs)]
+    sim, model = made[0].sim, made[0].model
+    rng = np.random.default_rng(0)
+    ctrl = sim.act_mean + rng.uniform(-1, 1, (steps, envs, model.nu)) * sim.act_rng
+
+    def one_at_a_time() -> None:
+        for i, env in enumerate(made):
+            for t in range(steps):
+                env.data.ctrl[:] = ctrl[t, i]
+                mujoco.mj_step(model, env.data, nstep=sim.frame_skip)
+
+    def lockstep() -> None:
+        for t in range(steps):
+            for i, env in enumerate(made):
+                env.data.ctrl[:] = ctrl[t, i]
+                mujoco.mj_step(model, env.data, nstep=sim.frame_skip)
+
+    names = (f"raw mj_step, {envs} envs one at a time", f"raw mj_step, {envs} envs in lockstep")
+    times: dict[str, list[float]] = {n: [] for n in names}
+    for _ in range(repeats):
+        for name, fn in zip(names, (one_at_a_time, lockstep), strict=True):
+            for i, env in enumerate(made):
+                env.reset(seed=i)
+            t0 = time.perf_counter()
+            fn()
+            times[name].append((time.perf_counter() - t0) / (envs * steps) * 1e6)
+    for env in made:
+        env.close()
+    base = float(np.median(times[names[0]]))
+    return [
+        {"task": task, "path": name, "processes": 1, "steps": envs * steps,
+         "us_per_step": round(float(np.median(t)), 1), "vs_raw_physics": round(base / float(np.median(t)), 3)}
+        for name, t in times.items()
+    ]  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--task", default="door")
@@ -138,7 +184,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="paired (library, raw) measurements per worker count")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    rows = env_step_alone(args.task)
+    rows = env_step_alone(args.task) + lockstep_raw(args.task)
     for r in rows:
         print(r, flush=True)
     for w in args.workers:
@@ -171,6 +217,9 @@ def main() -> None:
             "vs_raw_physics: env-steps/s over the raw row with the same number of processes.",
             "The first two rows: one env alone in one process, the same 4,000 random actions, raw mj_step and"
             " env.step interleaved 3 times (medians): the env's own Python cost, without lockstep or a policy.",
+            "The next two: raw mj_step over 40 envs (100 random actions each), one env's steps at a time against"
+            " lockstep (step t of every env before step t + 1), interleaved 3 times (medians): what lockstep costs"
+            " MuJoCo itself (vs_raw_physics: against the one-at-a-time row).",
             "policy_s / env_s: summed over worker processes (the state rollout workers) or in the main process.",
         ],
     )

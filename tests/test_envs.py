@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hindex_repr.errors import ConfigError
 from hindex_rl.envs import camera_key, make, make_vector
 from hindex_rl.tasks import CameraSpec, get_task, list_tasks
 
@@ -97,13 +98,13 @@ def test_door_paper_reward_and_goal() -> None:
     env.reset(seed=0)
     spec = get_task("door")
     _set_joint(env, "door_hinge", 1.5)
-    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 0.07**2 + 20)
-    assert spec.goal(env.sim)
+    assert spec.rewards["paper"](env.frame())[0] == pytest.approx(-0.1 * 0.07**2 + 20)
+    assert spec.goal(env.frame())[0]
     _set_joint(env, "door_hinge", 1.38)  # past the 1.35 bonus, short of the 1.4 goal
-    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 0.19**2 + 20)
-    assert not spec.goal(env.sim)
+    assert spec.rewards["paper"](env.frame())[0] == pytest.approx(-0.1 * 0.19**2 + 20)
+    assert not spec.goal(env.frame())[0]
     _set_joint(env, "door_hinge", 0.5)
-    assert spec.rewards["paper"](env.sim) == pytest.approx(-0.1 * 1.07**2 + 2)
+    assert spec.rewards["paper"](env.frame())[0] == pytest.approx(-0.1 * 1.07**2 + 2)
 
 
 def test_hammer_paper_reward_follows_nail_depth() -> None:
@@ -111,22 +112,22 @@ def test_hammer_paper_reward_follows_nail_depth() -> None:
     env.reset(seed=0)
     d = float(np.linalg.norm(env.data.site("S_target").xpos - env.data.site("nail_goal").xpos))
     assert d > 0.02
-    assert get_task("hammer").rewards["paper"](env.sim) == pytest.approx(-10 * d)
-    assert not get_task("hammer").goal(env.sim)
+    assert get_task("hammer").rewards["paper"](env.frame())[0] == pytest.approx(-10 * d)
+    assert not get_task("hammer").goal(env.frame())[0]
 
 
 def test_pen_reward_when_aligned_and_fall_ends_episode() -> None:
     env = make("pen", obs="state")
     env.reset(seed=0)
     spec = get_task("pen")
-    sim0 = spec.goal.__globals__["pen_orientation_similarity"](env.sim)
+    sim0 = spec.goal.__globals__["pen_orientation_similarity"](env.frame())[0]
     # turn the target to the pen's current orientation: axes align, similarity -> 1
     env.model.body_quat[env.model.body("target").id] = env.data.body("Object").xquat
     mujoco.mj_forward(env.model, env.data)
-    sim = spec.goal.__globals__["pen_orientation_similarity"](env.sim)
-    assert sim > 0.999 and spec.goal(env.sim) and sim0 < 0.95
+    sim = spec.goal.__globals__["pen_orientation_similarity"](env.frame())[0]
+    assert sim > 0.999 and spec.goal(env.frame())[0] and sim0 < 0.95
     dist = float(np.linalg.norm(env.data.body("Object").xpos - env.data.site("eps_ball").xpos))
-    assert spec.rewards["paper"](env.sim) == (50.0 if dist < 0.075 else 0.0)
+    assert spec.rewards["paper"](env.frame())[0] == (50.0 if dist < 0.075 else 0.0)
     # drop the pen below z = 0.075 along whichever slide joint points (most) along world z
     slides = [env.model.joint(n).id for n in ("OBJTx", "OBJTy", "OBJTz")]
     j = max(slides, key=lambda i: abs(env.data.xaxis[i][2]))
@@ -146,14 +147,14 @@ def test_relocate_goal_at_target() -> None:
         qpos[env.model.jnt_qposadr[env.model.joint(n).id]] += target[axis] - obj0[axis]
     env.sim.set_state(qpos, np.zeros_like(env.data.qvel))
     spec = get_task("relocate")
-    assert spec.goal(env.sim)
+    assert spec.goal(env.frame())[0]
     palm = env.data.site("S_grasp").xpos
     obj = env.data.body("Object").xpos
     lifted = obj[2] > 0.04
     expected = -0.1 * np.linalg.norm(palm - obj) + 30.0
     if lifted:
         expected += 1.0 - 0.5 * np.linalg.norm(palm - target) - 0.5 * np.linalg.norm(obj - target)
-    assert spec.rewards["paper"](env.sim) == pytest.approx(expected, abs=1e-6)
+    assert spec.rewards["paper"](env.frame())[0] == pytest.approx(expected, abs=1e-6)
 
 
 def test_horizon_truncates_and_seeded_reset_is_deterministic(rendering) -> None:
@@ -213,7 +214,7 @@ def test_v0_reward_is_v1_dense_with_the_reach_sign_restored(task, reach) -> None
     rng = np.random.default_rng(0)
     for _ in range(3):
         _, dense, _, _, _ = env.sim.step(rng.uniform(-1, 1, env.action_space.shape))
-        v0 = env.task_spec.rewards["v0"](env.sim)
+        v0 = env.task_spec.rewards["v0"](env.frame())[0]
         if reach is None:
             assert v0 == pytest.approx(dense)
         else:
@@ -251,3 +252,41 @@ def test_unseen_backgrounds_change_the_scene_not_the_task(rendering) -> None:
     assert np.abs(frames[0][0].astype(int) - frames[None][0]).mean() > 10
     assert np.abs(frames[1][0].astype(int) - frames[0][0]).mean() > 10
     np.testing.assert_array_equal(frames[0][1], frames[None][1])  # physics and state untouched
+
+
+@pytest.mark.parametrize("task", ["door", "hammer", "pen", "relocate"])
+def test_adroit_step_is_gymnasium_robotics_own(task) -> None:
+    """The library steps Adroit itself (``AdroitEnv.step_batch``): its state observation and
+    success flag must be the ones gymnasium-robotics' own ``step`` returns, value for value."""
+    ours, ref = make(task, obs="state", reward="v0"), make(task, obs="state", reward="dense")
+    o1, _ = ours.reset(seed=3)
+    o2, _ = ref.sim.reset(seed=3)
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        a = rng.uniform(-1.2, 1.2, ours.action_space.shape).astype(np.float32)  # beyond [-1, 1]: clipped alike
+        o1, _, _, _, info = ours.step(a)
+        o2, _, _, _, gym_info = ref.sim.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert info["success"] == bool(gym_info["success"])
+
+
+def test_adroit_step_batch_is_each_envs_own_step() -> None:
+    """One batched step of three hammer envs (its observation converts quaternions) gives what
+    stepping each alone gives, to the bit; a wrong action shape says what was expected."""
+    batch = [make("hammer", obs="state", reward="v0", max_episode_steps=6) for _ in range(3)]
+    alone = [make("hammer", obs="state", reward="v0", max_episode_steps=6) for _ in range(3)]
+    for i, (b, a) in enumerate(zip(batch, alone, strict=True)):
+        b.reset(seed=i)
+        a.reset(seed=i)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        acts = rng.uniform(-1, 1, (3, 26)).astype(np.float32)
+        together = type(batch[0]).step_batch(batch, acts)
+        for (o, r, te, tr, info), env, act in zip(together, alone, acts, strict=True):
+            o2, r2, te2, tr2, info2 = env.step(act)
+            np.testing.assert_array_equal(o, o2)
+            assert (r, te, tr, info) == (r2, te2, tr2, info2)
+    assert together[0][3] and together[0][4]["goal_steps"] == alone[0]._goal_steps
+    with pytest.raises(ConfigError, match=r"expected \(3, 26\)"):
+        type(batch[0]).step_batch(batch, np.zeros((3, 24)))

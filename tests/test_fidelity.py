@@ -279,8 +279,9 @@ def test_door_reports_the_original_mj_envs_rule_beside_the_papers(rendering) -> 
     for angle, paper, original in ((1.37, False, True), (1.45, True, True), (1.2, False, False)):
         env.unwrapped.data.qpos[hinge] = angle
         mujoco.mj_forward(env.unwrapped.model, env.unwrapped.data)
-        assert spec.goal(env.unwrapped.sim) is paper  # > 1.4 (the RRL/H-InDex fork, the paper's tables)
-        assert spec.alt_goals["mj_envs"][1](env.unwrapped.sim) is original  # >= 1.35 (mj_envs)
+        frame = env.unwrapped.frame()
+        assert bool(spec.goal(frame)[0]) is paper  # > 1.4 (the RRL/H-InDex fork, the paper's tables)
+        assert bool(spec.alt_goals["mj_envs"][1](frame)[0]) is original  # >= 1.35 (mj_envs)
     _, _, _, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
     door = float(env.unwrapped.data.qpos[hinge])
     assert info["goal_steps_mj_envs"] == int(door >= 1.35) and info["goal_steps"] == int(door > 1.4)

@@ -174,3 +174,27 @@ def test_bc_loss_decreases_on_demo_data(shared_data) -> None:
     pol.set_transforms(obs, act)
     losses = behaviour_clone(pol, obs, act, epochs=3, generator=torch.Generator().manual_seed(0))
     assert losses[-1] < 0.7 * losses[0]
+
+
+@pytest.mark.parametrize("activation", ["tanh", "relu"])
+def test_mean_jvp_gives_torch_func_jvps_bits(activation: str) -> None:
+    """The Fisher product's forward-mode pass (``policy.mean_jvp``, its forward pass computed
+    once) against ``torch.func.jvp`` (the forward pass in every call): they must agree to the
+    bit, or the speed-up would move every recorded learning curve."""
+    from torch.func import functional_call, jvp
+
+    torch.manual_seed(5)
+    pol = GaussianMLPPolicy(9, 4, (32, 32), activation=activation)
+    rng = np.random.default_rng(0)
+    pol.set_transforms(rng.normal(1.0, 3.0, (50, 9)), rng.normal(0.0, 0.5, (50, 4)))
+    obs = torch.randn(300, 9)
+    params = {n: p.detach() for n, p in pol.named_parameters() if n != "log_std"}
+
+    def mean(p):
+        return functional_call(pol, p, (obs,))
+
+    fast = pol.mean_jvp(obs)
+    for _ in range(3):
+        tangent = {n: torch.randn_like(p) for n, p in params.items()}
+        _, expected = jvp(mean, (params,), (tangent,))
+        assert torch.equal(fast(tangent), expected)

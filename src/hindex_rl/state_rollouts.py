@@ -5,7 +5,9 @@ the encoder batches every worker's frame in the main process. State policies nee
 and for them that per-step traffic, not physics, was the cost (door, 2 workers: 0.12x of the
 physics limit). Here each worker process owns the envs of one round and runs whole rounds
 itself: ``n`` episodes in lockstep, one batched policy forward per control step, the envs
-stepped directly (no vector-env layers); the main process only hands out rounds and collects
+stepped directly (no vector-env layers) and, where the suite allows (Adroit:
+``AdroitEnv.step_batch``), their observations, rewards and goals computed for the whole batch at
+once; the main process only hands out rounds and collects
 trajectories. Rounds are the pixel sampler's rounds (the same episodes, batch sizes, noise
 draws and policy code), so the trajectories are bit-for-bit those of the per-step path
 (``tests/test_rl_training.py``) at a fraction of the cost (``benchmarks/results/state_sampler.md``).
@@ -168,16 +170,18 @@ def _run_round(
     obs = [env.reset(seed=s)[0] for env, s in zip(envs, seeds, strict=False)]
     times.env += time.perf_counter() - t0
     buf = EpisodeBuffers(spec, len(seeds))
+    step_batch = type(envs[0]).step_batch  # the suite's batched step (Adroit: one frame for all envs)
     while not buf.done.all():
         t0 = time.perf_counter()
         x = np.asarray(obs, np.float32)  # what StateFeatures makes of the batch
         t1 = time.perf_counter()
         act = policy.act(torch.from_numpy(x), draw_noise(gens, buf.done, spec.act_dim)).numpy().astype(np.float32)
         t2 = time.perf_counter()
-        for i in buf.running():
-            obs[i], rew, term, trunc, info = envs[i].step(act[i])
+        running = buf.running()
+        steps = step_batch([envs[i] for i in running], act[running])
+        for i, (obs[i], rew, term, trunc, info) in zip(running, steps, strict=True):
             buf.record(i, x[i], act[i], rew, term, trunc, info)
-            times.steps += 1
+        times.steps += len(running)
         times.features += t1 - t0
         times.policy += t2 - t1
         times.env += time.perf_counter() - t2

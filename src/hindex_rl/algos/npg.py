@@ -46,11 +46,14 @@ def fisher_vector_product(policy: GaussianMLPPolicy, obs: torch.Tensor, damping:
     log-std s are separate, the mean block is ``J^T diag(2 / (2 sigma^2 + 1e-8)) J / N``
     (J = d mu / d theta; the residual term vanishes at new = old), the log-std block is
     diagonal (``4 sigma^2 (2 sigma^2 - 1e-8) / (2 sigma^2 + 1e-8)^2``, about 2) and the cross
-    terms vanish. One forward-mode and one reverse-mode pass per product, against a graph
-    built once: 2.2x faster than the double backward at door's sizes, equal to it to float
+    terms vanish. One forward-mode and one reverse-mode pass per product, against a forward pass
+    and a graph built once: 2.2x faster than the double backward at door's sizes, equal to it to float
     rounding (``tests/test_rl_algos.py`` checks it against autograd's Hessian-vector product).
+    The forward-mode pass is ``policy.mean_jvp``: the forward pass computed once per update, not
+    once per product as ``torch.func.jvp`` did, with ``jvp``'s bits
+    (``benchmarks/results/npg_update.md``).
     """
-    from torch.func import functional_call, jvp, vjp
+    from torch.func import functional_call, vjp
 
     params = dict(policy.named_parameters())
     names = [n for n in params if n != "log_std"]
@@ -66,16 +69,14 @@ def fisher_vector_product(policy: GaussianMLPPolicy, obs: torch.Tensor, damping:
     with warnings.catch_warnings():  # torch.func's own use of the deprecated torch.jit
         warnings.filterwarnings("ignore", category=FutureWarning, module=r"torch\.jit")
         _, mean_vjp = vjp(mean, mean_params)
+    mean_jvp = policy.mean_jvp(obs)
     var = torch.exp(2 * policy.log_std.detach())
     weight = 2.0 / (2 * var + 1e-8) / len(obs)
     log_std_block = 4 * var * (2 * var - 1e-8) / (2 * var + 1e-8) ** 2
 
     def fvp(v: torch.Tensor) -> torch.Tensor:
         tangent = {n: t.view_as(mean_params[n]) for n, t in zip(names, torch.split(v[k:], sizes), strict=True)}
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=FutureWarning, module=r"torch\.jit")
-            _, jv = jvp(mean, (mean_params,), (tangent,))
-        (back,) = mean_vjp(jv * weight)
+        (back,) = mean_vjp(mean_jvp(tangent) * weight)
         return torch.cat([log_std_block * v[:k], *[back[n].reshape(-1) for n in names]]) + damping * v
 
     return fvp

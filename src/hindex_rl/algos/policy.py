@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -68,6 +68,39 @@ class GaussianMLPPolicy(nn.Module):
             h = self.activation(layer(h))
         return self.layers[-1](h) * self.out_scale + self.out_shift
 
+    def mean_jvp(self, obs: torch.Tensor) -> Callable[[dict[str, torch.Tensor]], torch.Tensor]:
+        """``tangent -> J tangent``: the mean's forward-mode derivative on ``obs`` along a tangent
+        of the layers' weights and biases (keyed as in ``named_parameters()``).
+
+        The forward pass runs once, here; each call reuses its activations. ``torch.func.jvp``
+        recomputes them in every call, and the NPG step makes eleven (door, 20,000 samples: the
+        product 2.2x faster). Each call computes what ``jvp`` computes, in its order: per layer
+        ``addmm``'s forward derivative ``(b_t + h_t W^T) + h W_t^T`` (no ``h_t`` term at the
+        input), then ``tanh_backward`` / ``threshold_backward`` of the activation, then the output
+        scale; so the bits are ``jvp``'s (``tests/test_rl_algos.py``), and learning curves are too.
+        """
+        derivative = {torch.tanh: torch.ops.aten.tanh_backward, torch.relu: _relu_jvp}[self.activation]
+        with torch.no_grad():
+            h = (obs - self.in_shift) / (self.in_scale + 1e-8)
+            hidden = [h]
+            for layer in self.layers[:-1]:
+                h = self.activation(layer(h))
+                hidden.append(h)
+        weights = [layer.weight.detach() for layer in self.layers]
+        last = len(self.layers) - 1
+
+        def apply(tangent: dict[str, torch.Tensor]) -> torch.Tensor:
+            with torch.no_grad():
+                h_t = None
+                for i, (h, w) in enumerate(zip(hidden, weights, strict=True)):
+                    w_t, b_t = tangent[f"layers.{i}.weight"], tangent[f"layers.{i}.bias"]
+                    z_t = b_t + h.mm(w_t.t()) if h_t is None else (b_t + h_t.mm(w.t())) + h.mm(w_t.t())
+                    if i < last:
+                        h_t = derivative(z_t, hidden[i + 1])
+                return z_t * self.out_scale
+
+        return apply
+
     def log_likelihood(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """log pi(act | obs) per sample."""
         z = (act - self(obs)) / torch.exp(self.log_std)
@@ -113,3 +146,8 @@ def mean_kl(
     old_std, new_std = torch.exp(old_log_std), torch.exp(new_log_std)
     num = (old_mean - new_mean) ** 2 + old_std**2 - new_std**2
     return (num / (2 * new_std**2 + 1e-8) + new_log_std - old_log_std).sum(1).mean()
+
+
+def _relu_jvp(tangent: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """relu's forward derivative as autograd computes it (``threshold_backward`` at 0)."""
+    return torch.ops.aten.threshold_backward(tangent, out, 0)

@@ -1,17 +1,29 @@
 """Adroit tasks from pixels or state, with the paper's cameras, rewards and success rules.
 
 The environment reads everything task-specific from its ``TaskSpec`` (``hindex_rl.tasks``).
+gymnasium-robotics builds the model, resets it and holds the ids; a step is the library's own:
+the action mapped to controls as gymnasium-robotics maps it, ``mj_step`` (and its
+``mj_rnePostConstraint``), then the observation, reward and goals computed from an
+``AdroitFrame`` of the new state (``tasks.adroit``). ``AdroitEnv.step_batch`` does that for a
+whole lockstep batch at once: the state rollout workers' fast path, where gymnasium-robotics'
+per-step Python, called once per env, cost more than the state's physics allowed
+(``benchmarks/results/state_sampler.md``). Only ``reward="dense"`` (gymnasium-robotics' own
+reward, computed inside its ``step``) steps through gymnasium-robotics.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
+from hindex_repr.errors import ConfigError
+
+from ..tasks.adroit import AdroitFrame, AdroitReads
 from ..tasks.spec import CameraSpec, TaskSpec
 from .cameras import model_with_cameras
 from .render import Quality
@@ -57,6 +69,53 @@ def _camera_env_class(base: type) -> type:
     return WithCameras
 
 
+class FrameReader:
+    """Copies what a task reads (``AdroitReads``) out of each env's ``MjData`` into one
+    ``AdroitFrame``, with the ids gymnasium-robotics resolved for its env."""
+
+    def __init__(self, sim: Any, reads: AdroitReads) -> None:
+        def ids(names: dict[str, str]) -> np.ndarray:
+            return np.array([int(getattr(sim, a)) for a in names.values()], np.intp)
+
+        self.reads = reads
+        self.sites, self.bodies, self.quats = ids(reads.sites), ids(reads.bodies), ids(reads.quats)
+        self.joints = ids(reads.joints)
+        # gymnasium-robotics indexes sensordata by the sensor's id (hammer's one touch sensor)
+        sensor = mujoco.mjtObj.mjOBJ_SENSOR
+        self.sensors = np.array([mujoco.mj_name2id(sim.model, sensor, n) for n in reads.sensors.values()], np.intp)
+        self.nq, self.nv = sim.model.nq, sim.model.nv
+
+    def read(self, sims: Sequence[Any]) -> AdroitFrame:
+        n, r = len(sims), self.reads
+        qpos, qvel = np.empty((n, self.nq)), np.empty((n, self.nv))
+        site, body = np.empty((n, len(self.sites), 3)), np.empty((n, len(self.bodies), 3))
+        quat, sensor = np.empty((n, len(self.quats), 4)), np.empty((n, len(self.sensors)))
+        const = np.empty((n, len(r.constants)))
+        for i, sim in enumerate(sims):
+            d = sim.data
+            qpos[i], qvel[i] = d.qpos, d.qvel
+            if len(self.sites):
+                site[i] = d.site_xpos[self.sites]
+            if len(self.bodies):
+                body[i] = d.xpos[self.bodies]
+            if len(self.quats):
+                quat[i] = d.xquat[self.quats]
+            if len(self.sensors):
+                sensor[i] = d.sensordata[self.sensors]
+            if r.constants:
+                const[i] = [getattr(sim, c) for c in r.constants]
+        return AdroitFrame(
+            qpos=qpos,
+            qvel=qvel,
+            site={k: site[:, j] for j, k in enumerate(r.sites)},
+            body={k: body[:, j] for j, k in enumerate(r.bodies)},
+            quat={k: quat[:, j] for j, k in enumerate(r.quats)},
+            joint={k: qpos[:, a] for k, a in zip(r.joints, self.joints, strict=True)},
+            sensor={k: sensor[:, j] for j, k in enumerate(r.sensors)},
+            const={k: const[:, j] for j, k in enumerate(r.constants)},
+        )
+
+
 class AdroitEnv(TaskEnv):
     """An Adroit task as the paper ran it.
 
@@ -97,6 +156,7 @@ class AdroitEnv(TaskEnv):
             height=height,
         )
         self.model, self.data = self.sim.model, self.sim.data
+        self._reader: FrameReader | None = None
         self._init_rendering(width, height, quality, render_mode)
         self._init_spaces(self.sim.action_space, self.sim.observation_space, width, height)
 
@@ -104,19 +164,72 @@ class AdroitEnv(TaskEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        state, info = self.sim.reset(seed=seed, options=options)
+        _, info = self.sim.reset(seed=seed, options=options)
+        state = self.task_spec.sim.observe(self.frame())[0]
         return self._observe(state), {**info, **self._reset_goals()}
 
     def step(self, action):
-        state, dense, _, _, inner = self.sim.step(action)
-        goals = self._count_goals(self.sim)
-        reward_fn = self.task_spec.rewards[self.reward_mode]
-        reward = dense if reward_fn is None else reward_fn(self.sim)
-        fell = self.task_spec.fell
-        terminated = bool(fell(self.sim)) if fell is not None else False
-        truncated = self._t >= self.horizon and not terminated
-        info = {"success": bool(inner["success"]), **goals}  # success: gymnasium-robotics' own per-step flag
-        return self._observe(state), float(reward), terminated, truncated, info
+        return self.step_batch([self], np.asarray(action)[None])[0]
+
+    @staticmethod
+    def step_batch(envs: Sequence[TaskEnv], actions: np.ndarray) -> list[tuple[Any, float, bool, bool, dict]]:
+        """Step ``envs`` (one task's Adroit envs with the same settings) with their rows of
+        ``actions``: each env's physics in turn, then one observation, reward and goal
+        computation over all of them (``AdroitFrame``). ``step`` is this with one env, so a
+        trajectory is the same whichever stepped it."""
+        first: AdroitEnv = envs[0]  # type: ignore[assignment]
+        sim0, spec = first.sim, first.task_spec
+        mixed = [e for e in envs if e.task_spec is not spec or e.reward_mode != first.reward_mode]
+        if mixed:
+            raise ConfigError(
+                f"step_batch got envs of different tasks or rewards ({spec.name}/{first.reward_mode} and "
+                f"{mixed[0].task_spec.name}/{mixed[0].reward_mode}): batch only one task's envs with one reward"
+            )
+        actions = np.asarray(actions)
+        if actions.shape != (len(envs), first.model.nu):
+            raise ConfigError(
+                f"{spec.name}: actions of shape {actions.shape}, expected ({len(envs)}, {first.model.nu}) "
+                f"(one {first.model.nu}-dim action per env in [-1, 1])"
+            )
+        dense = first.reward_mode == "dense"
+        inner: list[tuple[float, bool]] = []
+        if dense:  # gymnasium-robotics' own reward is computed inside its step
+            for env, a in zip(envs, actions, strict=True):
+                _, rew, _, _, info = env.sim.step(a)
+                inner.append((float(rew), bool(info["success"])))
+        else:
+            ctrl = sim0.act_mean + np.clip(actions, -1.0, 1.0) * sim0.act_rng  # gymnasium-robotics' map
+            for env, c in zip(envs, ctrl, strict=True):
+                model, data = env.model, env.data
+                data.ctrl[:] = c
+                mujoco.mj_step(model, data, nstep=sim0.frame_skip)
+                mujoco.mj_rnePostConstraint(model, data)  # as gymnasium's MujocoEnv does after a step
+        frame = first.frame(envs)
+        states = spec.sim.observe(frame)
+        goals = spec.goal(frame)
+        alts = {name: fn(frame) for name, (_, fn) in spec.alt_goals.items()}
+        fell = spec.fell(frame) if spec.fell is not None else np.zeros(len(envs), bool)
+        if dense:
+            rewards, success = [r for r, _ in inner], [s for _, s in inner]
+        else:
+            rewards, success = spec.rewards[first.reward_mode](frame).tolist(), spec.sim.gym_success(frame).tolist()
+        out = []
+        for j, env in enumerate(envs):
+            info = env._tally_goals(bool(goals[j]), {k: v[j] for k, v in alts.items()})
+            terminated = bool(fell[j])
+            truncated = env._t >= env.horizon and not terminated
+            info = {"success": bool(success[j]), **info}  # success: gymnasium-robotics' own per-step flag
+            out.append((env._observe(states[j]), float(rewards[j]), terminated, truncated, info))
+        return out
+
+    def frame(self, envs: Sequence[TaskEnv] | None = None) -> AdroitFrame:
+        """The current state of this env (or of ``envs``, this task's) as its task's
+        observation, reward and goal functions read it: ``spec.rewards["v0"](env.frame())``."""
+        if envs is None:
+            envs = [self]
+        if self._reader is None:
+            self._reader = FrameReader(self.sim, self.task_spec.sim.reads)
+        return self._reader.read([e.sim for e in envs])  # type: ignore[attr-defined]
 
     def close(self) -> None:
         super().close()

@@ -4,11 +4,12 @@ Argument checks, the cameras and their persistent renderers, the pixel observati
 ``render`` / ``render_all`` / ``close``, and the goal-step bookkeeping behind the success rules
 (the paper's and the task's ``alt_goals``). A suite's env calls ``_init_task``,
 ``_init_rendering`` and ``_init_spaces`` from its constructor, ``_reset_goals`` on reset and
-``_count_goals`` after each step.
+``_count_goals`` after each step (or ``_tally_goals`` with goals it evaluated itself).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -90,17 +91,30 @@ class TaskEnv(gym.Env):
         """Advance one step and count the goals (evaluated on ``target``, what the task's goal
         functions read); returns the step's ``info`` entries."""
         spec = self.task_spec
-        goal = bool(spec.goal(target))
+        alts = {name: alt_goal(target) for name, (_, alt_goal) in spec.alt_goals.items()}
+        return self._tally_goals(bool(spec.goal(target)), alts)
+
+    def _tally_goals(self, goal: bool, alts: Mapping[str, Any]) -> dict[str, Any]:
+        """Advance one step with this step's goal and alternative goals already evaluated (a
+        batched step evaluates them for every env at once); returns the step's ``info`` entries."""
         self._goal_steps += goal
-        for name, (_, alt_goal) in spec.alt_goals.items():
-            self._alt_steps[name] += bool(alt_goal(target))
+        for name, reached in alts.items():
+            self._alt_steps[name] += bool(reached)
         self._t += 1
         return {
             "goal_achieved": goal,
             "goal_steps": self._goal_steps,
-            "episode_success": spec.episode_success(self._goal_steps),
+            "episode_success": self.task_spec.episode_success(self._goal_steps),
             **{f"goal_steps_{k}": v for k, v in self._alt_steps.items()},
         }
+
+    @staticmethod
+    def step_batch(envs: Sequence[TaskEnv], actions: np.ndarray) -> list[tuple[Any, float, bool, bool, dict]]:
+        """Step each of ``envs`` (one task's, same settings) with its row of ``actions``; each
+        env's ``step`` result, in order. A suite whose envs can share the work of a step (the
+        state rollout workers' lockstep batches) overrides this; the result is the same as
+        stepping them one by one."""
+        return [env.step(a) for env, a in zip(envs, actions, strict=True)]
 
     # --- rendering -----------------------------------------------------------------------------
 

@@ -15,11 +15,17 @@ Run settings (H-InDex paper / released configs): hammer 100 trajectories x 100 i
 Cameras (the RRL/H-InDex mj_envs fork): door and hammer ``top``, pen ``vil_camera_near``,
 relocate ``vil_camera``, ``cam2`` and ``cam3`` (``relocate_dapg.yaml``; features of the three
 are concatenated: 3 x 2048 + 24 = 6,168 inputs for ResNets, ``rrl/utils.py`` ~63).
+
+Each task's observation, rewards, goals and failure are functions of an ``AdroitFrame`` (the
+state of ``n`` envs after a step, one row each), so the state rollout workers compute them for
+a whole lockstep batch at once; ``AdroitEnv.frame()`` gives one env's:
+``get_task("door").rewards["v0"](env.frame())[0]``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,139 +45,263 @@ RELOCATE_CAM3 = CameraSpec("cam3", pos=(0.8, 0.0, 0.2), euler=(0.0, 1.57, 1.57))
 
 
 @dataclass(frozen=True)
+class AdroitReads:
+    """What a task's observation, rewards and goals read from ``MjData`` after a step.
+
+    Each entry maps a key the task's functions use to the gymnasium-robotics attribute that
+    holds the id (``grasp_site_id``...) or, for ``sensors``, the sensor's name, so the ids are
+    gymnasium-robotics' own. ``AdroitFrame`` holds the values, one row per env."""
+
+    sites: Mapping[str, str] = field(default_factory=dict)
+    """key -> attribute with a site id; ``frame.site[key]`` is its ``site_xpos`` (n, 3)."""
+    bodies: Mapping[str, str] = field(default_factory=dict)
+    """key -> attribute with a body id; ``frame.body[key]`` is its ``xpos`` (n, 3)."""
+    quats: Mapping[str, str] = field(default_factory=dict)
+    """key -> attribute with a body id; ``frame.quat[key]`` is its ``xquat`` (n, 4)."""
+    joints: Mapping[str, str] = field(default_factory=dict)
+    """key -> attribute with a qpos address; ``frame.joint[key]`` is that coordinate (n,)."""
+    sensors: Mapping[str, str] = field(default_factory=dict)
+    """key -> sensor name; ``frame.sensor[key]`` is its (scalar) reading (n,)."""
+    constants: tuple[str, ...] = ()
+    """Per-env attributes set at reset (pen's lengths); ``frame.const[name]`` (n,)."""
+
+
+@dataclass
+class AdroitFrame:
+    """The simulator state of ``n`` Adroit envs after a step, as the task's functions read it.
+
+    Observations, rewards, goals and failures are functions of a frame, computed for a whole
+    lockstep batch at once (``hindex_rl.envs.adroit.AdroitEnv.step_batch``) or for one env
+    (``n = 1``, ``AdroitEnv.frame``): the same code either way, so a trajectory does not depend
+    on the path that stepped it. Where a batch and a single env could round differently, the
+    functions compute row by row (``_norms``, ``_squares``)."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    site: dict[str, np.ndarray]
+    body: dict[str, np.ndarray]
+    quat: dict[str, np.ndarray]
+    joint: dict[str, np.ndarray]
+    sensor: dict[str, np.ndarray]
+    const: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.qpos)
+
+
+FrameFn = Callable[[AdroitFrame], np.ndarray]
+"""Per-env values of a frame: (n,) rewards or flags, or (n, state_dim) observations."""
+
+
+@dataclass(frozen=True)
 class AdroitSim:
-    """What the Adroit builder needs: the gymnasium-robotics class and the hand's qpos slice."""
+    """What the Adroit builder needs: the gymnasium-robotics class, the hand's qpos slice, and
+    the task's observation and gymnasium-robotics' own success flag as functions of a frame."""
 
     env_class: str
     """``module:Class`` of the gymnasium-robotics environment (imported when an env is made)."""
     gym_id: str
     proprio: slice
     """qpos slice of the 24 hand joints the policy sees as proprioception."""
+    reads: AdroitReads
+    observe: FrameFn
+    """gymnasium-robotics' state observation (its ``_get_obs``, value for value)."""
+    gym_success: FrameFn
+    """gymnasium-robotics' per-step ``info["success"]``."""
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """Each row's Euclidean norm, as ``np.linalg.norm`` of that row computes it (``sqrt(x.dot(x))``:
+    a batched sum of squares rounds differently)."""
+    return np.sqrt(np.array([row.dot(row) for row in v], np.float64).reshape(len(v)))
+
+
+def _dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products, as ``np.dot`` of two rows computes them."""
+    return np.array([x.dot(y) for x, y in zip(a, b, strict=True)], np.float64).reshape(len(a))
+
+
+def _squares(x: np.ndarray) -> np.ndarray:
+    """``v ** 2`` in Python floats (the C library's pow), as these rewards have always computed it:
+    numpy's square differs from it by an ulp on ~0.1% of values, which would move every learning
+    curve recorded so far."""
+    return np.array([v**2 for v in x.tolist()], np.float64).reshape(len(x))
 
 
 # --- door ------------------------------------------------------------------------------------
 
-
-def _door_pos(env) -> float:
-    return float(env.data.qpos[env.door_hinge_addrs])
-
-
-def door_reward(env) -> float:
-    d = _door_pos(env)
-    return -0.1 * (d - 1.57) ** 2 + 2.0 * (d > 0.2) + 8.0 * (d > 1.0) + 10.0 * (d > 1.35)
+DOOR_READS = AdroitReads(
+    sites={"palm": "grasp_site_id", "handle": "handle_site_id"}, joints={"hinge": "door_hinge_addrs"}
+)
 
 
-def door_reward_v0(env) -> float:
+def door_obs(f: AdroitFrame) -> np.ndarray:
+    q, door = f.qpos, f.joint["hinge"]
+    palm, handle = f.site["palm"], f.site["handle"]
+    is_open = np.where(door > 1.0, 1.0, -1.0)
+    return np.concatenate([q[:, 1:-2], q[:, -1:], door[:, None], palm, handle, palm - handle, is_open[:, None]], 1)
+
+
+def door_reward(f: AdroitFrame) -> np.ndarray:
+    d = f.joint["hinge"]
+    return -0.1 * _squares(d - 1.57) + 2.0 * (d > 0.2) + 8.0 * (d > 1.0) + 10.0 * (d > 1.35)
+
+
+def door_reward_v0(f: AdroitFrame) -> np.ndarray:
     """mj_envs v0 dense door reward (the DAPG paper's): reach, open, velocity, bonuses."""
-    palm = env.data.site_xpos[env.grasp_site_id]
-    handle = env.data.site_xpos[env.handle_site_id]
-    return -0.1 * float(np.linalg.norm(palm - handle)) + door_reward(env) - 1e-5 * float(np.sum(env.data.qvel**2))
+    reach = _norms(f.site["palm"] - f.site["handle"])
+    return -0.1 * reach + door_reward(f) - 1e-5 * np.sum(f.qvel**2, axis=1)
 
 
-def door_goal(env) -> bool:
-    return _door_pos(env) > 1.4
+def door_goal(f: AdroitFrame) -> np.ndarray:
+    return f.joint["hinge"] > 1.4
 
 
-def door_goal_mj_envs(env) -> bool:
+def door_goal_mj_envs(f: AdroitFrame) -> np.ndarray:
     """The original mj_envs door's goal (the DAPG paper's): hinge >= 1.35 rad, where the +10 starts.
 
     The RRL / H-InDex fork raised the goal to > 1.4 and left the bonus at > 1.35, so a policy
-    can earn the top bonus without meeting the paper's rule; runs report both."""
-    return _door_pos(env) >= 1.35
+    can earn the top bonus without meeting the paper's rule; runs report both. It is also
+    gymnasium-robotics' own success flag."""
+    return f.joint["hinge"] >= 1.35
 
 
 # --- hammer ----------------------------------------------------------------------------------
 
+HAMMER_READS = AdroitReads(
+    sites={"palm": "S_grasp_site_id", "head": "tool_site_id", "nail": "target_obj_site_id", "goal": "goal_site_id"},
+    bodies={"hammer": "obj_body_id"},
+    quats={"hammer": "obj_body_id"},
+    sensors={"nail_impact": "S_nail"},
+)
 
-def _nail_depth(env) -> float:
-    nail = env.data.site_xpos[env.target_obj_site_id]
-    goal = env.data.site_xpos[env.goal_site_id]
-    return float(np.linalg.norm(nail - goal))
+
+def hammer_obs(f: AdroitFrame) -> np.ndarray:
+    from gymnasium_robotics.utils.rotations import quat2euler
+
+    # one row at a time, as gymnasium-robotics converts it: its arctan2s may take numpy's SIMD
+    # loops on a batch and round differently from one quaternion's
+    rot = np.array([quat2euler(q).ravel() for q in f.quat["hammer"]]).reshape(len(f), 3)
+    impact = np.clip(f.sensor["nail_impact"], -1.0, 1.0)
+    qv = np.clip(f.qvel, -1.0, 1.0)
+    parts = [f.qpos[:, :-6], qv[:, -6:], f.site["palm"], f.body["hammer"], rot, f.site["nail"], impact[:, None]]
+    return np.concatenate(parts, 1)
 
 
-def hammer_reward(env) -> float:
-    d = _nail_depth(env)
+def _nail_depth(f: AdroitFrame) -> np.ndarray:
+    return _norms(f.site["nail"] - f.site["goal"])
+
+
+def hammer_reward(f: AdroitFrame) -> np.ndarray:
+    d = _nail_depth(f)
     return -10.0 * d + 25.0 * (d < 0.020) + 75.0 * (d < 0.010)
 
 
-def hammer_reward_v0(env) -> float:
+def hammer_reward_v0(f: AdroitFrame) -> np.ndarray:
     """mj_envs v0 dense hammer reward: reach the handle, head to nail, drive the nail, lift."""
-    d = env.data
-    hammer = d.xpos[env.obj_body_id]
-    palm = d.site_xpos[env.S_grasp_site_id]
-    head = d.site_xpos[env.tool_site_id]
-    nail = d.site_xpos[env.target_obj_site_id]
-    depth = _nail_depth(env)
-    r = -0.1 * float(np.linalg.norm(palm - hammer)) - float(np.linalg.norm(head - nail))
-    r += -10.0 * depth - 1e-2 * float(np.linalg.norm(d.qvel))
-    r += 2.0 * (hammer[2] > 0.04 and head[2] > 0.04)
+    hammer, head = f.body["hammer"], f.site["head"]
+    depth = _nail_depth(f)
+    r = -0.1 * _norms(f.site["palm"] - hammer) - _norms(head - f.site["nail"])
+    r = r + (-10.0 * depth - 1e-2 * _norms(f.qvel))
+    r = r + 2.0 * ((hammer[:, 2] > 0.04) & (head[:, 2] > 0.04))
     return r + 25.0 * (depth < 0.020) + 75.0 * (depth < 0.010)
 
 
-def hammer_goal(env) -> bool:
-    return _nail_depth(env) < 0.010
+def hammer_goal(f: AdroitFrame) -> np.ndarray:
+    return _nail_depth(f) < 0.010
 
 
 # --- pen -------------------------------------------------------------------------------------
 
+PEN_READS = AdroitReads(
+    sites={
+        "goal": "eps_ball_site_id",
+        "pen_top": "obj_t_site_id",
+        "pen_bottom": "obj_b_site_id",
+        "target_top": "tar_t_site_id",
+        "target_bottom": "tar_b_site_id",
+    },
+    bodies={"pen": "obj_body_id"},
+    constants=("pen_length", "tar_length"),
+)
+
+
+def _pen_axes(f: AdroitFrame) -> tuple[np.ndarray, np.ndarray]:
+    """The pen's and the target's axes over their lengths at reset (gymnasium-robotics' scaling)."""
+    pen = (f.site["pen_top"] - f.site["pen_bottom"]) / f.const["pen_length"][:, None]
+    target = (f.site["target_top"] - f.site["target_bottom"]) / f.const["tar_length"][:, None]
+    return pen, target
+
+
+def pen_obs(f: AdroitFrame) -> np.ndarray:
+    pen, target = _pen_axes(f)
+    obj = f.body["pen"]
+    parts = [f.qpos[:, :-6], obj, f.qvel[:, -6:], pen, target, obj - f.site["goal"], pen - target]
+    return np.concatenate(parts, 1)
+
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v)
+    return v / _norms(v)[:, None]
 
 
-def pen_orientation_similarity(env) -> float:
-    sx = env.data.site_xpos
-    pen = _unit(sx[env.obj_t_site_id] - sx[env.obj_b_site_id])
-    target = _unit(sx[env.tar_t_site_id] - sx[env.tar_b_site_id])
-    return float(pen @ target)
+def pen_orientation_similarity(f: AdroitFrame) -> np.ndarray:
+    pen = _unit(f.site["pen_top"] - f.site["pen_bottom"])
+    target = _unit(f.site["target_top"] - f.site["target_bottom"])
+    return _dots(pen, target)
 
 
-def _pen_distance(env) -> float:
-    return float(np.linalg.norm(env.data.xpos[env.obj_body_id] - env.data.site_xpos[env.eps_ball_site_id]))
+def _pen_distance(f: AdroitFrame) -> np.ndarray:
+    return _norms(f.body["pen"] - f.site["goal"])
 
 
-def pen_reward(env) -> float:
-    return 50.0 if (_pen_distance(env) < 0.075 and pen_orientation_similarity(env) > 0.95) else 0.0
+def pen_gym_success(f: AdroitFrame) -> np.ndarray:
+    """gymnasium-robotics' flag: near the goal and the length-scaled axes' dot product > 0.95."""
+    return (_pen_distance(f) < 0.075) & (_dots(*_pen_axes(f)) > 0.95)
 
 
-def pen_reward_v0(env) -> float:
+def pen_reward(f: AdroitFrame) -> np.ndarray:
+    return np.where((_pen_distance(f) < 0.075) & (pen_orientation_similarity(f) > 0.95), 50.0, 0.0)
+
+
+def pen_reward_v0(f: AdroitFrame) -> np.ndarray:
     """mj_envs v0 dense pen reward (gymnasium-robotics' dense pen reward is the same)."""
-    dist, sim = _pen_distance(env), pen_orientation_similarity(env)
-    r = -dist + sim + 10.0 * (dist < 0.075 and sim > 0.9) + 50.0 * (dist < 0.075 and sim > 0.95)
-    return r - 5.0 * pen_fell(env)
+    dist, sim = _pen_distance(f), pen_orientation_similarity(f)
+    r = -dist + sim + 10.0 * ((dist < 0.075) & (sim > 0.9)) + 50.0 * ((dist < 0.075) & (sim > 0.95))
+    return r - 5.0 * pen_fell(f)
 
 
-def pen_goal(env) -> bool:
-    return pen_orientation_similarity(env) > 0.95
+def pen_goal(f: AdroitFrame) -> np.ndarray:
+    return pen_orientation_similarity(f) > 0.95
 
 
-def pen_fell(env) -> bool:
-    return float(env.data.xpos[env.obj_body_id][2]) < 0.075
+def pen_fell(f: AdroitFrame) -> np.ndarray:
+    return f.body["pen"][:, 2] < 0.075
 
 
 # --- relocate --------------------------------------------------------------------------------
 
-
-def _relocate_positions(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    obj = env.data.xpos[env.obj_body_id]
-    palm = env.data.site_xpos[env.S_grasp_site_id]
-    target = env.data.site_xpos[env.target_obj_site_id]
-    return obj, palm, target
+RELOCATE_READS = AdroitReads(
+    sites={"palm": "S_grasp_site_id", "target": "target_obj_site_id"}, bodies={"ball": "obj_body_id"}
+)
 
 
-def relocate_reward(env) -> float:
+def relocate_obs(f: AdroitFrame) -> np.ndarray:
+    ball, palm, target = f.body["ball"], f.site["palm"], f.site["target"]
+    return np.concatenate([f.qpos[:, :-6], palm - ball, palm - target, ball - target], 1)
+
+
+def relocate_reward(f: AdroitFrame) -> np.ndarray:
     """mj_envs v0 dense reward (the reach term with its original, negative sign)."""
-    obj, palm, target = _relocate_positions(env)
-    r = -0.1 * float(np.linalg.norm(palm - obj))
-    if obj[2] > 0.04:
-        r += 1.0 - 0.5 * float(np.linalg.norm(palm - target)) - 0.5 * float(np.linalg.norm(obj - target))
-    d = float(np.linalg.norm(obj - target))
+    ball, palm, target = f.body["ball"], f.site["palm"], f.site["target"]
+    r = -0.1 * _norms(palm - ball)
+    carried = r + (1.0 - 0.5 * _norms(palm - target) - 0.5 * _norms(ball - target))
+    r = np.where(ball[:, 2] > 0.04, carried, r)
+    d = _norms(ball - target)
     return r + 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
 
 
-def relocate_goal(env) -> bool:
-    obj, _, target = _relocate_positions(env)
-    return float(np.linalg.norm(obj - target)) < 0.1
+def relocate_goal(f: AdroitFrame) -> np.ndarray:
+    return _norms(f.body["ball"] - f.site["target"]) < 0.1
 
 
 def _adroit(
@@ -191,6 +321,9 @@ def _adroit(
     v0: Any,
     defaults: PaperDefaults,
     init_keys: tuple[str, ...],
+    reads: AdroitReads,
+    observe: FrameFn,
+    gym_success: FrameFn,
     fell: Any = None,
     alt_goals: Any = None,
 ) -> TaskSpec:
@@ -220,7 +353,7 @@ def _adroit(
             fell=fell,
             alt_goals=alt_goals or {},
             extra_cameras=extra_cameras,
-            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio),
+            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio, reads, observe, gym_success),
         )
     )
 
@@ -242,6 +375,9 @@ DOOR = _adroit(
     paper=door_reward,
     v0=door_reward_v0,
     defaults=PaperDefaults(trajectories=100, iterations=200, ema_momentum=0.0),
+    reads=DOOR_READS,
+    observe=door_obs,
+    gym_success=door_goal_mj_envs,
     init_keys=("door_body_pos", "qpos", "qvel"),
     alt_goals={"mj_envs": ("door hinge >= 1.35 rad (original mj_envs)", door_goal_mj_envs)},
 )
@@ -260,6 +396,9 @@ HAMMER = _adroit(
     paper=hammer_reward,
     v0=hammer_reward_v0,
     defaults=PaperDefaults(trajectories=100, iterations=100, ema_momentum=0.1),
+    reads=HAMMER_READS,
+    observe=hammer_obs,
+    gym_success=hammer_goal,
     init_keys=("board_pos", "qpos", "qvel"),
 )
 PEN = _adroit(
@@ -277,6 +416,9 @@ PEN = _adroit(
     paper=pen_reward,
     v0=pen_reward_v0,
     defaults=PaperDefaults(trajectories=200, iterations=400, ema_momentum=0.0),
+    reads=PEN_READS,
+    observe=pen_obs,
+    gym_success=pen_gym_success,
     init_keys=("desired_orien", "qpos", "qvel"),
     fell=pen_fell,
 )
@@ -295,5 +437,8 @@ RELOCATE = _adroit(
     paper=relocate_reward,
     v0=relocate_reward,
     defaults=PaperDefaults(trajectories=200, iterations=300, ema_momentum=0.01),
+    reads=RELOCATE_READS,
+    observe=relocate_obs,
+    gym_success=relocate_goal,
     init_keys=("obj_pos", "target_pos", "qpos", "qvel"),
 )

@@ -15,8 +15,9 @@ from typing import Any
 
 from hindex_repr.errors import ConfigError
 
-RewardFn = Callable[[Any], float]
-"""Reward of the current simulator state (the builder's simulator object)."""
+RewardFn = Callable[[Any], Any]
+"""Reward of the current simulator state, evaluated on what the suite's env passes (Adroit: an
+``AdroitFrame``, one reward per env of the batch; DexMV: the env, one float)."""
 
 
 @dataclass(frozen=True)
@@ -100,15 +101,16 @@ class TaskSpec:
     proprio_dim: int
     state_dim: int
     act_dim: int
-    goal: Callable[[Any], bool]
-    """Whether the goal holds in the current simulator state."""
+    goal: Callable[[Any], Any]
+    """Whether the goal holds in the current simulator state, evaluated on what the suite's env
+    passes: Adroit an ``AdroitFrame`` (one flag per env of the batch), DexMV the env itself."""
     success: SuccessRule
     rewards: Mapping[str, RewardFn | None]
     """Reward name -> function; ``None`` means the simulator's own reward."""
     defaults: PaperDefaults
     demos: DemoSources
-    fell: Callable[[Any], bool] | None = None
-    """Episode-ending failure (pen dropped), or None."""
+    fell: Callable[[Any], Any] | None = None
+    """Episode-ending failure (pen dropped), or None; evaluated like ``goal``."""
     extra_cameras: tuple[CameraSpec, ...] = ()
     """Cameras the builder adds to the model (beyond the ones its XML has)."""
     sim: Any = None
