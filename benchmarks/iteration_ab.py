@@ -9,6 +9,8 @@ whether the two runs logged the same numbers (every metric but the timings): a s
 not move a learning curve.
 
     python benchmarks/iteration_ab.py --old 69e60f0 --iterations 9 --repeats 2
+    python benchmarks/iteration_ab.py --old 9c90037 --stem iteration_ab_eval_overlap \
+        --title "Evaluation beside the value fit. "
 """
 
 from __future__ import annotations
@@ -72,6 +74,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--iterations", type=int, default=9)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--stem", default="iteration_ab", help="results file name (benchmarks/results/STEM.{csv,md})")
+    ap.add_argument("--title", default="", help="a prefix for the results' title")
     args = ap.parse_args()
     rev = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", args.old], capture_output=True, text=True)
     if rev.returncode != 0:
@@ -95,9 +99,9 @@ def main() -> None:
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
     write_results(
-        "iteration_ab",
+        args.stem,
         rows,
-        f"State DAPG {args.task}: seconds per iteration, {old_label} against this checkout, interleaved",
+        f"{args.title}State DAPG {args.task}: seconds per iteration, {old_label} against this checkout, interleaved",
         notes=[
             f"{args.task}, seed {args.seed}, 25 human demos, v0 reward, the defaults, {args.workers} workers, "
             f"{args.iterations} iterations per run; old and new in turn, {args.repeats} pairs, each run alone.",

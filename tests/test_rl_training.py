@@ -177,6 +177,31 @@ def test_state_rollout_workers_sample_what_the_vector_env_does() -> None:
         np.testing.assert_allclose(a.actions, b.actions, atol=1e-5)
 
 
+def test_sample_later_collects_what_sample_returns() -> None:
+    """Episodes submitted to the state rollout workers and collected later (the evaluation the
+    trainer runs beside its value fit), with other work sent to the same workers meanwhile,
+    are the episodes ``sample`` returns."""
+    from hindex_rl.features import make_features
+    from hindex_rl.sampler import Sampler
+
+    torch.manual_seed(0)
+    feats = make_features("state", "door")
+    policy = GaussianMLPPolicy(feats.features_dim, 28)
+    sampler = Sampler("door", feats, workers=2, env_kwargs={"max_episode_steps": 20})
+    try:
+        later = sampler.sample_later(policy, [3, 4, 5], noise=torch.Generator().manual_seed(9))
+        meanwhile = sampler.sample(policy, [8, 9], noise=None)[0]
+        now = sampler.sample(policy, [3, 4, 5], noise=torch.Generator().manual_seed(9))[0]
+        collected = later()[0]
+    finally:
+        sampler.close()
+    assert len(collected) == 3 and len(meanwhile) == 2
+    for a, b in zip(collected, now, strict=True):
+        np.testing.assert_array_equal(a.obs, b.obs)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.rewards, b.rewards)
+
+
 def kill_at_second_iteration(cfg: TrainConfig, out, monkeypatch) -> None:
     """Train ``cfg`` into ``out`` and kill it (KeyboardInterrupt) during DAPG iteration 2."""
     calls = {"n": 0}

@@ -96,6 +96,47 @@ class Sampler:
         for envs in self.envs:
             envs.close()
 
+    def sample_later(
+        self,
+        policy: GaussianMLPPolicy,
+        seeds: list[int],
+        *,
+        noise: torch.Generator | None,
+        on_episodes: Callable[[int, int], None] | None = None,
+    ) -> Callable[[], tuple[list[Trajectory], SampleTimes]]:
+        """``sample``, started now and collected by calling the result: the state rollout workers'
+        processes roll the episodes out while this process does other work; every other path
+        samples when collected. Either way the result is ``sample``'s, and ``noise`` is drawn now.
+        ``policy`` must not change before the result is called."""
+        if self.state is None:
+            return lambda: self.sample(policy, seeds, noise=noise, on_episodes=on_episodes)
+        return self._state_later(policy, seeds, _draws(noise, len(seeds)), on_episodes)
+
+    def _state_later(
+        self, policy: GaussianMLPPolicy, seeds: list[int], draws: list[int | None],
+        on_episodes: Callable[[int, int], None] | None,
+    ) -> Callable[[], tuple[list[Trajectory], SampleTimes]]:  # fmt: skip
+        """The state rollout workers' batches of ``seeds``, submitted; the result collects them."""
+        assert self.state is not None
+        size = self.state_batch or -(-len(seeds) // self.workers)
+        batches = []
+        for i in range(0, len(seeds), size):
+            real, pad = seeds[i : i + size], size - len(seeds[i : i + size])
+            # as in rounds, a short last batch is padded with mean-action episodes, then dropped:
+            # every forward pass has the same batch size, so the rounding is the same
+            batches.append(
+                (real + [real[-1] + 7_919 * (j + 1) for j in range(pad)], draws[i : i + size] + [None] * pad)
+            )
+        pending = self.state.submit(policy, batches)
+
+        def collect() -> tuple[list[Trajectory], SampleTimes]:
+            results, times = pending()
+            if on_episodes is not None:
+                on_episodes(len(seeds), len(seeds))
+            return [t for trajs in results for t in trajs][: len(seeds)], times
+
+        return collect
+
     def sample(
         self,
         policy: GaussianMLPPolicy,
@@ -108,23 +149,9 @@ class Sampler:
         noise comes from a generator seeded by the i-th draw from ``noise``. ``on_episodes(done,
         total)`` is called as episodes finish (after each round)."""
         n = self.workers
-        draws: list[int | None] = [None] * len(seeds)
-        if noise is not None:
-            draws = torch.randint(0, 2**62, (len(seeds),), generator=noise).tolist()
+        draws = _draws(noise, len(seeds))
         if self.state is not None:
-            size = self.state_batch or -(-len(seeds) // n)
-            batches = []
-            for i in range(0, len(seeds), size):
-                real, pad = seeds[i : i + size], size - len(seeds[i : i + size])
-                # as below, a short last batch is padded with mean-action episodes, then dropped:
-                # every forward pass has the same batch size, so the rounding is the same
-                batches.append(
-                    (real + [real[-1] + 7_919 * (j + 1) for j in range(pad)], draws[i : i + size] + [None] * pad)
-                )
-            results, times = self.state.run(policy, batches)
-            if on_episodes is not None:
-                on_episodes(len(seeds), len(seeds))
-            return [t for trajs in results for t in trajs][: len(seeds)], times
+            return self._state_later(policy, seeds, draws, on_episodes)()
         rounds = []
         for r in range(0, len(seeds), n):
             real = seeds[r : r + n]
@@ -208,6 +235,13 @@ def ends_terminal(traj: Trajectory, time_limit: str) -> bool:
     return traj.terminated or (time_limit == "terminal" and traj.truncated)
 
 
+def _draws(noise: torch.Generator | None, n: int) -> list[int | None]:
+    """The seeds of ``n`` episodes' noise generators, drawn from ``noise`` (``None``: mean actions)."""
+    if noise is None:
+        return [None] * n
+    return torch.randint(0, 2**62, (n,), generator=noise).tolist()
+
+
 def evaluate_policy(
     sampler: Sampler,
     policy: GaussianMLPPolicy,
@@ -219,8 +253,32 @@ def evaluate_policy(
     """(mean return, success rate, trajectories) of the mean action on episodes ``seeds``,
     with adaptive feature state (EMA-BN) paused unless ``pause=False`` (the release's timing):
     what training logs and ``Run.evaluate`` report."""
+    return evaluate_policy_later(sampler, policy, seeds, pause=pause, on_episodes=on_episodes)()
+
+
+def evaluate_policy_later(
+    sampler: Sampler,
+    policy: GaussianMLPPolicy,
+    seeds: list[int],
+    *,
+    pause: bool = True,
+    on_episodes: Callable[[int, int], None] | None = None,
+) -> Callable[[], tuple[float, float, list[Trajectory]]]:
+    """``evaluate_policy``, started now where the state rollout workers can run it apart (state
+    observations have no adaptive feature state to pause); collected by calling the result."""
     if not seeds:
-        return float("nan"), float("nan"), []
-    with sampler.features.paused() if pause else contextlib.nullcontext():
-        trajs, _ = sampler.sample(policy, seeds, noise=None, on_episodes=on_episodes)
+        return lambda: (float("nan"), float("nan"), [])
+    if sampler.state is not None:
+        pending = sampler.sample_later(policy, seeds, noise=None, on_episodes=on_episodes)
+        return lambda: _scores(pending()[0])
+
+    def now() -> tuple[float, float, list[Trajectory]]:
+        with sampler.features.paused() if pause else contextlib.nullcontext():
+            trajs, _ = sampler.sample(policy, seeds, noise=None, on_episodes=on_episodes)
+        return _scores(trajs)
+
+    return now
+
+
+def _scores(trajs: list[Trajectory]) -> tuple[float, float, list[Trajectory]]:
     return float(np.mean([t.rewards.sum() for t in trajs])), float(np.mean([t.success for t in trajs])), trajs

@@ -20,6 +20,7 @@ import multiprocessing.connection
 import os
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
@@ -65,7 +66,15 @@ class StateRollouts:
     def run(self, policy: GaussianMLPPolicy, rounds: list[Round]) -> tuple[list[list[Trajectory]], SampleTimes]:
         """Each batch's trajectories (in order) and the summed time split; batches are dealt to
         the workers in turn, one job per worker (the policy travels once)."""
-        times = SampleTimes()
+        return self.submit(policy, rounds)()
+
+    def submit(
+        self, policy: GaussianMLPPolicy, rounds: list[Round]
+    ) -> Callable[[], tuple[list[list[Trajectory]], SampleTimes]]:
+        """``run``, started now: the worker processes roll out while this process goes on (the
+        trainer fits its value baseline meanwhile); calling the result waits for them and returns
+        what ``run`` returns. ``policy`` must not change before then. With no worker processes the
+        rounds run here, now."""
         if self._pool is None:
             # one torch thread, as in a worker process: at these batch sizes a second thread only
             # spins beside MuJoCo (door, 40 episodes in this process: 500 -> 316 us per env step)
@@ -75,18 +84,17 @@ class StateRollouts:
                 results = _run_rounds(policy, rounds)
             finally:
                 torch.set_num_threads(threads)
-        else:
-            k = min(self.processes, len(rounds))  # one job per process: the policy travels once
-            futures = [self._pool.submit(_run_rounds, policy, rounds[j::k]) for j in range(k)]
-            parts = [f.result() for f in futures]
-            results = [None] * len(rounds)
-            for j, part in enumerate(parts):
-                results[j::k] = part
-        out = []
-        for trajs, t in results:
-            out.append(trajs)
-            times.add(t)
-        return out, times
+            return lambda: _gather(results)
+        k = min(self.processes, len(rounds))  # one job per process: the policy travels once
+        futures = [self._pool.submit(_run_rounds, policy, rounds[j::k]) for j in range(k)]
+
+        def collect() -> tuple[list[list[Trajectory]], SampleTimes]:
+            results: list = [None] * len(rounds)
+            for j, f in enumerate(futures):
+                results[j::k] = f.result()
+            return _gather(results)
+
+        return collect
 
     def close(self) -> None:
         if self._pool is not None:
@@ -94,6 +102,14 @@ class StateRollouts:
             self._pool = None
         else:
             _close_worker()
+
+
+def _gather(results: list[tuple[list[Trajectory], SampleTimes]]) -> tuple[list[list[Trajectory]], SampleTimes]:
+    """Each round's trajectories, and the rounds' time splits summed."""
+    times = SampleTimes()
+    for _, t in results:
+        times.add(t)
+    return [trajs for trajs, _ in results], times
 
 
 def _registered(spec: TaskSpec) -> bool:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +33,7 @@ from .features import cached_features, weights_label
 from .metrics import COLUMNS, RowLog, TensorBoardLog, plot_learning_curve
 from .progress import PhaseLog
 from .protocols import get_protocol
-from .sampler import Sampler, ends_terminal, evaluate_policy
+from .sampler import Sampler, ends_terminal, evaluate_policy_later
 from .tasks.spec import TaskSpec
 
 KIND = "rl"
@@ -225,17 +226,28 @@ class Trainer:
 
         The success rates under the task's alternative rules land in ``self.alt_success``
         (``eval_success_<name>`` columns)."""
+        return self.evaluate_later(episodes)()
+
+    def evaluate_later(self, episodes: int | None = None) -> Callable[[], tuple[float, float]]:
+        """``evaluate``, started now where the state rollout workers run it in their processes
+        (the DAPG iteration fits its value baseline meanwhile); calling the result collects it.
+        The policy must not change before then."""
         n = self.cfg.eval_episodes if episodes is None else episodes
         seeds = [self.cfg.eval_seed + i for i in range(n)]
-        ret, succ, trajs = evaluate_policy(
+        pending = evaluate_policy_later(
             self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release",
             on_episodes=lambda done, total: self._note(f"evaluating {done}/{total} episodes"),
         )  # fmt: skip
-        self.alt_success = {
-            f"eval_success_{name}": float(np.mean([t.alt_success[name] for t in trajs])) if trajs else float("nan")
-            for name in self.spec.alt_goals
-        }
-        return ret, succ
+
+        def collect() -> tuple[float, float]:
+            ret, succ, trajs = pending()
+            self.alt_success = {
+                f"eval_success_{name}": float(np.mean([t.alt_success[name] for t in trajs])) if trajs else float("nan")
+                for name in self.spec.alt_goals
+            }
+            return ret, succ
+
+        return collect
 
     # --- progress lines (a sweep's trials) ---------------------------------------------------
 
@@ -340,10 +352,13 @@ class Trainer:
             cg_warm_start=self.cfg.cg_warm_start,
         )
         self._check_finite("the DAPG step", stats.kl, stats.alpha)
+        # the evaluation needs only the stepped policy: state rollout workers run it while this
+        # process fits the value baseline (t_eval is then what is left to wait for)
+        evaluation = self.evaluate_later()
         vf_loss = self.baseline.fit([t.obs for t in trajs], rets, minibatches=self.cfg.minibatches)
         self._check_finite("the value-function fit", vf_loss)
         t2 = time.perf_counter()
-        ret, succ = self.evaluate()
+        ret, succ = evaluation()
         t3 = time.perf_counter()
         self.env_steps += times.steps
         self.wall += t3 - t0
