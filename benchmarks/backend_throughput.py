@@ -1,4 +1,4 @@
-"""Encoder inference backends side by side: torch fp32 / bf16 against OpenVINO fp32 / bf16.
+"""Encoder inference backends side by side: torch fp32 / bf16 against OpenVINO and inductor fp32 / bf16.
 
 Every encoder x backend x batch, in one run on one machine, with the drift of each backend's
 features from torch fp32 on the same frames (relative L2). Random weights (speed does not depend
@@ -6,6 +6,8 @@ on their values). Writes ``benchmarks/results/backend_throughput.{csv,md}``.
 
     python benchmarks/backend_throughput.py                           # rrl, mvp, vc1; batch 1 2 8 16
     python benchmarks/backend_throughput.py --encoders rrl --batches 8
+    python benchmarks/backend_throughput.py --encoders rrl --batches 16 --backends openvino_bf16 inductor_fp32 \
+        inductor_bf16 --stem backend_throughput_inductor   # inductor compiles per batch size: a minute each
 
 With ``--ema M`` (default 0.01, hammer's / relocate's momentum), the BatchNorm encoders also get
 EMA-BN rows (every BN layer, and the release's stem only) at the largest batch: images/s, and the
@@ -28,7 +30,7 @@ from hindex_repr import load_encoder
 from hindex_repr.adapters import convert_to_ema_bn, ema_bn_layers
 from hindex_repr.backends import accelerate
 
-BACKENDS = ("torch_fp32", "torch_bf16", "openvino_fp32", "openvino_bf16")
+BACKENDS = ("torch_fp32", "torch_bf16", "openvino_fp32", "openvino_bf16", "inductor_fp32", "inductor_bf16")
 
 
 def main() -> None:
@@ -39,18 +41,21 @@ def main() -> None:
     ap.add_argument("--ema", type=float, default=0.01, help="EMA-BN momentum of the EMA rows (0: none)")
     ap.add_argument("--ema-batches", type=int, default=8, help="batches before the EMA drift is measured")
     ap.add_argument("--stem", default="backend_throughput", help="results file name (e.g. one per CPU kind)")
+    ap.add_argument("--backends", nargs="+", default=list(BACKENDS[:4]), choices=BACKENDS,
+                    help="torch_fp32 always runs (the reference); inductor_* compile per batch size")  # fmt: skip
     args = ap.parse_args()
+    args.backends = ["torch_fp32", *[b for b in args.backends if b != "torch_fp32"]]
     rows = []
     for name in args.encoders:
         ref = load_encoder(name, weights=None)
         frames = torch.randint(0, 256, (max(args.batches), 256, 256, 3), dtype=torch.uint8,
                                generator=torch.Generator().manual_seed(0))  # fmt: skip
-        for backend in BACKENDS:
+        for backend in args.backends:
             enc = load_encoder(name, weights=None)
             enc.load_state_dict(ref.state_dict())
             kind, precision = backend.split("_")
-            if kind == "openvino":
-                accelerate(enc, "openvino", precision)  # type: ignore[arg-type]
+            if kind != "torch":
+                accelerate(enc, kind, precision)  # type: ignore[arg-type]
             elif precision == "bf16":
                 enc.to(torch.bfloat16)
             base = {}
@@ -84,7 +89,9 @@ def main() -> None:
             "speedup_vs_torch_fp32: images/s over torch fp32's for the same encoder and batch, measured in this run.",
             "drift: relative L2 distance of the features from torch fp32's on the same 256x256 frames.",
             "torch_bf16 casts the encoder (TrainConfig.bf16); openvino_* is load_encoder(..., backend='openvino', "
-            "precision=...) with OpenVINO's CPU plugin (INFERENCE_PRECISION_HINT f32 / bf16).",
+            "precision=...) with OpenVINO's CPU plugin (INFERENCE_PRECISION_HINT f32 / bf16); inductor_* is "
+            "load_encoder(..., backend='inductor'): torch.compile of an fp32 / bf16 channels-last copy (timed after "
+            "its compile).",
             f"ema_bn rows: EMA-BN (m={args.ema:g}) statistics updated on every batch; speedup against torch fp32 "
             "with the same EMA-BN; drift_vs_torch_fp32 is the features' after "
             f"{args.ema_batches} batches, stats_drift the largest relative L2 distance of a layer's running mean "
@@ -102,13 +109,13 @@ def ema_rows(name: str, ref: torch.nn.Module, frames: torch.Tensor, args) -> lis
     out = []
     for scope in ("all", "stem"):
         encs = {}
-        for backend in BACKENDS:
+        for backend in args.backends:
             enc = load_encoder(name, weights=None)
             enc.load_state_dict(ref.state_dict())
             convert_to_ema_bn(enc, args.ema, scope=scope)
             kind, precision = backend.split("_")
-            if kind == "openvino":
-                accelerate(enc, "openvino", precision)  # type: ignore[arg-type]
+            if kind != "torch":
+                accelerate(enc, kind, precision)  # type: ignore[arg-type]
             elif precision == "bf16":
                 enc.to(torch.bfloat16)
             encs[backend] = enc

@@ -27,12 +27,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_results
 
 from hindex_repr import load_encoder
-from hindex_repr.backends import openvino_available
+from hindex_repr.backends import BACKENDS, resolve_backend
+from hindex_repr.errors import ConfigError
 from hindex_rl.algos import GaussianMLPPolicy
 from hindex_rl.envs.adroit import _camera_env_class, _sim_class
 from hindex_rl.features import CombinedFeatures, EncoderFeatures, ProprioFeatures
 from hindex_rl.sampler import Sampler
 from hindex_rl.tasks import get_task
+
+
+def available(backend: str) -> bool:
+    """Whether ``backend`` can run here (a missing extra or compiler skips its rows, with a line why)."""
+    try:
+        resolve_backend(backend, "cpu")
+    except ConfigError as e:
+        print(f"skipping backend {backend}: {e}", flush=True)
+        return False
+    return True
 
 
 def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
@@ -79,60 +90,137 @@ def reference_loop(task: str, encoder_name: str, steps: int) -> dict:
     }
 
 
-def batched(
-    task: str,
-    encoder_name: str,
-    steps: int,
-    workers: int,
-    dtype: torch.dtype,
-    backend: str = "torch",
-    *,
-    groups: int = 1,
-    momentum: float = 0.0,
-    scope: str = "all",
-) -> dict:
-    spec = get_task(task)
-    precision = "bf16" if dtype == torch.bfloat16 else "fp32"
-    enc = load_encoder(
-        encoder_name, weights=None, backend=backend, precision=precision, momentum=momentum, ema_scope=scope
-    )
-    pixels = EncoderFeatures(enc)
-    feats = CombinedFeatures({"pixels": pixels, "proprio": ProprioFeatures(spec.proprio_dim)})
-    policy = GaussianMLPPolicy(feats.features_dim, spec.act_dim)
-    sampler = Sampler(
-        spec,
-        feats,
-        workers=workers,
-        groups=groups,
-        env_kwargs={"width": 256, "height": 256, "quality": "fast", "max_episode_steps": steps},
-    )
-    sampler.sample(policy, list(range(workers)), noise=torch.Generator().manual_seed(0))  # warm-up
-    t0 = time.perf_counter()
-    _, times = sampler.sample(policy, list(range(100, 100 + workers)), noise=torch.Generator().manual_seed(1))
-    wall = time.perf_counter() - t0
-    sampler.close()
-    frames = np.random.default_rng(0).integers(0, 256, (workers // groups, 256, 256, 3), dtype=np.uint8)
-    pixels.encode_frames(frames)  # warm
-    t1 = time.perf_counter()
-    for _ in range(5):
-        pixels.encode_frames(frames)
-    encoder_only = 5 * len(frames) / (time.perf_counter() - t1)
-    return {
-        "pipeline": "batched" if groups == 1 else "pipelined",
-        "workers": workers,
-        "groups": groups,
-        "backend": enc.backend_info()["backend"],
-        "dtype": str(dtype).replace("torch.", ""),
-        "ema_bn": f"m={momentum:g}, {scope}" if momentum > 0 else "",
-        "env_steps_per_s": times.steps / wall,
-        "env_wait_s": times.env,
-        "encode_s": times.features,
-        "policy_s": times.policy,
-        "encode_share": times.features / wall,
-        "steps": times.steps,
-        "encoder_only_frames_per_s": encoder_only,
-        "closeness_to_limit": times.steps / wall / encoder_only,
-    }
+class Rig:
+    """One sampler ready to time: its encoder (backend, precision, EMA-BN), features, policy and
+    env workers, warmed up (the first batch compiles or converts the encoder)."""
+
+    def __init__(
+        self,
+        task: str,
+        encoder_name: str,
+        steps: int,
+        workers: int,
+        dtype: torch.dtype,
+        backend: str = "torch",
+        *,
+        groups: int = 1,
+        momentum: float = 0.0,
+        scope: str = "all",
+    ) -> None:
+        spec = get_task(task)
+        self.dtype, self.workers, self.groups, self.momentum, self.scope = dtype, workers, groups, momentum, scope
+        precision = "bf16" if dtype == torch.bfloat16 else "fp32"
+        self.enc = load_encoder(
+            encoder_name, weights=None, backend=backend, precision=precision, momentum=momentum, ema_scope=scope
+        )
+        self.pixels = EncoderFeatures(self.enc)
+        feats = CombinedFeatures({"pixels": self.pixels, "proprio": ProprioFeatures(spec.proprio_dim)})
+        self.policy = GaussianMLPPolicy(feats.features_dim, spec.act_dim)
+        self.sampler = Sampler(
+            spec,
+            feats,
+            workers=workers,
+            groups=groups,
+            env_kwargs={"width": 256, "height": 256, "quality": "fast", "max_episode_steps": steps},
+        )
+        self.sampler.sample(self.policy, list(range(workers)), noise=torch.Generator().manual_seed(0))  # warm-up
+        self.rounds = 0
+
+    def sample(self) -> tuple[float, object]:
+        """(wall seconds, sampler times) of one batch of ``workers`` episodes (new seeds each call)."""
+        self.rounds += 1
+        seeds = list(range(100 * self.rounds, 100 * self.rounds + self.workers))
+        t0 = time.perf_counter()
+        _, times = self.sampler.sample(self.policy, seeds, noise=torch.Generator().manual_seed(self.rounds))
+        return time.perf_counter() - t0, times
+
+    def row(self, wall: float, times: object) -> dict:
+        frames = np.random.default_rng(0).integers(0, 256, (self.workers // self.groups, 256, 256, 3), dtype=np.uint8)
+        self.pixels.encode_frames(frames)  # warm
+        t1 = time.perf_counter()
+        for _ in range(5):
+            self.pixels.encode_frames(frames)
+        encoder_only = 5 * len(frames) / (time.perf_counter() - t1)
+        return {
+            "pipeline": "batched" if self.groups == 1 else "pipelined",
+            "workers": self.workers,
+            "groups": self.groups,
+            "backend": self.enc.backend_info()["backend"],
+            "dtype": str(self.dtype).replace("torch.", ""),
+            "ema_bn": f"m={self.momentum:g}, {self.scope}" if self.momentum > 0 else "",
+            "env_steps_per_s": times.steps / wall,
+            "env_wait_s": times.env,
+            "encode_s": times.features,
+            "policy_s": times.policy,
+            "encode_share": times.features / wall,
+            "steps": times.steps,
+            "encoder_only_frames_per_s": encoder_only,
+            "closeness_to_limit": times.steps / wall / encoder_only,
+        }
+
+    def close(self) -> None:
+        self.sampler.close()
+
+
+def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype, backend: str = "torch",
+            **kw: object) -> dict:  # fmt: skip
+    """One row: a rig built, one batch timed."""
+    rig = Rig(task, encoder_name, steps, workers, dtype, backend, **kw)
+    try:
+        return rig.row(*rig.sample())
+    finally:
+        rig.close()
+
+
+def one_rig(task: str, encoder_name: str, steps: int, workers: int, backend: str, momentum: float, scope: str,
+            samples: int) -> dict:  # fmt: skip
+    """A rig alone in this process: ``samples`` batches timed after the warm-up, the median's row."""
+    rig = Rig(task, encoder_name, steps, workers, torch.bfloat16, backend, momentum=momentum, scope=scope)
+    try:
+        runs = [rig.sample() for _ in range(samples)]
+        speeds = [t.steps / w for w, t in runs]
+        row = rig.row(*runs[sorted(range(samples), key=lambda i: speeds[i])[samples // 2]])
+        row["samples"] = samples
+        return row
+    finally:
+        rig.close()
+
+
+def ema_rows(task: str, encoder_name: str, steps: int, workers: int, backends: list[str], momentum: float,
+             repeats: int) -> list[dict]:  # fmt: skip
+    """Frozen, EMA-BN on all layers and EMA-BN on the stem, bf16, on each backend: every sampler in a
+    process of its own (samplers alive side by side in one process slow each other, measured), the
+    processes run one after another in ``repeats`` rounds so machine drift falls on all alike. Each
+    row is the round with the median speed; ``vs_frozen_interleaved`` is the median over rounds of
+    the ratio to the same backend's frozen sampler of that round, ``vs_fastest_frozen_interleaved``
+    to the fastest frozen sampler of that round."""
+    import json
+    import subprocess
+
+    configs = [(b, m, sc) for b in backends for m, sc in ((0.0, "all"), (momentum, "all"), (momentum, "stem"))]
+    runs: list[list[dict]] = [[] for _ in configs]
+    for _ in range(repeats):
+        for k, (b, m, sc) in enumerate(configs):
+            cmd = [sys.executable, __file__, "--one", f"{b}:{m}:{sc}", "--task", task, "--encoder", encoder_name,
+                   "--steps", str(steps), "--layouts", f"{workers}:1"]  # fmt: skip
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+            runs[k].append(json.loads(out.strip().splitlines()[-1]))
+    rows = []
+    for k, (b, _m, _sc) in enumerate(configs):
+        speeds = [r["env_steps_per_s"] for r in runs[k]]
+        frozen = configs.index((b, 0.0, "all"))
+        fastest = [
+            max(runs[j][i]["env_steps_per_s"] for j, c in enumerate(configs) if c[1] == 0) for i in range(repeats)
+        ]
+        row = dict(runs[k][sorted(range(repeats), key=lambda i: speeds[i])[repeats // 2]])
+        row["vs_frozen_interleaved"] = float(
+            np.median([v / runs[frozen][i]["env_steps_per_s"] for i, v in enumerate(speeds)])
+        )
+        row["vs_fastest_frozen_interleaved"] = float(np.median([v / f for v, f in zip(speeds, fastest, strict=True)]))
+        row["rounds"] = repeats
+        row["env_steps_per_s_range"] = f"{min(speeds):.3g}-{max(speeds):.3g}"
+        rows.append(row)
+    return rows
 
 
 def bf16_drift(encoder_name: str) -> float:
@@ -153,31 +241,43 @@ def main() -> None:
     ap.add_argument("--encoder", default="rrl")
     ap.add_argument("--steps", type=int, default=40, help="env steps per worker")
     ap.add_argument("--layouts", nargs="+", default=["2:1", "4:1", "2:2", "4:2"], help="WORKERS:GROUPS (1: batched)")
-    ap.add_argument("--backends", nargs="+", default=["torch", "openvino"], choices=["torch", "openvino"])
+    ap.add_argument("--backends", nargs="+", default=["torch", "openvino"], choices=BACKENDS[:-1])
     ap.add_argument("--ema", type=float, default=0.01, help="EMA-BN momentum of the EMA rows (0: none)")
+    ap.add_argument(
+        "--ema-backends",
+        nargs="+",
+        default=["openvino", "inductor"],
+        choices=BACKENDS[:-1],
+        help="backends of the interleaved frozen / EMA-BN comparison (bf16, workers of the first layout)",
+    )
+    ap.add_argument("--ema-repeats", type=int, default=3, help="interleaved rounds of the EMA-BN comparison")
+    ap.add_argument("--one", metavar="BACKEND:MOMENTUM:SCOPE", help="(internal) time one sampler, print its row")
     args = ap.parse_args()
     layouts = [tuple(int(v) for v in lay.split(":")) for lay in args.layouts]
+    if args.one:
+        import json
+
+        b, m, sc = args.one.split(":")
+        row = one_rig(args.task, args.encoder, args.steps, layouts[0][0], b, float(m), sc, samples=3)
+        print(json.dumps(row), flush=True)
+        return
     torch.manual_seed(0)
     ref = reference_loop(args.task, args.encoder, args.steps)
     rows = [ref]
-    backends = [b for b in args.backends if b == "torch" or openvino_available()]
+    backends = [b for b in args.backends if available(b)]
     for backend in backends:
         for dtype in (torch.float32, torch.bfloat16):
             for workers, groups in layouts:
                 rows.append(batched(args.task, args.encoder, args.steps, workers, dtype, backend, groups=groups))
                 print(rows[-1], flush=True)
     if args.ema > 0:
-        fast = backends[-1]
-        for scope in ("all", "stem"):
-            for backend in dict.fromkeys(["torch", fast]):
-                w, g = layouts[0]
-                r = batched(args.task, args.encoder, args.steps, w, torch.bfloat16, backend, groups=g,
-                            momentum=args.ema, scope=scope)  # fmt: skip
-                rows.append(r)
-                print(r, flush=True)
+        ema_backends = [b for b in args.ema_backends if available(b)]
+        for r in ema_rows(args.task, args.encoder, args.steps, layouts[0][0], ema_backends, args.ema, args.ema_repeats):
+            rows.append(r)
+            print(r, flush=True)
     for r in rows:
         r["speedup_vs_reference"] = r["env_steps_per_s"] / ref["env_steps_per_s"]
-        same = [b for b in rows[1:] if b["groups"] == 1 and not b["ema_bn"] and r is not ref
+        same = [b for b in rows[1:] if b["groups"] == 1 and not b["ema_bn"] and r is not ref and "rounds" not in b
                 and (b["backend"], b["dtype"], b["workers"]) == (r["backend"], r["dtype"], r["workers"])]  # fmt: skip
         r["vs_batched_same_workers"] = r["env_steps_per_s"] / same[0]["env_steps_per_s"] if same else ""
     drift = bf16_drift(args.encoder)
@@ -195,8 +295,15 @@ def main() -> None:
             "closeness_to_limit: end-to-end env-steps/s over the encoder-only frames/s of the same backend at the "
             "same batch (workers / groups frames; 1.0: the env, renderer and policy cost nothing).",
             "backend openvino: load_encoder(..., backend='openvino'); bfloat16 there is OpenVINO's bf16 inference "
-            "precision (the torch copy stays fp32). EMA rows: EMA-BN statistics updated on every batch, on the "
-            "backend named (functional export for openvino).",
+            "precision (the torch copy stays fp32). backend inductor: load_encoder(..., backend='inductor') "
+            "(torch.compile of a bf16 or fp32 channels-last copy, frozen weights folded).",
+            "Rows with `rounds`: the interleaved EMA-BN comparison. Per backend, three samplers (frozen; EMA-BN "
+            "statistics updated on every batch on all 53 layers; on the stem only), bf16, each in a process of its "
+            "own timing 3 batches after its warm-up (its median kept), the processes run in turn for `rounds` "
+            "rounds; each row is its median round, env_steps_per_s_range the spread over rounds. "
+            "vs_frozen_interleaved: median of the per-round ratios to the same backend's frozen sampler (the "
+            "stage-3 speed issue's >= 0.8x goal); vs_fastest_frozen_interleaved: to the fastest frozen sampler "
+            "of the round, whatever its backend.",
         ],
     )
     print(f"wrote {md}")

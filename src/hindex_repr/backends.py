@@ -1,4 +1,4 @@
-"""Inference backends for encoders: torch (reference) or OpenVINO (fast CPU inference).
+"""Inference backends for encoders: torch (reference), OpenVINO (fast CPU inference) or inductor.
 
 ``load_encoder(name, backend="openvino")`` (or ``accelerate(encoder, "openvino")``) converts
 the encoder's forward pass (preprocessed input -> features) into an OpenVINO model, compiles it
@@ -9,14 +9,19 @@ EMA-BN layout and the OpenVINO version, so a change to any of them converts agai
 cached model can never serve other weights.
 
 EMA BatchNorm (H-InDex stage 3) runs on the fast path too, exactly: an encoder with
-``EmaBatchNorm2d`` layers is exported *functionally* — the frames, every EMA layer's momentum
-(0 while paused) and running statistics go in; the features and the updated statistics come
-out and are written back into the torch buffers after each batch. So checkpoints, pausing,
-``adaptive_state_dict`` and a later switch to torch all see the same statistics, and fp32
-features and statistics equal the torch EMA path (``tests/test_backends.py``, 1e-5).
+``EmaBatchNorm2d`` layers is exported *functionally* (``hindex_repr.ema_export``): the frames,
+every EMA layer's momentum (0 while paused) and running statistics go in; the features and the
+updated statistics come out and are written back into the torch buffers after each batch. So
+checkpoints, pausing, ``adaptive_state_dict`` and a later switch to torch all see the same
+statistics, and fp32 features and statistics equal the torch EMA path to 1e-5
+(``tests/test_backends.py``, ``tests/test_inductor.py``).
 
 What the backend cannot do, torch does: passes that need gradients
 (``torch.is_grad_enabled()`` inside ``forward``) and non-float32 inputs run in torch.
+
+``backend="inductor"`` compiles the same functional form with ``torch.compile``
+(``hindex_repr.inductor``): the fast path for EMA-BN on every layer, whose per-layer
+statistics and normalisation inductor fuses into two kernels.
 
 ``backend="auto"`` picks OpenVINO on CPU when the ``openvino`` extra is installed, else torch;
 ``encoder.backend_info()`` says which runs and why (it is recorded in run configs).
@@ -26,8 +31,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,13 +38,14 @@ import numpy as np
 import torch
 
 from .adapters.ema_bn import EmaBatchNorm2d
+from .ema_export import FunctionalEmaForward, TorchForward, ema_layers, pack_state, write_back
 from .errors import ConfigError
 from .io import hindex_home
 from .tensors import tensors_digest
 
-Backend = Literal["torch", "openvino", "auto"]
+Backend = Literal["torch", "openvino", "inductor", "auto"]
 Precision = Literal["fp32", "bf16"]
-BACKENDS = ("torch", "openvino", "auto")
+BACKENDS = ("torch", "openvino", "inductor", "auto")
 EXPORT_VERSION = 3
 """Version of the export code (part of the fingerprint): a change to what is exported converts again."""
 
@@ -91,7 +95,7 @@ class OpenVINOForward:
             raise ConfigError(f"precision must be 'fp32' or 'bf16', not {precision!r}")
         self.precision = precision
         self.fingerprint = fingerprint(encoder, precision)
-        self.layers = [m for m in encoder.modules() if isinstance(m, EmaBatchNorm2d)]
+        self.layers = ema_layers(encoder)
         folder = (cache or hindex_home() / "openvino") / self.fingerprint
         xml = folder / "model.xml"
         core = ov.Core()
@@ -113,22 +117,10 @@ class OpenVINOForward:
             return torch.from_numpy(np.asarray(self.compiled(arr)[0], np.float32))
         # one packed input and one packed output for every layer's momentum and statistics: 2 tensors
         # cross the boundary per call instead of 107 each way
-        momenta = [0.0 if m.paused else m.ema_momentum for m in self.layers]
-        with torch.no_grad():
-            state = torch.cat([torch.tensor(momenta), *[t.detach().reshape(-1).float() for m in self.layers
-                               for t in (m.running_mean, m.running_var)]])  # fmt: skip
+        momenta, state = pack_state(self.layers)
         out = self.compiled([arr, state.numpy()])
         if any(momenta):
-            new = torch.from_numpy(np.asarray(out[1]))
-            with torch.no_grad():
-                offset = 0
-                for k, m in enumerate(self.layers):
-                    c = m.num_features
-                    if momenta[k] > 0:
-                        m.running_mean.copy_(new[offset : offset + c])
-                        m.running_var.copy_(new[offset + c : offset + 2 * c])
-                        m.num_batches_tracked.add_(1)
-                    offset += 2 * c
+            write_back(self.layers, momenta, torch.from_numpy(np.asarray(out[1])))
         return torch.from_numpy(np.asarray(out[0], np.float32))
 
 
@@ -148,98 +140,14 @@ def _convert(encoder: torch.nn.Module, layers: list) -> Any:
         with torch.no_grad(), warnings.catch_warnings():
             warnings.filterwarnings("ignore", category=FutureWarning, module=r"torch\.jit")
             if not layers:
-                return ov.convert_model(_TorchForward(encoder), example_input=example, input=[(-1, 3, size, size)])
-            wrapper = _FunctionalEmaForward(encoder, layers)
-            state = torch.cat([torch.full((len(layers),), 0.1),
-                               *[t.float() for m in layers for t in (m.running_mean, m.running_var)]])  # fmt: skip
+                return ov.convert_model(TorchForward(encoder), example_input=example, input=[(-1, 3, size, size)])
+            wrapper = FunctionalEmaForward(encoder, layers)
+            state = pack_state(layers)[1]
             with wrapper.installed():
                 return ov.convert_model(wrapper, example_input=(example, state), input=[(-1, 3, size, size),
                                                                                        tuple(state.shape)])  # fmt: skip
     finally:
         encoder.train(was_training)
-
-
-class _TorchForward(torch.nn.Module):
-    """The encoder's torch forward pass, detached from any installed backend (what is converted)."""
-
-    def __init__(self, encoder: torch.nn.Module) -> None:
-        super().__init__()
-        self.encoder = encoder
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.encoder.torch_forward(x)
-
-
-class _FunctionalEmaForward(torch.nn.Module):
-    """``(x, state) -> (features, new_statistics)``, every EMA layer's momentum and statistics
-    packed in one vector: ``state = [m_0 .. m_{L-1}, mean_0, var_0, mean_1, var_1, ...]`` and
-    ``new_statistics = [new_mean_0, new_var_0, ...]``.
-
-    While ``installed()``, every EMA-BN layer of the encoder is swapped for a ``_TracedEmaBN``
-    that takes its statistics and momentum from this call's state instead of its buffers and
-    hands the updated statistics back, computing what ``EmaBatchNorm2d.forward`` does: the biased
-    batch variance and mean over (N, H, W), the EMA update, then normalisation with the updated
-    statistics.
-    """
-
-    def __init__(self, encoder: torch.nn.Module, layers: list) -> None:
-        super().__init__()
-        self.encoder = encoder
-        self.layers = layers
-        self.io: dict[str, Any] = {}
-        self.offsets = []
-        offset = len(layers)
-        for m in layers:
-            self.offsets.append(offset)
-            offset += 2 * m.num_features
-
-    @contextmanager
-    def installed(self) -> Iterator[None]:
-        ids = {id(m): k for k, m in enumerate(self.layers)}
-        slots = [(parent, name, child) for parent in self.encoder.modules()
-                 for name, child in parent.named_children() if id(child) in ids]  # fmt: skip
-        for parent, name, child in slots:
-            k = ids[id(child)]
-            setattr(parent, name, _TracedEmaBN(child, k, self.offsets[k], self.io))
-        try:
-            yield
-        finally:
-            for parent, name, child in slots:
-                setattr(parent, name, child)
-
-    def forward(self, x: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        self.io.update(state=state, out={})
-        y = self.encoder.torch_forward(x)
-        out = self.io["out"]
-        return y, torch.cat([t for k in range(len(self.layers)) for t in out[k]])
-
-
-class _TracedEmaBN(torch.nn.Module):
-    """One EMA-BN layer during functional export (see ``_FunctionalEmaForward``)."""
-
-    def __init__(self, layer: torch.nn.Module, index: int, offset: int, io: dict[str, Any]) -> None:
-        super().__init__()
-        self.layer, self.index, self.offset, self.io = layer, index, offset, io
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # Every per-channel quantity stays (1, C, 1, 1): reductions with keepdim and broadcasts of
-        # that shape keep OpenVINO's CPU plugin in its blocked layout (flat (C,) vectors cost
-        # layout reorders around every layer: 1.7x slower in bf16, measured). Two-pass variance, as
-        # torch computes it: E[x^2] - E[x]^2 would be faster but can cancel. (Means over (H, W)
-        # first, then N, measured no faster.)
-        k, c, o, layer = self.index, self.layer.num_features, self.offset, self.layer
-        state = self.io["state"]
-        m = state[k : k + 1].reshape(1, 1, 1, 1)
-        mean0 = state[o : o + c].reshape(1, -1, 1, 1)
-        var0 = state[o + c : o + 2 * c].reshape(1, -1, 1, 1)
-        xf = x.float()
-        var, mean = torch.var_mean(xf, dim=(0, 2, 3), correction=0, keepdim=True)
-        new_mean = mean0 * (1 - m) + mean * m
-        new_var = var0 * (1 - m) + var * m
-        self.io["out"][k] = (new_mean.reshape(-1), new_var.reshape(-1))
-        scale = layer.weight.reshape(1, -1, 1, 1) * torch.rsqrt(new_var + layer.eps)
-        shift = layer.bias.reshape(1, -1, 1, 1) - new_mean * scale
-        return (xf * scale + shift).to(x.dtype)
 
 
 def resolve_backend(backend: Backend, device: torch.device | str | None) -> tuple[str, str]:
@@ -255,6 +163,13 @@ def resolve_backend(backend: Backend, device: torch.device | str | None) -> tupl
         if not openvino_available():
             raise ConfigError("backend='openvino' needs the openvino extra: pip install 'hindex-dex[openvino]'")
         return "openvino", "requested"
+    if backend == "inductor":
+        from .inductor import inductor_unavailable
+
+        why = inductor_unavailable(dev)
+        if why:
+            raise ConfigError(why)
+        return "inductor", "requested"
     if dev == "cpu" and openvino_available():
         return "openvino", "auto: CPU with openvino installed"
     return "torch", "auto: " + ("openvino is not installed" if dev == "cpu" else f"device {dev}")
@@ -264,18 +179,18 @@ def accelerate(encoder: Any, backend: Backend = "openvino", precision: Precision
     """Route ``encoder``'s no-grad forward passes through ``backend`` (in place); returns it."""
     chosen, why = resolve_backend(backend, encoder.device)
     encoder.detach_backend()
-    if chosen == "openvino":
-        fwd = OpenVINOForward(encoder, precision)
-        encoder.set_backend(fwd, {
-            "backend": "openvino",
-            "precision": precision,
-            "reason": why,
-            "fingerprint": fwd.fingerprint,
-            "converted_now": fwd.converted,
-            "ema_bn_layers": len(fwd.layers),
-        })  # fmt: skip
-    else:
+    if chosen == "torch":
         encoder.set_backend(None, {"backend": "torch", "reason": why})
+        return encoder
+    if chosen == "openvino":
+        fwd: Any = OpenVINOForward(encoder, precision)
+        extra = {"fingerprint": fwd.fingerprint, "converted_now": fwd.converted}
+    else:
+        from .inductor import InductorForward
+
+        fwd, extra = InductorForward(encoder, precision), {}
+    info = {"backend": chosen, "precision": precision, "reason": why, **extra, "ema_bn_layers": len(fwd.layers)}
+    encoder.set_backend(fwd, info)
     return encoder
 
 

@@ -102,14 +102,15 @@ class Encoder(nn.Module):
         conversion): whoever mutates the encoder calls this, and the encoder knows its backend.
         A no-op while torch runs."""
         if self._backend is not None:
-            accelerate(self, "openvino", self._backend_info["precision"])
+            accelerate(self, self._backend_info["backend"], self._backend_info["precision"])
 
     def detach_backend(self, reason: str | None = None) -> None:
         """Run torch from now on (the backend's compiled weights no longer match, or on request)."""
         if self._backend is not None and reason:
             import warnings
 
-            warnings.warn(f"{self.name}: {reason}; the openvino backend is detached, torch runs", stacklevel=2)
+            backend = self._backend_info["backend"]
+            warnings.warn(f"{self.name}: {reason}; the {backend} backend is detached, torch runs", stacklevel=2)
         self._backend = None
         self._backend_info = {"backend": "torch", "reason": reason or "detached"}
 

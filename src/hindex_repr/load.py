@@ -56,7 +56,9 @@ def load_encoder(
             Other encoders, and explicit weights or adapters, ignore it: so callers pass the
             task whatever the encoder, and never test its name.
         backend: ``"torch"`` (reference), ``"openvino"`` (fast CPU inference, the
-            ``openvino`` extra; converted once and cached by the weights' fingerprint) or
+            ``openvino`` extra; converted once and cached by the weights' fingerprint),
+            ``"inductor"`` (``torch.compile`` of a copy, compiled at the first batch of each
+            size; the fast path for EMA-BN on all layers, ``hindex_repr.inductor``) or
             ``"auto"`` (openvino on CPU when installed). See ``hindex_repr.backends``;
             ``encoder.backend_info()`` says which runs.
         precision: the precision inference runs at, one meaning for every backend: ``"fp32"``,

@@ -134,9 +134,11 @@ class TrainConfig:
     precision: Literal["fp32", "bf16", "auto"] = "fp32"
     """Encoder precision: 'fp32', 'bf16' (as --bf16) or 'auto' (bf16 only where it is native,
     silently; what the run actually used is in config.json's features.backend)."""
-    encoder_backend: Literal["torch", "openvino", "auto"] = "torch"
+    encoder_backend: Literal["torch", "openvino", "inductor", "auto"] = "torch"
     """Inference backend of the encoder: 'torch' (the reference), 'openvino' (fast CPU inference,
-    the openvino extra) or 'auto' (openvino on CPU when installed). EMA-BN runs on it exactly."""
+    the openvino extra), 'inductor' (torch.compile; the fast one for EMA-BN on all layers, about a
+    minute's compile per batch size) or 'auto' (openvino on CPU when installed). EMA-BN runs on
+    each exactly."""
     policy_hidden: tuple[int, ...] = (256, 256)
     """Policy MLP hidden sizes (tanh)."""
     min_log_std: float = -3.0
