@@ -43,7 +43,7 @@ QUICK = {
     "env_throughput": ["--tasks", "door", "--steps", "100"],
     "stage2_throughput": ["--perceptual", "pixel", "--iters", "2"],
     "backend_throughput": ["--encoders", "rrl", "mvp", "--batches", "8", "--min-time", "0.5", "--ema-batches", "3"],
-    "rl_throughput": ["--steps", "20", "--layouts", "2:1", "2:2"],
+    "rl_throughput": ["--steps", "20", "--layouts", "2:1", "2:2", "--ema-repeats", "1"],
     "import_time": ["--repeats", "3"],
 }
 FULL: dict[str, list[str]] = {k: [] for k in QUICK}
@@ -89,6 +89,11 @@ def summary(ran: dict[str, float], folder: Path) -> list[tuple[str, str, str]]:
             add("RL sampling", what, r["speedup_vs_reference"])
             if r["pipeline"] == "pipelined":
                 add("overlap", what.replace("/ reference", "/ batched, same workers"), r["vs_batched_same_workers"])
+            if r.get("rounds") and r["ema_bn"]:  # the interleaved EMA-BN comparison
+                add("EMA-BN", what.replace("/ reference", "/ frozen, same backend, interleaved"),
+                    r["vs_frozen_interleaved"])  # fmt: skip
+                add("EMA-BN", what.replace("/ reference", "/ fastest frozen, interleaved"),
+                    r["vs_fastest_frozen_interleaved"])  # fmt: skip
     if "import_time" in ran:
         t = {r["case"]: float(r["over_bare_python_s"]) for r in rows("import_time", folder)}
         add("import", "`import hindex_rl` / `import torch` wall time", t["import hindex_rl"] / t["import torch"])
