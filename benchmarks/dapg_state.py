@@ -114,6 +114,13 @@ def main() -> None:
             "update (GaussianMLPPolicy.mean_jvp). Seed 0's metrics equal the row before's in every logged value "
             "of all 131 rows (same machine, run alone on both cores): only the wall time moved. The two variants "
             "interleaved on the same machine: `iteration_ab.md`.",
+            "`state rollout workers, batched Adroit step, evaluation beside the value fit`: the same, with each "
+            "iteration's evaluation rollouts submitted to the workers before the value baseline is fitted and "
+            "collected after it (Trainer.evaluate_later); the maths is the row before's "
+            "(`iteration_ab_eval_overlap.md` checks the logged numbers equal and times the two interleaved). Seed "
+            "0's 127 rows equal the row before's in every logged value; its wall time is longer because this shared "
+            "machine ran slower in that session (its rl_throughput reference row: 3.66 env-steps/s against "
+            "4.56 the stop before), so only the interleaved A/B compares the two codes' speed.",
         ],
     )
     figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
@@ -123,6 +130,10 @@ def main() -> None:
         if (RESULTS / f"dapg_state_{t}_v0.png").is_file()
     ]
     md.write_text(md.read_text() + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")
+
+
+SAMPLER = "state rollout workers, batched Adroit step, evaluation beside the value fit"
+"""The sampler label of the rows this script writes now (earlier labels stay on their rows)."""
 
 
 def first_row(rows: list[dict[str, float]], key: str, level: float = 0.9) -> dict[str, float] | None:
@@ -145,7 +156,7 @@ def summarise(task: str, demos: str, reward: str, seed: int, m: list[dict[str, f
         "reward": reward,
         "seed": seed,
         "defaults": "mjrl",
-        "sampler": "state rollout workers, batched Adroit step",
+        "sampler": SAMPLER,
         "bc_only_success": m[0]["eval_success"],
         "final_success": m[-1]["eval_success"],
         "best_success": max(r["eval_success"] for r in m),
