@@ -172,6 +172,11 @@ def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch
         rig.close()
 
 
+def median_index(values: list[float]) -> int:
+    """Index of the median value (the upper one of an even count)."""
+    return sorted(range(len(values)), key=lambda i: values[i])[len(values) // 2]
+
+
 def one_rig(task: str, encoder_name: str, steps: int, workers: int, backend: str, momentum: float, scope: str,
             samples: int) -> dict:  # fmt: skip
     """A rig alone in this process: ``samples`` batches timed after the warm-up, the median's row."""
@@ -179,7 +184,7 @@ def one_rig(task: str, encoder_name: str, steps: int, workers: int, backend: str
     try:
         runs = [rig.sample() for _ in range(samples)]
         speeds = [t.steps / w for w, t in runs]
-        row = rig.row(*runs[sorted(range(samples), key=lambda i: speeds[i])[samples // 2]])
+        row = rig.row(*runs[median_index(speeds)])
         row["samples"] = samples
         return row
     finally:
@@ -205,14 +210,12 @@ def ema_rows(task: str, encoder_name: str, steps: int, workers: int, backends: l
                    "--steps", str(steps), "--layouts", f"{workers}:1"]  # fmt: skip
             out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             runs[k].append(json.loads(out.strip().splitlines()[-1]))
+    fastest = [max(runs[j][i]["env_steps_per_s"] for j, c in enumerate(configs) if c[1] == 0) for i in range(repeats)]
     rows = []
     for k, (b, _m, _sc) in enumerate(configs):
         speeds = [r["env_steps_per_s"] for r in runs[k]]
         frozen = configs.index((b, 0.0, "all"))
-        fastest = [
-            max(runs[j][i]["env_steps_per_s"] for j, c in enumerate(configs) if c[1] == 0) for i in range(repeats)
-        ]
-        row = dict(runs[k][sorted(range(repeats), key=lambda i: speeds[i])[repeats // 2]])
+        row = dict(runs[k][median_index(speeds)])
         row["vs_frozen_interleaved"] = float(
             np.median([v / runs[frozen][i]["env_steps_per_s"] for i, v in enumerate(speeds)])
         )
