@@ -9,6 +9,7 @@ exploration noise), after a warm-up round; ``per_step`` is the vector-env path e
 took before the state rollout workers (one message per env step). Same machine, one run.
 
     python benchmarks/state_sampler.py --task door --episodes 80 --workers 1 2 --repeats 3
+    python benchmarks/state_sampler.py --stem state_sampler_avx2   # the AVX2-only AMD machine
 """
 
 from __future__ import annotations
@@ -183,6 +184,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeats", type=int, default=3, help="paired (library, raw) measurements per worker count")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--stem", default="state_sampler", help="results/<stem>.md and .csv (a run on another machine: its own stem)"
+    )
     args = ap.parse_args()
     rows = env_step_alone(args.task) + lockstep_raw(args.task)
     for r in rows:
@@ -203,7 +207,7 @@ def main() -> None:
             rows.append({"task": args.task, **r, "paired_ratios": note})
             print(rows[-1], flush=True)
     write_results(
-        "state_sampler",
+        args.stem,
         rows,
         f"State sampling vs raw physics ({args.task}, {args.episodes} episodes)",
         notes=[

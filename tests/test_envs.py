@@ -288,5 +288,22 @@ def test_adroit_step_batch_is_each_envs_own_step() -> None:
             np.testing.assert_array_equal(o, o2)
             assert (r, te, tr, info) == (r2, te2, tr2, info2)
     assert together[0][3] and together[0][4]["goal_steps"] == alone[0]._goal_steps
+    # without the contact forces (the rollout workers' step) the trajectory is the same: the
+    # physics state the next step starts from, and everything the step returns
+    lean = [make("hammer", obs="state", reward="v0", max_episode_steps=6) for _ in range(3)]
+    for i, (b, a) in enumerate(zip(lean, alone, strict=True)):
+        b.reset(seed=i)
+        a.reset(seed=i)
+    for _ in range(6):
+        acts = rng.uniform(-1, 1, (3, 26)).astype(np.float32)
+        skipped = type(lean[0]).step_batch(lean, acts, contact_forces=False)
+        full = type(alone[0]).step_batch(alone, acts)
+        for (o, r, te, tr, info), (o2, r2, te2, tr2, info2) in zip(skipped, full, strict=True):
+            np.testing.assert_array_equal(o, o2)
+            assert (r, te, tr, info) == (r2, te2, tr2, info2)
+        for b, a in zip(lean, alone, strict=True):
+            for name in ("qpos", "qvel", "act", "qacc_warmstart", "sensordata"):
+                np.testing.assert_array_equal(getattr(b.data, name), getattr(a.data, name))
+    assert not np.array_equal(lean[0].data.cfrc_ext, alone[0].data.cfrc_ext)  # what it skipped
     with pytest.raises(ConfigError, match=r"expected \(3, 26\)"):
         type(batch[0]).step_batch(batch, np.zeros((3, 24)))

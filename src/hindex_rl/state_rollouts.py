@@ -194,7 +194,8 @@ def _run_round(
         act = policy.act(torch.from_numpy(x), draw_noise(gens, buf.done, spec.act_dim)).numpy().astype(np.float32)
         t2 = time.perf_counter()
         running = buf.running()
-        steps = step_batch([envs[i] for i in running], act[running])
+        # contact_forces=False: only the returned values are read, and none depends on them
+        steps = step_batch([envs[i] for i in running], act[running], contact_forces=False)
         for i, (obs[i], rew, term, trunc, info) in zip(running, steps, strict=True):
             buf.record(i, x[i], act[i], rew, term, trunc, info)
         times.steps += len(running)

@@ -172,11 +172,19 @@ class AdroitEnv(TaskEnv):
         return self.step_batch([self], np.asarray(action)[None])[0]
 
     @staticmethod
-    def step_batch(envs: Sequence[TaskEnv], actions: np.ndarray) -> list[tuple[Any, float, bool, bool, dict]]:
+    def step_batch(
+        envs: Sequence[TaskEnv], actions: np.ndarray, *, contact_forces: bool = True
+    ) -> list[tuple[Any, float, bool, bool, dict]]:
         """Step ``envs`` (one task's Adroit envs with the same settings) with their rows of
         ``actions``: each env's physics in turn, then one observation, reward and goal
         computation over all of them (``AdroitFrame``). ``step`` is this with one env, so a
-        trajectory is the same whichever stepped it."""
+        trajectory is the same whichever stepped it.
+
+        ``contact_forces``: after the physics, ``mj_rnePostConstraint`` fills ``data.cacc``,
+        ``cfrc_int`` and ``cfrc_ext`` for the new state, as gymnasium's ``MujocoEnv`` leaves
+        them. Nothing an Adroit task reads or the next step computes depends on them, so callers
+        that read only the returned values (the state rollout workers) pass ``False`` and save
+        its cost; the trajectory is the same (``tests/test_envs.py``)."""
         first: AdroitEnv = envs[0]  # type: ignore[assignment]
         sim0, spec = first.sim, first.task_spec
         mixed = [e for e in envs if e.task_spec is not spec or e.reward_mode != first.reward_mode]
@@ -203,7 +211,8 @@ class AdroitEnv(TaskEnv):
                 model, data = env.model, env.data
                 data.ctrl[:] = c
                 mujoco.mj_step(model, data, nstep=sim0.frame_skip)
-                mujoco.mj_rnePostConstraint(model, data)  # as gymnasium's MujocoEnv does after a step
+                if contact_forces:
+                    mujoco.mj_rnePostConstraint(model, data)  # as gymnasium's MujocoEnv does after a step
         frame = first.frame(envs)
         states = spec.sim.observe(frame)
         goals = spec.goal(frame)
@@ -213,6 +222,9 @@ class AdroitEnv(TaskEnv):
             rewards, success = [r for r, _ in inner], [s for _, s in inner]
         else:
             rewards, success = spec.rewards[first.reward_mode](frame).tolist(), spec.sim.gym_success(frame).tolist()
+        # Python scalars for the per-env loop: indexing numpy arrays element by element cost
+        # more than the loop's own work
+        goals, fell, alts = goals.tolist(), fell.tolist(), {k: v.tolist() for k, v in alts.items()}
         out = []
         for j, env in enumerate(envs):
             info = env._tally_goals(bool(goals[j]), {k: v[j] for k, v in alts.items()})

@@ -109,11 +109,15 @@ class TaskEnv(gym.Env):
         }
 
     @staticmethod
-    def step_batch(envs: Sequence[TaskEnv], actions: np.ndarray) -> list[tuple[Any, float, bool, bool, dict]]:
+    def step_batch(
+        envs: Sequence[TaskEnv], actions: np.ndarray, *, contact_forces: bool = True
+    ) -> list[tuple[Any, float, bool, bool, dict]]:
         """Step each of ``envs`` (one task's, same settings) with its row of ``actions``; each
         env's ``step`` result, in order. A suite whose envs can share the work of a step (the
         state rollout workers' lockstep batches) overrides this; the result is the same as
-        stepping them one by one."""
+        stepping them one by one. ``contact_forces=False`` allows a suite to skip computing
+        what only ``data`` shows after the step (Adroit: ``mj_rnePostConstraint``); here every
+        env steps as its ``step`` does."""
         return [env.step(a) for env, a in zip(envs, actions, strict=True)]
 
     # --- rendering -----------------------------------------------------------------------------
