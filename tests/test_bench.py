@@ -14,7 +14,7 @@ from hindex_rl.bench import SweepConfig, build_report, collect_runs, enumerate_t
 from hindex_rl.bench.report import aggregate_statistics, normalized_scores, score_matrices
 from hindex_rl.config import TrainConfig
 
-TINY = TrainConfig(demos="expert", num_demos=2, horizon=8, eval_episodes=2, size=48, bc_epochs=1)
+TINY = TrainConfig(demos="expert", num_demos=2, horizon=8, demo_steps=8, eval_episodes=2, size=48, bc_epochs=1)
 
 
 def test_trials_enumerate_the_grid() -> None:

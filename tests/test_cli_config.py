@@ -26,6 +26,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "demos": (["expert"], "expert"),
     "num_demos": (["5"], 5),
     "horizon": (["33"], 33),
+    "demo_steps": (["12"], 12),
     "weights": (["random"], "random"),
     "adapter": (["my_adapter.safetensors"], "my_adapter.safetensors"),
     "momentum": (["0.25"], 0.25),

@@ -50,8 +50,21 @@ def test_documented_command_parses(where, argv) -> None:
 # Tiny overrides per verb (later flags win), and which documented commands can run here: those
 # that need no official weights.
 TINY = {
-    "train": ["--iterations", "1", "--trajectories", "2", "--horizon", "6", "--eval-episodes", "1", "--num-demos", "1"],
-    "bc": ["--horizon", "6", "--eval-episodes", "1", "--num-demos", "1"],
+    "train": [
+        "--iterations",
+        "1",
+        "--trajectories",
+        "2",
+        "--horizon",
+        "6",
+        "--eval-episodes",
+        "1",
+        "--num-demos",
+        "1",
+        "--demo-steps",
+        "6",
+    ],
+    "bc": ["--horizon", "6", "--eval-episodes", "1", "--num-demos", "1", "--demo-steps", "6"],
     "demos render": ["--episodes", "1", "--size", "32"],
     "demos generate": ["--episodes", "1"],
     "eval": ["--episodes", "1"],
@@ -64,6 +77,8 @@ TINY = {
         "--num-demos",
         "1",
         "--horizon",
+        "6",
+        "--demo-steps",
         "6",
         "--eval-episodes",
         "1",

@@ -251,7 +251,7 @@ def test_both_presets_run_end_to_end(shared_data, rendering, tmp_path) -> None:
     for preset in ("paper", "release"):
         cfg = TrainConfig(
             task="door", obs="encoder:rrl", weights="random", preset=preset, demos="expert", num_demos=1,
-            iterations=1, trajectories=2, horizon=5, eval_episodes=1, size=48, momentum=0.1,
+            iterations=1, trajectories=2, horizon=5, demo_steps=5, eval_episodes=1, size=48, momentum=0.1,
         )  # fmt: skip
         train(cfg, tmp_path / preset, progress=False)
         recorded = json.loads((tmp_path / preset / "config.json").read_text())

@@ -290,6 +290,24 @@ def test_state_demos_are_replayed_observations(tmp_path, shared_data) -> None:
     t.close()
 
 
+def test_demo_steps_keeps_each_demos_first_steps(tmp_path, shared_data, rendering) -> None:
+    """--demo-steps N trains on each demo's first N steps: the states a replay of those reaches."""
+    t = Trainer(TrainConfig(task="door", obs="state", demos="human", num_demos=2, demo_steps=5, eval_episodes=0),
+                tmp_path / "s", progress=False)  # fmt: skip
+    ds = demos.load("door", "human")
+    np.testing.assert_array_equal(
+        t.demos.obs, np.concatenate([demos.replay("door", d, render=False).states[:5] for d in ds[:2]]).astype("f4")
+    )
+    np.testing.assert_array_equal(t.demos.act, np.concatenate([d.actions[:5] for d in ds[:2]]).astype("f4"))
+    t.close()
+    for n in (3, 4):  # pixel demos: one demo-feature cache entry per length
+        cfg = TrainConfig(task="door", obs="encoder:timm:resnet18", weights="random", demos="human", num_demos=1,
+                          demo_steps=n, eval_episodes=0, size=32)  # fmt: skip
+        t = Trainer(cfg, tmp_path / f"p{n}", progress=False)
+        assert len(t.demos.obs) == n
+        t.close()
+
+
 def test_load_run_reproduces_the_logged_and_the_cli_numbers(tmp_path, tiny_demos, capsys) -> None:
     out = tmp_path / "run"
     train(small(tiny_demos, eval_episodes=3), out, progress=False)

@@ -231,7 +231,8 @@ def test_a_pixel_trial_reports_every_phase(shared_data, rendering, tmp_path) -> 
 
     lines: list[str] = []
     cfg = TrainConfig(task="door", obs="encoder:rrl", weights="random", demos="expert", num_demos=2, horizon=6,
-                      eval_episodes=2, bc_epochs=2, iterations=1, trajectories=2, size=48, workers=1)  # fmt: skip
+                      demo_steps=6, eval_episodes=2, bc_epochs=2, iterations=1, trajectories=2, size=48,
+                      workers=1)  # fmt: skip
     with PhaseLog("t", every=0.0, emit=lines.append) as log:
         train(cfg, tmp_path / "r", progress=log)
     text = "\n".join(lines)

@@ -99,6 +99,9 @@ class TrainConfig:
     """Use only the first N demos (default: the task's paper number, 25 for Adroit)."""
     horizon: int | None = None
     """Episode length override (default: the task's paper horizon); for short smoke runs."""
+    demo_steps: int | None = None
+    """Use only each demo's first N steps (default: all of them); for short smoke runs, where
+    rendering and encoding full-length demos would take most of the time."""
     demo_construction: Literal["auto", "release", "filtered"] = "auto"
     """Expert demos: 'release' (the first N noisy expert rollouts, unfiltered, the release's
     episode_length, seeded by the run seed, unclipped actions: how H-InDex collected DexMV demos),
@@ -303,6 +306,7 @@ class TrainConfig:
         )
         need(self.num_demos is None or self.num_demos >= 1, f"num_demos={self.num_demos}: must be >= 1")
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
+        need(self.demo_steps is None or self.demo_steps >= 1, f"demo_steps={self.demo_steps}: must be >= 1")
         need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
         need(self.bc_eval_every >= 0, f"bc_eval_every={self.bc_eval_every}: must be >= 0")

@@ -164,7 +164,7 @@ class Trainer:
             count=cfg.num_demos,
             **scene,
         )
-        chosen = ds.demos[: cfg.num_demos]
+        chosen = [d.head(cfg.demo_steps) for d in ds.demos[: cfg.num_demos]]
         if not chosen or any(len(d) == 0 for d in chosen):
             raise DataError(f"demo file {ds.path} has no usable demos ({len(chosen)} demos, some may be empty)")
         if self.features.obs_mode == "state":
@@ -210,6 +210,7 @@ class Trainer:
             "gl": backend_in_use(),
             "construction": cfg.demo_construction,
             **scene,
+            **({"demo_steps": cfg.demo_steps} if cfg.demo_steps is not None else {}),  # old entries stay valid
         }
         release = cfg.ema_updates == "release"
         feats, acts = cached_features(

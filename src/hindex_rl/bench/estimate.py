@@ -166,8 +166,8 @@ def demo_cache_key(cfg: TrainConfig) -> tuple:
     """What a pixel trial's demo-feature cache entry depends on (``features.cached_features``):
     trials sharing it render and encode the demos once, the later ones read the cache."""
     d = cfg.to_json()
-    keys = ("task", "obs", "weights", "adapter", "demos", "num_demos", "cameras", "size", "render_quality",
-            "demo_construction", "dexmv_scenes", "precision", "bf16", "encoder_backend", "momentum",
+    keys = ("task", "obs", "weights", "adapter", "demos", "num_demos", "demo_steps", "cameras", "size",
+            "render_quality", "demo_construction", "dexmv_scenes", "precision", "bf16", "encoder_backend", "momentum",
             "ema_scope")  # fmt: skip
     seed = cfg.seed if cfg.demo_construction == "release" else None
     return (*(str(d.get(k)) for k in keys), seed)
@@ -181,6 +181,7 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False) -> Estim
     spec = get_task(cfg.task)
     horizon = cfg.horizon or spec.horizon
     demo_len = getattr(spec.sim, "demo_length", None) or horizon
+    demo_len = min(demo_len, cfg.demo_steps or demo_len)
     demo_samples = cfg.num_demos * demo_len
     dapg = cfg.learner == "dapg"
     iterations = cfg.iterations if dapg else 0

@@ -32,6 +32,13 @@ class Demo:
     def __len__(self) -> int:
         return len(self.actions)
 
+    def head(self, steps: int | None) -> Demo:
+        """The demo's first ``steps`` steps (observations, actions and rewards; same initial
+        state); the whole demo when ``steps`` is None or not shorter."""
+        if steps is None or steps >= len(self):
+            return self
+        return Demo(self.init_state, self.observations[:steps], self.actions[:steps], self.rewards[:steps])
+
 
 @dataclass
 class DemoSet:
