@@ -91,8 +91,11 @@ def csv_rows(path) -> list[dict]:
 # --- verify: synthetic sweeps with chosen seed scores -------------------------------------------
 
 
-def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], statistic_key="eval_success"):
-    """A sweep folder whose runs score the given per-seed values under the protocol's statistic."""
+def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], statistic_key="eval_success",
+                changes=None, random_weights=()):  # fmt: skip
+    """A sweep folder whose runs score the given per-seed values under the protocol's statistic;
+    ``changes``: run name -> config values set by hand; ``random_weights``: (task, encoder) cells
+    whose runs are labelled random-weight."""
     from hindex_repr.rundir import RunDir
 
     p = get_protocol(protocol)
@@ -104,9 +107,11 @@ def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], 
             cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
                                          "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
             name = f"{task}__{enc}__s{seed}"
+            cfg = TrainConfig.from_json({**cfg.to_json(), **(changes or {}).get(name, {})})
             trials[name] = {"task": task, "encoder": enc, "seed": seed, "status": "done"}
             with RunDir.start(root / name, "rl", cfg.to_json()) as rd:
-                feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": True}}}
+                pretrained = (task, enc) not in random_weights
+                feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": pretrained}}}
                 rd.write_config(cfg.to_json(), features=feats)
                 cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success")
                 log = rd.metrics(cols, resume_iteration=None)
@@ -162,6 +167,26 @@ def test_verify_never_compares_another_protocol_and_refuses_bad_input(tmp_path, 
     assert main(["verify", str(tmp_path / "nothing")]) == 2
     md = build_report(sweep).read_text()
     assert "different protocol, not compared" in md and "| door | rrl | final |" not in md
+
+
+def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
+    # door / hindex published 96 +- 5 (3) is compared; hammer / hindex ran a smoke setting (1 iteration
+    # of the paper's 100 for hammer, 6 demo steps) and door / rrl random weights: neither has a row
+    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [0.0] * 3, ("door", "rrl"): [0.9] * 3}
+    changes = {f"hammer__hindex__s{i}": {"iterations": 1, "demo_steps": 6} for i in range(3)}
+    changes |= {f"door__hindex__s{i}": {"workers": 2, "encoder_backend": "openvino"} for i in range(3)}
+    sweep = _fake_sweep(tmp_path / "s", "hindex", cells, changes=changes, random_weights={("door", "rrl")})
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) |" in out  # how it ran is not the protocol
+    assert "| hammer | hindex |" not in out and "| door | rrl |" not in out
+    assert "demo_steps 6 (protocol: None), iterations 1 (protocol: 100)): hammer__hindex__s0, hammer__hindex__s1" in out
+    assert "(RANDOM WEIGHTS): door__rrl__s0, door__rrl__s1, door__rrl__s2" in out
+    assert "hammer__hindex__s2" in build_report(sweep).read_text()  # the report's comparison says it too
+    smoke = {f"door__hindex__s{i}": {"eval_episodes": 1} for i in range(3)}
+    sweep = _fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
+    assert main(["verify", str(sweep)]) == 2
+    assert "none of the 3 runs with a published cell is the record of protocol 'hindex'" in capsys.readouterr().err
 
 
 def test_cortexbench_compares_the_suite_score(tmp_path, capsys) -> None:
@@ -259,7 +284,8 @@ def test_a_pixel_run_with_frame_history_trains_and_reloads(shared_data, renderin
     from hindex_rl.trainer import train
 
     cfg = TrainConfig(task="door", obs="encoder:tests.factory_encoders:tiny_cnn", learner="bc", demos="expert",
-                      num_demos=1, horizon=6, eval_episodes=2, size=48, bc_epochs=2, frame_history=3)  # fmt: skip
+                      num_demos=1, horizon=6, demo_steps=6, eval_episodes=2, size=48, bc_epochs=2,
+                      frame_history=3)  # fmt: skip
     metrics = train(cfg, tmp_path / "run", progress=False)
     logged = csv_rows(metrics)[-1]
     run = load_run(tmp_path / "run")

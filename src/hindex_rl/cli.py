@@ -413,6 +413,13 @@ def cmd_verify(args: VerifyArgs) -> int:
             f"protocols are never compared; run `hindex-rl sweep --protocol {want} ...`"
         )
     cmp = against_published(runs, protocol, args.against)
+    if not cmp.rows and cmp.left_out:
+        name, why = next(iter(sorted(cmp.left_out.items())))
+        raise ConfigError(
+            f"nothing to compare: none of the {len(cmp.left_out)} runs with a published cell is the record "
+            f"of protocol {protocol!r} (e.g. {name}: {why}); run the protocol's own settings, without flags that "
+            "change them"
+        )
     if not cmp.rows:
         known = ", ".join(f"{n} ({rs.protocol})" for n, rs in REFERENCE_SETS.items())
         raise ConfigError(
@@ -420,6 +427,8 @@ def cmd_verify(args: VerifyArgs) -> int:
             f"tasks/encoders; references: {known}"
         )
     print("\n".join(cmp.table()))
+    for line in cmp.context:
+        print(f"  {line}")
     counts = {v: sum(r["verdict"] == v for r in cmp.rows) for v in dict.fromkeys(r["verdict"] for r in cmp.rows)}
     print(f"{cmp.reference}: " + ", ".join(f"{n} {v}" for v, n in counts.items()))
     return cmp.exit_code

@@ -9,7 +9,10 @@ Three reference sets, each with the protocol and statistic it was published unde
 - ``rrl-logs``: RRL's committed per-seed training-rollout success at the last iteration
   (ResNet-34, seeds 10-12) -> protocol ``rrl``.
 
-A cell is compared only when the sweep ran the reference's protocol: the published mean +- std (n)
+A cell is compared only when the sweep ran the reference's protocol, and only with the runs that
+are that protocol's record (``departures``): finished, with pretrained weights, and with every
+setting that changes the number at the protocol's value (a smoke run's ``--iterations 1`` or
+``--demo-steps 6`` is left out, and named). Then: the published mean +- std (n)
 beside the measured mean +- std (n) under the same statistic, a Welch t-test from the summary
 statistics (``scipy.stats.ttest_ind_from_stats``) and a verdict: ``agrees`` (p >= 0.05),
 ``below`` / ``above`` (p < 0.05), or ``too few seeds to tell`` (fewer than 2 on either side).
@@ -27,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hindex_repr.errors import ConfigError
+from hindex_repr.cli_app import one_line
+from hindex_repr.errors import ConfigError, HindexError
 
 if TYPE_CHECKING:
     from .runs import RunRecord
@@ -165,6 +169,48 @@ def verdict(measured: list[float], ref: Reference) -> dict[str, Any]:
     return row
 
 
+NOT_PROTOCOL = frozenset({"seed", "workers", "env_groups", "device", "strict_sim", "extra", "weights", "adapter",
+                          "encoder_backend", "precision", "bf16", "protocol"})  # fmt: skip
+"""Config keys a run may set its own way and still be its protocol's record: the seed, how it is
+executed (workers, pipeline, device, inference backend and precision, drift policy, notes) and
+what is being benchmarked (the encoder's weights and adapter; random weights are refused by their
+label instead)."""
+
+
+def departures(config: dict[str, Any], protocol: str) -> dict[str, tuple[Any, Any]]:
+    """``{field: (the run's value, the protocol's value)}`` for every setting of a run's (upgraded)
+    ``config.json`` config that differs from what ``hindex-rl sweep --protocol`` runs for its task,
+    observation and seed, both resolved (task defaults filled in); ``NOT_PROTOCOL`` keys aside."""
+    from ..config import TrainConfig, obs_encoder
+    from .sweep import trial_config
+
+    ran = TrainConfig.from_json(config).resolved().to_json()
+    encoder = obs_encoder(config["obs"]) or "state"
+    want = trial_config(TrainConfig(), config["task"], encoder, int(config["seed"]), protocol=protocol)
+    want_d = want.resolved().to_json()
+    return {k: (v, want_d[k]) for k, v in ran.items() if k not in NOT_PROTOCOL and want_d.get(k) != v}
+
+
+def why_not_of_record(run: RunRecord, protocol: str) -> str | None:
+    """None when ``run`` is ``protocol``'s record (compared with published numbers), else why not."""
+    if not run.done:
+        return "unfinished"
+    if run.random_weights:
+        return "RANDOM WEIGHTS"
+    try:
+        diff = departures(run.config, protocol)
+    except HindexError as exc:  # e.g. a task or encoder this installation does not have
+        return f"its settings cannot be checked here ({one_line(exc)})"
+    if diff:
+        shown = ", ".join(f"{k} {_short(a)} (protocol: {_short(b)})" for k, (a, b) in sorted(diff.items()))
+        return f"settings differ from protocol {protocol}: {shown}"
+    return None
+
+
+def _short(v: Any) -> str:
+    return ",".join(map(str, v)) if isinstance(v, list | tuple) else str(v)
+
+
 def measured_cells(runs: list[RunRecord], statistic: str) -> dict[tuple[str, str], list[float]]:
     """(task, encoder) -> per-seed scores under ``statistic``; plus ``("adroit", encoder)``: the
     per-seed mean over pen and relocate (CortexBench's suite score), for seeds that ran both."""
@@ -187,6 +233,8 @@ class Comparison:
     reference: str | None
     rows: list[dict[str, Any]]
     context: list[str]
+    left_out: dict[str, str] = field(default_factory=dict)
+    """Run folder name -> why it is not the protocol's record (and so not compared)."""
 
     @property
     def exit_code(self) -> int:
@@ -220,12 +268,15 @@ class Comparison:
 
 def against_published(runs: list[RunRecord], protocol: str | None, against: str | None = None) -> Comparison:
     """Compare ``runs`` (one sweep, made under ``protocol``) with the reference set ``against``
-    (default: the one whose protocol is ``protocol``). A reference of another protocol is never
-    compared; it is named as context ("different protocol") when it has cells for these runs."""
+    (default: the one whose protocol is ``protocol``), using only the runs that are the protocol's
+    record (``why_not_of_record``; the others are in ``left_out`` and named as context). A
+    reference of another protocol is never compared; it is named as context ("different
+    protocol") when it has cells for these runs."""
     if against is not None:
         load_references(against)  # an unknown name raises the one-line error
     rows: list[dict[str, Any]] = []
     context: list[str] = []
+    left_out: dict[str, str] = {}
     used = None
     for name, rs in REFERENCE_SETS.items():
         refs = load_references(name)
@@ -233,11 +284,30 @@ def against_published(runs: list[RunRecord], protocol: str | None, against: str 
         shared = [r for r in refs if (r.task, r.encoder) in cells]
         if rs.protocol == protocol and against in (None, name):
             used = name
-            rows += [verdict(cells[(r.task, r.encoder)], r) for r in shared]
+            wanted = {(r.task, r.encoder) for r in shared}
+            suite = {r.encoder for r in shared if r.task == "adroit"}  # scored from pen and relocate
+            for run in runs:
+                if (run.task, run.encoder) in wanted or (run.encoder in suite and run.task in ("pen", "relocate")):
+                    why = why_not_of_record(run, protocol)
+                    if why:
+                        left_out[run.path.name] = why
+            kept = [run for run in runs if run.path.name not in left_out]
+            cells = measured_cells(kept, rs.statistic)
+            rows += [verdict(cells[(r.task, r.encoder)], r) for r in shared if (r.task, r.encoder) in cells]
+            for why, names in _group(left_out).items():
+                context.append(f"not compared, not {protocol}'s record ({why}): {', '.join(names)}")
         elif shared and (against is None or against == name):
             cells_text = ", ".join(sorted({f"{r.task}/{r.encoder}" for r in shared})[:6])
             context.append(
                 f"{name} ({rs.protocol} protocol, {rs.statistic}) has {cells_text}: this sweep ran {protocol!r}, "
                 "different protocol, not compared"
             )
-    return Comparison(used, rows, context)
+    return Comparison(used, rows, context, left_out)
+
+
+def _group(left_out: dict[str, str]) -> dict[str, list[str]]:
+    """Reason -> the run names it applies to (at most 6 named, then a count)."""
+    by: dict[str, list[str]] = defaultdict(list)
+    for name, why in sorted(left_out.items()):
+        by[why].append(name)
+    return {why: names[:6] + ([f"and {len(names) - 6} more"] if len(names) > 6 else []) for why, names in by.items()}
