@@ -142,7 +142,7 @@ def test_verify_agrees_with_the_paper_and_its_p_value_is_welchs(tmp_path, capsys
     assert f"| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) | {p:.3f} | agrees |" in out
     assert "| hammer | hindex | final | 100.0 ± 0.0 (3) |" in out
     md = build_report(sweep).read_text()
-    assert "## Against the published numbers" in md and "agrees" in md
+    assert "## Against the published numbers" in md and "agrees" in md and "changed protocol" not in md
 
 
 def test_verify_says_below_and_exits_1(tmp_path, capsys) -> None:
@@ -182,7 +182,9 @@ def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
     assert "| hammer | hindex |" not in out and "| door | rrl |" not in out
     assert "demo_steps 6 (protocol: None), iterations 1 (protocol: 100)): hammer__hindex__s0, hammer__hindex__s1" in out
     assert "(RANDOM WEIGHTS): door__rrl__s0, door__rrl__s1, door__rrl__s2" in out
-    assert "hammer__hindex__s2" in build_report(sweep).read_text()  # the report's comparison says it too
+    md = build_report(sweep).read_text()
+    assert "hammer__hindex__s2" in md  # the report's comparison says it too, and its header
+    assert "3 of 9 runs changed protocol hindex's settings**, so their numbers are not its record: demo_steps 6" in md
     smoke = {f"door__hindex__s{i}": {"eval_episodes": 1} for i in range(3)}
     sweep = _fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
     assert main(["verify", str(sweep)]) == 2

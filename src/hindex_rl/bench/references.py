@@ -207,6 +207,28 @@ def why_not_of_record(run: RunRecord, protocol: str) -> str | None:
     return None
 
 
+def changed_settings(runs: list[RunRecord], protocol: str | None) -> tuple[list[str], list[str]]:
+    """(``"field value (protocol: value)"`` once per distinct departure from a registered
+    ``protocol``, the names of the runs with any) over ``runs`` (``departures``): what a report
+    states above its tables, since a number made so is not the protocol's. Empty for an
+    unregistered protocol; runs that cannot be checked here are passed over."""
+    from ..protocols import list_protocols
+
+    if protocol not in list_protocols():
+        return [], []
+    seen: dict[str, None] = {}
+    names = []
+    for run in runs:
+        try:
+            diff = departures(run.config, protocol)
+        except HindexError:
+            continue
+        names += [run.path.name] if diff else []
+        for k, (a, b) in sorted(diff.items()):
+            seen[f"{k} {_short(a)} (protocol: {_short(b)})"] = None
+    return list(seen), names
+
+
 def _short(v: Any) -> str:
     return ",".join(map(str, v)) if isinstance(v, list | tuple) else str(v)
 

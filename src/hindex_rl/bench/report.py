@@ -468,7 +468,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     different settings are refused (``check_cells``). ``notes_out`` receives the notes (run folders
     left out and why) so a CLI can print them."""
 
-    from .references import against_published
+    from .references import against_published, changed_settings
 
     sweep_dir = Path(sweep_dir)
     out = Path(out) if out is not None else sweep_dir / "report"
@@ -522,6 +522,11 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
         + ", ".join(f"{k} {v}" for k, v in (lib.get("packages") or {}).items() if v and k in ("mujoco", "openvino")),
         f"- seed score: {STATISTICS.get(runs[0].statistic, runs[0].statistic)} (the protocol's statistic)",
     ]
+    changed, changed_runs = changed_settings(runs, protocol)
+    if changed:
+        shown = ", ".join(changed[:10]) + (f" and {len(changed) - 10} more" if len(changed) > 10 else "")
+        md.append(f"- ⚠ **{len(changed_runs)} of {len(runs)} runs changed protocol {protocol}'s settings**, so "
+                  f"their numbers are not its record: {shown}")  # fmt: skip
     for enc, why in (sweep.get("skipped_encoders") or {}).items():
         md.append(f"- skipped {enc}: {why}")
     for enc, why in (sweep.get("failed_encoders") or {}).items():
