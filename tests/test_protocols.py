@@ -185,6 +185,10 @@ def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
     md = build_report(sweep).read_text()
     assert "hammer__hindex__s2" in md  # the report's comparison says it too, and its header
     assert "3 of 9 runs changed protocol hindex's settings**, so their numbers are not its record: demo_steps 6" in md
+    for i in range(3):
+        (sweep / f"door__hindex__s{i}" / "DONE.json").unlink()  # runs still going: not their final numbers
+    assert main(["verify", str(sweep)]) == 2
+    assert "(e.g. door__hindex__s0: unfinished)" in capsys.readouterr().err
     smoke = {f"door__hindex__s{i}": {"eval_episodes": 1} for i in range(3)}
     sweep = _fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
     assert main(["verify", str(sweep)]) == 2
