@@ -11,6 +11,9 @@ Same encoder (random weights: speed does not depend on them), same machine, one 
 
     python benchmarks/rl_throughput.py --encoder rrl --steps 40
     python benchmarks/rl_throughput.py --layouts 8:1 8:2 --backends torch   # a machine with cores to spare
+    # the EMA-BN comparison alone, in fp32 (an AVX2-only CPU, whose bf16 is emulated and ~17x slower)
+    python benchmarks/rl_throughput.py --ema-only --ema-precision fp32 --ema-backends openvino inductor \
+        --steps 20 --layouts 2:1 --stem rl_throughput_ema_avx2
 """
 
 from __future__ import annotations
@@ -146,7 +149,7 @@ class Rig:
             "workers": self.workers,
             "groups": self.groups,
             "backend": self.enc.backend_info()["backend"],
-            "dtype": str(self.dtype).replace("torch.", ""),
+            "dtype": ran_dtype(self.enc),
             "ema_bn": f"m={self.momentum:g}, {self.scope}" if self.momentum > 0 else "",
             "env_steps_per_s": times.steps / wall,
             "env_wait_s": times.env,
@@ -160,6 +163,15 @@ class Rig:
 
     def close(self) -> None:
         self.sampler.close()
+
+
+def ran_dtype(enc: object) -> str:
+    """The precision ``enc`` runs at, as a dtype name: a bf16 request on a CPU without native bf16 runs
+    fp32 (``load_encoder`` warns), and the row says what ran, not what was asked for."""
+    info = enc.backend_info()
+    if info["backend"] == "torch":
+        return str(enc.dtype).replace("torch.", "")
+    return {"bf16": "bfloat16", "fp32": "float32"}[info["precision"]]
 
 
 def batched(task: str, encoder_name: str, steps: int, workers: int, dtype: torch.dtype, backend: str = "torch",
@@ -178,9 +190,9 @@ def median_index(values: list[float]) -> int:
 
 
 def one_rig(task: str, encoder_name: str, steps: int, workers: int, backend: str, momentum: float, scope: str,
-            samples: int) -> dict:  # fmt: skip
+            samples: int, dtype: torch.dtype = torch.bfloat16) -> dict:  # fmt: skip
     """A rig alone in this process: ``samples`` batches timed after the warm-up, the median's row."""
-    rig = Rig(task, encoder_name, steps, workers, torch.bfloat16, backend, momentum=momentum, scope=scope)
+    rig = Rig(task, encoder_name, steps, workers, dtype, backend, momentum=momentum, scope=scope)
     try:
         runs = [rig.sample() for _ in range(samples)]
         speeds = [t.steps / w for w, t in runs]
@@ -192,8 +204,8 @@ def one_rig(task: str, encoder_name: str, steps: int, workers: int, backend: str
 
 
 def ema_rows(task: str, encoder_name: str, steps: int, workers: int, backends: list[str], momentum: float,
-             repeats: int) -> list[dict]:  # fmt: skip
-    """Frozen, EMA-BN on all layers and EMA-BN on the stem, bf16, on each backend: every sampler in a
+             repeats: int, precision: str = "bf16") -> list[dict]:  # fmt: skip
+    """Frozen, EMA-BN on all layers and EMA-BN on the stem, in ``precision``, on each backend: every sampler in a
     process of its own (samplers alive side by side in one process slow each other, measured), the
     processes run one after another in ``repeats`` rounds so machine drift falls on all alike. Each
     row is the round with the median speed; ``vs_frozen_interleaved`` is the median over rounds of
@@ -207,7 +219,7 @@ def ema_rows(task: str, encoder_name: str, steps: int, workers: int, backends: l
     for _ in range(repeats):
         for k, (b, m, sc) in enumerate(configs):
             cmd = [sys.executable, __file__, "--one", f"{b}:{m}:{sc}", "--task", task, "--encoder", encoder_name,
-                   "--steps", str(steps), "--layouts", f"{workers}:1"]  # fmt: skip
+                   "--steps", str(steps), "--layouts", f"{workers}:1", "--ema-precision", precision]  # fmt: skip
             out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             runs[k].append(json.loads(out.strip().splitlines()[-1]))
     fastest = [max(runs[j][i]["env_steps_per_s"] for j, c in enumerate(configs) if c[1] == 0) for i in range(repeats)]
@@ -251,23 +263,36 @@ def main() -> None:
         nargs="+",
         default=["openvino", "inductor"],
         choices=BACKENDS[:-1],
-        help="backends of the interleaved frozen / EMA-BN comparison (bf16, workers of the first layout)",
+        help="backends of the interleaved frozen / EMA-BN comparison (workers of the first layout)",
+    )
+    ap.add_argument(
+        "--ema-precision",
+        choices=["bf16", "fp32"],
+        default="bf16",
+        help="precision of the EMA-BN comparison (fp32 on a CPU without native bf16)",
+    )
+    ap.add_argument("--ema-only", action="store_true", help="only the interleaved EMA-BN comparison's rows")
+    ap.add_argument(
+        "--stem", default="rl_throughput", help="results/<stem>.md and .csv (a run on another machine: its own stem)"
     )
     ap.add_argument("--ema-repeats", type=int, default=3, help="interleaved rounds of the EMA-BN comparison")
     ap.add_argument("--one", metavar="BACKEND:MOMENTUM:SCOPE", help="(internal) time one sampler, print its row")
     args = ap.parse_args()
     layouts = [tuple(int(v) for v in lay.split(":")) for lay in args.layouts]
+    if args.ema_only and args.ema <= 0:
+        ap.error("--ema-only times the EMA-BN comparison: give it a momentum > 0 (--ema 0.01)")
     if args.one:
         import json
 
         b, m, sc = args.one.split(":")
-        row = one_rig(args.task, args.encoder, args.steps, layouts[0][0], b, float(m), sc, samples=3)
+        dtype = torch.bfloat16 if args.ema_precision == "bf16" else torch.float32
+        row = one_rig(args.task, args.encoder, args.steps, layouts[0][0], b, float(m), sc, samples=3, dtype=dtype)
         print(json.dumps(row), flush=True)
         return
     torch.manual_seed(0)
-    ref = reference_loop(args.task, args.encoder, args.steps)
-    rows = [ref]
-    backends = [b for b in args.backends if available(b)]
+    ref = None if args.ema_only else reference_loop(args.task, args.encoder, args.steps)
+    rows = [] if ref is None else [ref]
+    backends = [] if args.ema_only else [b for b in args.backends if available(b)]
     for backend in backends:
         for dtype in (torch.float32, torch.bfloat16):
             for workers, groups in layouts:
@@ -275,23 +300,34 @@ def main() -> None:
                 print(rows[-1], flush=True)
     if args.ema > 0:
         ema_backends = [b for b in args.ema_backends if available(b)]
-        for r in ema_rows(args.task, args.encoder, args.steps, layouts[0][0], ema_backends, args.ema, args.ema_repeats):
+        for r in ema_rows(args.task, args.encoder, args.steps, layouts[0][0], ema_backends, args.ema, args.ema_repeats,
+                          args.ema_precision):  # fmt: skip
             rows.append(r)
             print(r, flush=True)
-    for r in rows:
+    for r in rows if ref is not None else []:
         r["speedup_vs_reference"] = r["env_steps_per_s"] / ref["env_steps_per_s"]
         same = [b for b in rows[1:] if b["groups"] == 1 and not b["ema_bn"] and r is not ref and "rounds" not in b
                 and (b["backend"], b["dtype"], b["workers"]) == (r["backend"], r["dtype"], r["workers"])]  # fmt: skip
         r["vs_batched_same_workers"] = r["env_steps_per_s"] / same[0]["env_steps_per_s"] if same else ""
-    drift = bf16_drift(args.encoder)
+    drift = []
+    if not args.ema_only or args.ema_precision == "bf16":
+        d = bf16_drift(args.encoder)
+        drift = [f"bf16 feature drift vs fp32 (torch cast, mean relative L2, same frames): {d:.4f}"]
+    ratio_notes = (
+        []
+        if ref is None
+        else [
+            "speedup_vs_reference: ratio of env-steps/s to the reference row of this run.",
+            "vs_batched_same_workers: ratio to the batched (1 group) row with the same backend, dtype and workers.",
+        ]
+    )
     md = write_results(
-        "rl_throughput",
+        args.stem,
         rows,
         f"Pixel DAPG sampling throughput ({args.task}, {args.encoder}, random weights)",
         notes=[
-            f"bf16 feature drift vs fp32 (torch cast, mean relative L2, same frames): {drift:.4f}",
-            "speedup_vs_reference: ratio of env-steps/s to the reference row of this run.",
-            "vs_batched_same_workers: ratio to the batched (1 group) row with the same backend, dtype and workers.",
+            *drift,
+            *ratio_notes,
             "Times are totals over the measured steps (seconds); env_wait_s is the time the main process waited "
             "on env workers (pipelined: only what encoding did not hide).",
             "encode_share: encode_s over the wall time of sampling.",
@@ -301,9 +337,9 @@ def main() -> None:
             "precision (the torch copy stays fp32). backend inductor: load_encoder(..., backend='inductor') "
             "(torch.compile of a bf16 or fp32 channels-last copy, frozen weights folded).",
             "Rows with `rounds`: the interleaved EMA-BN comparison. Per backend, three samplers (frozen; EMA-BN "
-            "statistics updated on every batch on all 53 layers; on the stem only), bf16, each in a process of its "
-            "own timing 3 batches after its warm-up (its median kept), the processes run in turn for `rounds` "
-            "rounds; each row is its median round, env_steps_per_s_range the spread over rounds. "
+            f"statistics updated on every batch on all 53 layers; on the stem only), {args.ema_precision}, each in "
+            "a process of its own timing 3 batches after its warm-up (its median kept), the processes run in turn "
+            "for `rounds` rounds; each row is its median round, env_steps_per_s_range the spread over rounds. "
             "vs_frozen_interleaved: median of the per-round ratios to the same backend's frozen sampler (the "
             "stage-3 speed issue's >= 0.8x goal); vs_fastest_frozen_interleaved: to the fastest frozen sampler "
             "of the round, whatever its backend.",

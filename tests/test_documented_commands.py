@@ -22,14 +22,21 @@ def documented_commands() -> list[tuple[str, list[str]]]:
     """(where, argv with the program first) for every hindex command in a bash block of the docs."""
     out = []
     for md in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
-        blocks = re.findall(r"```bash\n(.*?)```", md.read_text(), flags=re.S)
-        for block in blocks:
-            for line in block.splitlines():
-                for part in line.split("&&"):
-                    words = shlex.split(part.split(" #")[0], comments=False)
-                    words = [w.removeprefix(".venv/bin/") for w in words]
-                    if words and words[0] in APPS:
-                        out.append((f"{md.name}: {part.strip()}", words))
+        out += commands_in(md.read_text(), md.name)
+    return out
+
+
+def commands_in(text: str, name: str) -> list[tuple[str, list[str]]]:
+    """``documented_commands`` for one markdown text called ``name``."""
+    out = []
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        # a command continued over lines with a trailing backslash is one command: all its flags are checked
+        for line in re.sub(r"\s*\\\n\s*", " ", block).splitlines():
+            for part in line.split("&&"):
+                words = shlex.split(part.split(" #")[0], comments=False)
+                words = [w.removeprefix(".venv/bin/") for w in words]
+                if words and words[0] in APPS:
+                    out.append((f"{name}: {part.strip()}", words))
     return out
 
 
@@ -39,6 +46,17 @@ COMMANDS = documented_commands()
 def test_the_docs_show_commands_of_both_clis() -> None:
     progs = {argv[0] for _, argv in COMMANDS}
     assert progs == {"hindex-rl", "hindex-repr"} and len(COMMANDS) >= 20
+
+
+def test_a_command_continued_over_lines_is_read_whole() -> None:
+    text = (
+        "```bash\npython bench.py --a \\\n    --b 1\n"
+        "hindex-rl train --task door \\\n  --seed 3 && hindex-rl ls runs\n```\n"
+    )
+    assert commands_in(text, "x.md") == [
+        ("x.md: hindex-rl train --task door --seed 3", ["hindex-rl", "train", "--task", "door", "--seed", "3"]),
+        ("x.md: hindex-rl ls runs", ["hindex-rl", "ls", "runs"]),
+    ]
 
 
 @pytest.mark.parametrize(("where", "argv"), COMMANDS, ids=[w for w, _ in COMMANDS])
