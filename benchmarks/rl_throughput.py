@@ -111,7 +111,7 @@ class Rig:
         scope: str = "all",
     ) -> None:
         spec = get_task(task)
-        self.dtype, self.workers, self.groups, self.momentum, self.scope = dtype, workers, groups, momentum, scope
+        self.workers, self.groups, self.momentum, self.scope = workers, groups, momentum, scope
         precision = "bf16" if dtype == torch.bfloat16 else "fp32"
         self.enc = load_encoder(
             encoder_name, weights=None, backend=backend, precision=precision, momentum=momentum, ema_scope=scope
