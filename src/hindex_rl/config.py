@@ -129,6 +129,11 @@ class TrainConfig:
     """Render size; encoders then resize to 256 and centre-crop 224."""
     render_quality: Annotated[RenderQuality, tyro.conf.arg(aliases=("--quality",))] = "auto"
     """'auto' (fast on software GL, full on GPU), 'fast' or 'full'."""
+    sim: Literal["mujoco", "warp"] = "mujoco"
+    """Simulator: 'mujoco' (one MuJoCo C model per env worker, OpenGL frames copied to the host) or
+    'warp' (Adroit only: --workers worlds in one MuJoCo Warp model on the GPU, or Warp's CPU device,
+    stepped and ray-traced in batches, frames handed to the encoder on the device; the `warp`
+    extra). Recorded in config.json and the simulation fingerprint; see docs/envs.md."""
     device: str | None = None
     """Encoder device (default: cuda if available, else cpu)."""
     bf16: bool = False
@@ -308,6 +313,12 @@ class TrainConfig:
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
         need(self.demo_steps is None or self.demo_steps >= 1, f"demo_steps={self.demo_steps}: must be >= 1")
         need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
+        need(self.sim in ("mujoco", "warp"), f"sim={self.sim!r}: use 'mujoco' or 'warp'")
+        need(
+            self.sim != "warp" or self.reward != "dense",
+            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper or v0 "
+            "('dense' is gymnasium-robotics' own, computed inside its CPU step)",
+        )
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
         need(self.bc_eval_every >= 0, f"bc_eval_every={self.bc_eval_every}: must be >= 0")
         need(self.frame_history >= 1, f"frame_history={self.frame_history}: must be >= 1")
@@ -323,6 +334,11 @@ class TrainConfig:
         need(self.cg_iters >= 1, f"cg_iters={self.cg_iters}: must be >= 1")
         need(all(h >= 1 for h in (*self.policy_hidden, *self.vf_hidden)), "hidden sizes must be >= 1")
         if spec is not None:
+            need(
+                self.sim != "warp" or spec.suite == "adroit",
+                f"sim='warp' runs the Adroit tasks (door, hammer, pen, relocate); {spec.name} is a {spec.suite} "
+                "task: use --sim mujoco",
+            )
             need(
                 self.reward in spec.rewards,
                 f"reward={self.reward!r}: {spec.name} has rewards {', '.join(spec.rewards)}",
@@ -355,7 +371,14 @@ class TrainConfig:
             "max_episode_steps": self.horizon,
             "reward": self.reward,
             **get_task(self.task).scene_kwargs(self.scene("rl")),
+            **self.sim_kwargs(),
         }
+
+    def sim_kwargs(self) -> dict[str, str]:
+        """``{"sim": "warp"}`` under MuJoCo Warp (``make`` / ``make_vector`` keywords); empty for the
+        default simulator, so the env settings, cache keys and fingerprints of MuJoCo runs are the
+        ones they always were."""
+        return {"sim": self.sim} if self.sim != "mujoco" else {}
 
     def demo_env_kwargs(self) -> dict[str, Any]:
         """The scene this config's demos are collected and replayed in (DexMV: ``{"scene": ...}``)."""

@@ -92,7 +92,7 @@ class EncoderFeatures(FeaturesExtractor):
         *,
         keys: Sequence[str] = ("pixels",),
         preprocess: Callable[[np.ndarray], torch.Tensor] | None = None,
-        batch_size: int = 64,
+        batch_size: int | None = None,
         channels_last: bool = True,
         **settings: Any,
     ) -> None:
@@ -119,7 +119,9 @@ class EncoderFeatures(FeaturesExtractor):
         self.keys = tuple(keys)
         ema = ema_bn_settings(encoder)
         self.momentum, self.ema_scope = float(ema["momentum"]), ema["scope"]
-        self.batch_size = batch_size
+        self.device = next(self.encoder.parameters()).device
+        # frames per encoder call: 64 on a CPU (cache-sized), 1024 on a GPU (batched worlds' frames)
+        self.batch_size = int(batch_size or (64 if self.device.type == "cpu" else 1024))
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.backend = encoder.backend_info() if isinstance(encoder, Encoder) else {"backend": "torch"}
         # a compiled backend takes fp32 input and runs at its own precision; torch runs in the weights' dtype
@@ -141,8 +143,9 @@ class EncoderFeatures(FeaturesExtractor):
             x = self.preprocess(np.zeros((1, 224, 224, 3), np.uint8)).to(self.device, self.dtype)
             return int(self.encoder(x).reshape(1, -1).shape[1])
 
-    def encode_frames(self, frames: np.ndarray) -> torch.Tensor:
-        """(N, H, W, 3) uint8 -> (N, frame_dim) float32 on the CPU, in chunks of ``batch_size``."""
+    def encode_frames(self, frames: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """(N, H, W, 3) uint8 (numpy, or a tensor on any device) -> (N, frame_dim) float32 on the CPU,
+        in chunks of ``batch_size``."""
         out = []
         with torch.inference_mode():
             for i in range(0, len(frames), self.batch_size):
@@ -161,10 +164,17 @@ class EncoderFeatures(FeaturesExtractor):
                 f"observations have no {missing} frames (keys {sorted(obs)}); make the env with obs='pixels' "
                 f"and cameras for {list(self.keys)}"
             )
-        views = [np.asarray(obs[k]) for k in self.keys]
+        # frames on a device (MuJoCo Warp's renderer) stay torch tensors there: no host copy
+        views = [obs[k] if isinstance(obs[k], torch.Tensor) else np.asarray(obs[k]) for k in self.keys]
         views = [v[None] if v.ndim == 3 else v for v in views]
         n = len(views[0])
-        feats = self.encode_frames(np.concatenate(views) if len(views) > 1 else views[0])  # one batch
+        if len(views) == 1:
+            frames = views[0]
+        elif isinstance(views[0], torch.Tensor):
+            frames = torch.cat(views)
+        else:
+            frames = np.concatenate(views)
+        feats = self.encode_frames(frames)  # one batch
         return feats.reshape(len(views), n, self.frame_dim).permute(1, 0, 2).reshape(n, self.features_dim)
 
     def paused(self):

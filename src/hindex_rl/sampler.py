@@ -76,7 +76,9 @@ class Sampler:
         if state_batch is not None and state_batch < 1:
             raise ConfigError(f"state_batch={state_batch} must be >= 1")
         self.state_batch = state_batch
-        if features.obs_mode == "state" and self.history.k == 1 and not per_step:
+        # MuJoCo Warp steps every world in one vector env: the state rollout workers are MuJoCo C's fast path
+        warp = (env_kwargs or {}).get("sim", "mujoco") == "warp"
+        if features.obs_mode == "state" and self.history.k == 1 and not per_step and not warp:
             self.state = StateRollouts(self.spec, workers, env_kwargs)
             return
         self.envs = [

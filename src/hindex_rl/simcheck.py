@@ -230,6 +230,9 @@ def setup_id(fp: dict[str, Any]) -> str:
         "gl": {k: (fp.get("gl") or {}).get(k) for k in ("backend", "renderer")},
         "replay": (fp.get("replay") or {}).get("verdict"),
     }
+    if fp.get("sim", "mujoco") != "mujoco":  # MuJoCo runs keep the ids they always had
+        warp = fp.get("warp") or {}
+        parts["sim"] = {"sim": fp["sim"], "device": warp.get("device"), "versions": warp.get("versions")}
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 

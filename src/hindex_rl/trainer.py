@@ -95,7 +95,13 @@ class Trainer:
             check_writable(hindex_home() / "features")
         self.env_kwargs = cfg.env_kwargs()
         # before anything costly: a drifted simulator warns (or, --strict-sim, refuses) here
-        self.simulation = simcheck.fingerprint(self.spec, self.env_kwargs, pixels=cfg.obs != "state")
+        mujoco_kwargs = {k: v for k, v in self.env_kwargs.items() if k != "sim"}
+        pixels = cfg.obs != "state"
+        self.simulation = simcheck.fingerprint(self.spec, mujoco_kwargs, pixels=pixels and cfg.sim == "mujoco")
+        if cfg.sim == "warp":  # the batched simulator, measured against MuJoCo C at run start
+            from .envs.warp import parity
+
+            self.simulation = parity.with_warp(self.simulation, self.spec.name, self.env_kwargs, pixels=pixels)
         simcheck.enforce(self.simulation, strict=cfg.strict_sim, where=f"{self.out.name}: ")
         self._phase("loading the encoder and starting env workers", cfg.workers, "workers")
         torch.manual_seed(cfg.seed)
@@ -190,7 +196,7 @@ class Trainer:
                 size=cfg.size,
                 quality=cfg.render_quality,
                 progress=self.progress,
-                env_kwargs=scene,
+                env_kwargs=scene | cfg.sim_kwargs(),  # --sim warp: demo frames from the ray tracer too
                 on_demo=lambda done, _: self._done(done),
             )
             self._phase("encoding demo frames", len(chosen), "demos")
@@ -210,6 +216,7 @@ class Trainer:
             "gl": backend_in_use(),
             "construction": cfg.demo_construction,
             **scene,
+            **cfg.sim_kwargs(),
             **({"demo_steps": cfg.demo_steps} if cfg.demo_steps is not None else {}),  # old entries stay valid
         }
         release = cfg.ema_updates == "release"

@@ -370,12 +370,21 @@ def simulation_setups(runs: list[RunRecord]) -> list[dict[str, Any]]:
             "render_setup": render or "(state: no frames)",
             "verdict": fp.get("verdict", "not recorded"),
             "versions": versions or "not recorded",
+            "sim": _sim_label(fp),
             "gl": f"{(fp.get('gl') or {}).get('backend')} / {(fp.get('gl') or {}).get('renderer')}" if fp else "",
             "quality": fp.get("quality", "") if render else "",
             "runs": len(members),
             "cells": ", ".join(sorted({f"{m.task}/{m.encoder}" for m in members})),
         })  # fmt: skip
     return rows
+
+
+def _sim_label(fp: dict[str, Any]) -> str:
+    """The simulator a fingerprint names: ``mujoco``, or ``warp (<device>)`` for MuJoCo Warp runs."""
+    if not fp:
+        return "not recorded"
+    sim = fp.get("sim", "mujoco")
+    return f"{sim} ({(fp.get('warp') or {}).get('device')})" if sim != "mujoco" else sim
 
 
 def mixed_setups(setups: list[dict[str, Any]]) -> int:
@@ -534,8 +543,10 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     md += [f"- {n}" for n in notes + agg_notes]
     setups = simulation_setups(runs)
     if mixed_setups(setups) > 1:
-        md.append(f"- ⚠ **this table mixes {mixed_setups(setups)} simulation setups** (see Simulation below): cells "
-                  "run on different simulators or renderers may not be comparable")  # fmt: skip
+        sims = sorted({r["sim"] for r in setups})
+        named = f" ({', '.join(sims)})" if len(sims) > 1 else ""
+        md.append(f"- ⚠ **this table mixes {mixed_setups(setups)} simulation setups{named}** (see Simulation below): "
+                  "cells run on different simulators or renderers may not be comparable")  # fmt: skip
     drifted = sum(s_["runs"] for s_ in setups if s_["verdict"] == "drifted")
     if drifted:
         md.append(f"- ⚠ {drifted} runs ran on a simulator that drifted from the library's reference setup")
@@ -574,11 +585,11 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
         "",
     ]
     md += [
-        "| setup | verdict | versions | GL backend / renderer | quality | runs | cells |",
-        "|---|---|---|---|---|---|---|",
+        "| setup | simulator | verdict | versions | GL backend / renderer | quality | runs | cells |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    md += [f"| {r['setup']} | {r['verdict']} | {r['versions']} | {r['gl']} | {r['quality']} | {r['runs']} | "
-           f"{r['cells']} |" for r in setups]  # fmt: skip
+    md += [f"| {r['setup']} | {r['sim']} | {r['verdict']} | {r['versions']} | {r['gl']} | {r['quality']} | "
+           f"{r['runs']} | {r['cells']} |" for r in setups]  # fmt: skip
     cost = cost_table(sweep, sweep_dir)
     if cost:
         _write_csv(out / "cost.csv", cost)

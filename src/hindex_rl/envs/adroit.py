@@ -144,6 +144,7 @@ class AdroitEnv(TaskEnv):
         extra_cameras: tuple[CameraSpec, ...] = (),
         background: int | None = None,
         render_mode: str | None = None,
+        renderer: str = "opengl",
     ) -> None:
         spec = self._init_task(task, obs, reward, max_episode_steps, camera, cameras)
         cls = _camera_env_class(_sim_class(spec.sim.env_class))
@@ -157,7 +158,7 @@ class AdroitEnv(TaskEnv):
         )
         self.model, self.data = self.sim.model, self.sim.data
         self._reader: FrameReader | None = None
-        self._init_rendering(width, height, quality, render_mode)
+        self._init_rendering(width, height, quality, render_mode, renderer)  # type: ignore[arg-type]
         self._init_spaces(self.sim.action_space, self.sim.observation_space, width, height)
 
     # --- gymnasium API -------------------------------------------------------------------
@@ -270,6 +271,7 @@ class AdroitEnv(TaskEnv):
             "frame_skip": self.sim.frame_skip,
             "background": self.background,
             "render": self.render_config.as_dict(),
+            **({"renderer": "warp"} if self.renderer_kind == "warp" else {}),
         }
 
     def _observe(self, state: np.ndarray):

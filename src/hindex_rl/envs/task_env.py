@@ -24,6 +24,24 @@ from . import gl
 from .render import CameraRenderer, Quality, RenderConfig, apply_quality, resolve_quality
 
 ObsMode = Literal["pixels", "state"]
+Renderer = Literal["opengl", "warp"]
+
+
+def observation_space(
+    spec: TaskSpec, obs: str, cameras: tuple[str, ...], state_space: spaces.Space, width: int, height: int
+) -> spaces.Space:
+    """One env's observations: the state space, or the pixel dict (a frame per camera, ``proprio``
+    and ``state``); the CPU envs' and, batched, MuJoCo Warp's (``envs.warp.WarpVectorEnv``)."""
+    if obs == "state":
+        return state_space
+    frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
+    return spaces.Dict(
+        {
+            **{camera_key(i, c): frame for i, c in enumerate(cameras)},
+            "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
+            "state": state_space,
+        }
+    )
 
 
 class TaskEnv(gym.Env):
@@ -53,13 +71,32 @@ class TaskEnv(gym.Env):
         self._reset_goals()
         return spec
 
-    def _init_rendering(self, width: int, height: int, quality: Quality, render_mode: str | None) -> None:
-        """One persistent renderer per camera of ``self.model`` (the first is ``render()``'s)."""
-        self.render_config = RenderConfig(
-            width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
-            gl_backend=gl.backend_in_use(), gl_renderer=gl.renderer_string(),
-        )  # fmt: skip
-        apply_quality(self.model, self.render_config.quality)
+    def _init_rendering(
+        self, width: int, height: int, quality: Quality, render_mode: str | None, renderer: Renderer = "opengl"
+    ) -> None:
+        """One persistent renderer per camera of ``self.model`` (the first is ``render()``'s), or,
+        with ``renderer="warp"``, MuJoCo Warp's ray tracer drawing this env's state from every
+        camera (``envs.warp.render.WarpCameraRenderer``, made on first use): the frames
+        ``--sim warp`` trains on, for the demos replayed on the CPU."""
+        if renderer not in ("opengl", "warp"):
+            raise ConfigError(f"renderer must be 'opengl' or 'warp', not {renderer!r}")
+        self.renderer_kind: Renderer = renderer
+        self._warp_renderer: Any = None
+        self._render_size = (width, height)
+        if renderer == "warp":
+            from .warp import require
+
+            require()
+            self.render_config = RenderConfig(
+                width=width, height=height, cameras=self.cameras, quality="fast", gl_backend="mujoco_warp",
+                gl_renderer="mujoco_warp ray tracer",
+            )  # fmt: skip
+        else:
+            self.render_config = RenderConfig(
+                width=width, height=height, cameras=self.cameras, quality=resolve_quality(quality),
+                gl_backend=gl.backend_in_use(), gl_renderer=gl.renderer_string(),
+            )  # fmt: skip
+            apply_quality(self.model, self.render_config.quality)
         self.renderers = [CameraRenderer(self.model, c, width, height) for c in self.cameras]
         self.renderer = self.renderers[0]
         self.render_mode = render_mode
@@ -67,16 +104,8 @@ class TaskEnv(gym.Env):
     def _init_spaces(self, action_space: spaces.Space, state_space: spaces.Space, width: int, height: int) -> None:
         """The state space, or the pixel dict: a frame per camera, ``proprio`` and ``state``."""
         self.action_space = action_space
-        if self.obs_mode == "state":
-            self.observation_space = state_space
-            return
-        frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
-        self.observation_space = spaces.Dict(
-            {
-                **{camera_key(i, c): frame for i, c in enumerate(self.cameras)},
-                "proprio": spaces.Box(-np.inf, np.inf, (self.task_spec.proprio_dim,), np.float32),
-                "state": state_space,
-            }
+        self.observation_space = observation_space(
+            self.task_spec, self.obs_mode, self.cameras, state_space, width, height
         )
 
     # --- success-rule bookkeeping ------------------------------------------------------------
@@ -124,10 +153,19 @@ class TaskEnv(gym.Env):
 
     def render(self) -> np.ndarray:
         """The first camera's current frame, uint8 (H, W, 3)."""
+        if self.renderer_kind == "warp":
+            return self.render_all()["pixels"]
         return self.renderer.render(self.data)
 
     def render_all(self) -> dict[str, np.ndarray]:
         """Every camera's current frame, keyed as in the observation."""
+        if self.renderer_kind == "warp":
+            if self._warp_renderer is None:
+                from .warp.render import WarpCameraRenderer
+
+                self._warp_renderer = WarpCameraRenderer(self, self.cameras, *self._render_size)
+            frames = self._warp_renderer.render_all(self.model, self.data)
+            return {k: v[0].cpu().numpy() for k, v in frames.items()}
         return {camera_key(i, r.camera): r.render(self.data) for i, r in enumerate(self.renderers)}
 
     def close(self) -> None:

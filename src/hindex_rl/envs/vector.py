@@ -15,8 +15,8 @@ import gymnasium as gym
 
 from hindex_repr.errors import ConfigError
 
-from ..tasks.spec import TaskSpec
-from .factory import make
+from ..tasks.spec import TaskSpec, get_task
+from .factory import check_sim, make
 
 
 def default_context() -> str:
@@ -32,9 +32,19 @@ def make_vector(
     asynchronous: bool = True,
     **kwargs: Any,
 ) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``make(task, obs, **kwargs)``; async workers unless told not to."""
+    """``num_envs`` copies of ``make(task, obs, **kwargs)``; async workers unless told not to.
+
+    ``sim="warp"`` (in ``kwargs``): ``num_envs`` worlds in one MuJoCo Warp model instead
+    (``hindex_rl.envs.warp.WarpVectorEnv``: one process, every world stepped and rendered at
+    once on the Warp device; ``context`` and ``asynchronous`` do not apply)."""
     if num_envs < 1:
         raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+    sim = kwargs.pop("sim", "mujoco")
+    check_sim(sim, get_task(task))
+    if sim == "warp":
+        from .warp.vector import WarpVectorEnv
+
+        return WarpVectorEnv(task, num_envs, obs, **kwargs)
     context = context or default_context()
     if context == "fork":
         raise ConfigError("the 'fork' start method hangs once a GL context exists; use 'forkserver' or 'spawn'")

@@ -1,0 +1,59 @@
+"""Adroit on MuJoCo Warp: N worlds as device arrays in one model, batch ray-traced frames.
+
+The second simulator of the env layer (``TrainConfig.sim = "warp"``, ``--sim warp``). What it
+holds, one idea per module:
+
+- ``worlds``: ``WarpWorlds``, the task's MuJoCo model (the one the CPU env compiles, with its
+  cameras) put on a Warp device with ``nworld`` worlds; per-world state in and out, stepping with
+  the task's frame skip, and the state of all worlds as an ``AdroitFrame`` so the task's own
+  observation, reward, success and goal functions (``hindex_rl.tasks.adroit``) serve both
+  simulators unchanged.
+- ``render``: ``WarpRenderer``, the task's cameras at the task's resolution through MuJoCo Warp's
+  batch renderer, delivered as uint8 (N, H, W, 3) torch tensors on the device (no host copy), and
+  ``WarpCameraRenderer``, the same frames for one CPU ``MjData`` (demo replay, parity checks).
+- ``vector``: ``WarpVectorEnv``, the gymnasium vector-env API the samplers use, with per-world
+  resets seeded exactly as the CPU envs seed theirs.
+- ``parity``: the replay, reward and frame comparisons against MuJoCo C that a run records.
+
+MuJoCo Warp is optional (``pip install hindex-dex[warp]``); ``require()`` names what is missing.
+On its CPU device a seed gives the same run twice; on a GPU MuJoCo Warp is not bit-deterministic
+(mujoco_warp#562), so a run resumed there continues rather than repeats.
+"""
+
+from __future__ import annotations
+
+from hindex_repr.errors import ConfigError
+
+
+def missing_reason() -> str | None:
+    """Why MuJoCo Warp cannot be used here (None when it can)."""
+    try:
+        import warp
+
+        warp.config.quiet = True  # before mujoco_warp initialises it: no banner on every run
+        import mujoco_warp  # noqa: F401
+    except ImportError as exc:
+        return f"MuJoCo Warp is not installed ({exc}): pip install 'hindex-dex[warp]'"
+    return None
+
+
+def require() -> None:
+    """Raise ``ConfigError`` with the install hint when MuJoCo Warp is missing."""
+    reason = missing_reason()
+    if reason is not None:
+        raise ConfigError(f"--sim warp needs MuJoCo Warp: {reason}")
+
+
+def device_name() -> str:
+    """The Warp device worlds are put on: the first CUDA device where there is one, else the CPU."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    return "cuda:0" if wp.is_cuda_available() else "cpu"
+
+
+def bit_deterministic(device: str) -> bool:
+    """Whether MuJoCo Warp repeats a run bit for bit on ``device`` (the CPU device does; CUDA's
+    atomics reorder float sums, mujoco_warp#562)."""
+    return not device.startswith("cuda")
