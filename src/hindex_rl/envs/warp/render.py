@@ -64,8 +64,9 @@ class WarpRenderer:
         """Every world's current frame from each camera: ``{"pixels": (N, H, W, 3) uint8, "pixels/<cam>": ...}``
         on the worlds' device, in the task's camera order."""
         w = self.worlds
-        w.mjw.refit_bvh(w.m, w.d, self.rc)
-        w.mjw.render(w.m, w.d, self.rc)
+        with w.on_device():
+            w.mjw.refit_bvh(w.m, w.d, self.rc)
+            w.mjw.render(w.m, w.d, self.rc)
         # ABGR-packed uint32 per pixel: bytes B, G, R, A in memory
         raw = self._packed.view(torch.uint8).reshape(w.nworld, -1, 4)
         hw = self.width * self.height

@@ -20,7 +20,8 @@ definition of each task's maths for both simulators.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import mujoco
@@ -175,6 +176,19 @@ class WarpWorlds:
         self._mirror_sites = torch.tensor([s for s, _ in self.mirrors], dtype=torch.long)
         self._mirror_geoms = torch.tensor([g for _, g in self.mirrors], dtype=torch.long)
 
+    @contextlib.contextmanager
+    def on_device(self) -> Iterator[None]:
+        """Warp work on the worlds' device, on torch's current stream there (CUDA): what torch wrote
+        into the arrays (controls, resets) is ordered before the kernels that read it, and the
+        frames the kernels write before the encoder that reads them, with no synchronisation."""
+        wp = self.wp
+        with wp.ScopedDevice(self.device):
+            if self.torch_device.type != "cuda":
+                yield
+                return
+            with wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))):
+                yield
+
     # --- state in ------------------------------------------------------------------------------
 
     def set_worlds(self, worlds: Sequence[int], states: Sequence[dict[str, np.ndarray]]) -> None:
@@ -187,7 +201,8 @@ class WarpWorlds:
         wp = self.wp
         mask = np.zeros(self.nworld, bool)
         mask[list(worlds)] = True
-        self.mjw.reset_data(self.m, self.d, reset=wp.array(mask, dtype=bool, device=self.device))
+        with self.on_device():
+            self.mjw.reset_data(self.m, self.d, reset=wp.array(mask, dtype=bool, device=self.device))
         idx = torch.as_tensor(list(worlds), dtype=torch.long, device=self.torch_device)
 
         def put(dst: torch.Tensor, key: str) -> None:
@@ -213,12 +228,14 @@ class WarpWorlds:
     def forward(self) -> None:
         """Positions, velocities, sensors and contacts of every world from its current state
         (``mj_forward``), as a CPU env has them after a reset."""
-        self.mjw.forward(self.m, self.d)
+        with self.on_device():
+            self.mjw.forward(self.m, self.d)
 
     def kinematics(self) -> None:
         """Only what rendering reads: body, geom and camera poses (``mj_kinematics`` + camlight)."""
-        self.mjw.kinematics(self.m, self.d)
-        self.mjw.camlight(self.m, self.d)
+        with self.on_device():
+            self.mjw.kinematics(self.m, self.d)
+            self.mjw.camlight(self.m, self.d)
 
     # --- stepping ------------------------------------------------------------------------------
 
@@ -237,16 +254,16 @@ class WarpWorlds:
             )
         self.ctrl.copy_(torch.from_numpy(self.controls(actions)).to(self.ctrl.dtype).to(self.torch_device))
         wp = self.wp
-        if self.torch_device.type == "cuda":  # one captured graph of frame_skip steps
-            if self._graph is None:
+        with self.on_device():
+            if self.torch_device.type != "cuda":
+                self._substeps()
+            elif self._graph is None:  # one captured graph of frame_skip steps, launched from then on
                 self._substeps()  # the first call compiles and loads every kernel outside the capture
-                with wp.ScopedDevice(self.device), wp.ScopedCapture() as capture:
+                with wp.ScopedCapture() as capture:
                     self._substeps()
                 self._graph = capture.graph
-                return
-            wp.capture_launch(self._graph)
-            return
-        self._substeps()
+            else:
+                wp.capture_launch(self._graph)
 
     def _substeps(self) -> None:
         for _ in range(self.frame_skip):
