@@ -7,8 +7,9 @@ Three comparisons per task, each with a verdict:
   on a Warp world from the same reset; the largest |Δ qpos| per step (the verdict: rounding only over
   the first ``REPLAY_EXACT_STEPS``, within ``REPLAY_CLOSE`` over all of them) and the largest
   |Δ state observation| (recorded: it holds velocities and, for hammer, the nail's touch sensor,
-  which jump when a contact starts a step earlier in one simulator). MuJoCo Warp computes in float32, so the worlds part at rounding and, once contacts
-  begin, by the contact solve's differences.
+  which jump when a contact starts a step earlier in one simulator). MuJoCo Warp computes in
+  float32, so the worlds part at rounding and, once contacts begin, by the contact solve's
+  differences.
 - **task maths on the same states**: at every state of the CPU replay, the Warp world is set to
   that state (``WarpWorlds.set_worlds`` + ``forward``) and the task's observation, rewards (every
   reward the task has but gymnasium-robotics' own) and goals are computed from both frames by the
