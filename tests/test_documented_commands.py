@@ -120,6 +120,8 @@ def _runnable(verb: str, argv: list[str]) -> str | None:
         return "needs the encoder's official weights"
     if verb == "verify":
         return "compares pretrained encoders' runs with the published numbers (tests/test_protocols.py runs it)"
+    if "--sim warp" in joined:
+        return "compiles MuJoCo Warp's kernels (minutes): tests/test_warp.py runs it in the slow tier"
     if verb == "sweep" and ("--backend ray" in joined or "mypkg" in joined):
         return "needs a Ray cluster's shared storage or the user's own package"
     return None

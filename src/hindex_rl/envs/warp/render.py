@@ -3,7 +3,8 @@
 ``WarpRenderer.render()`` draws every world from each of the task's cameras at the task's
 resolution with MuJoCo Warp's renderer and returns ``{observation key: uint8 (N, H, W, 3)}``
 torch tensors on the worlds' device (``wp.to_torch``: the renderer's own buffer, unpacked by one
-indexing op on the device; nothing goes through the host). That is the layout
+indexing op on the device; nothing goes through the host; ``WarpWorlds.on_device`` orders the
+renderer's kernels before torch reads the frames). That is the layout
 ``hindex_repr``'s preprocessing takes, so frames go straight to an encoder on the same device.
 
 ``WarpCameraRenderer`` is ``hindex_rl.envs.render.CameraRenderer`` for a CPU ``MjData`` drawn

@@ -178,16 +178,17 @@ class WarpWorlds:
 
     @contextlib.contextmanager
     def on_device(self) -> Iterator[None]:
-        """Warp work on the worlds' device, on torch's current stream there (CUDA): what torch wrote
-        into the arrays (controls, resets) is ordered before the kernels that read it, and the
-        frames the kernels write before the encoder that reads them, with no synchronisation."""
+        """Warp work on the worlds' device. On CUDA, torch and Warp keep their own streams (a CUDA
+        graph cannot be captured on torch's default stream): what torch wrote into the arrays
+        (controls, resets) is waited for before the kernels run, and the kernels before torch reads
+        their results (observations, frames); two stream synchronisations per call, none on the CPU."""
         wp = self.wp
         with wp.ScopedDevice(self.device):
-            if self.torch_device.type != "cuda":
-                yield
-                return
-            with wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))):
-                yield
+            if self.torch_device.type == "cuda":
+                torch.cuda.current_stream(self.torch_device).synchronize()
+            yield
+            if self.torch_device.type == "cuda":
+                wp.synchronize_device(self.device)
 
     # --- state in ------------------------------------------------------------------------------
 
