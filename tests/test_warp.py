@@ -159,3 +159,8 @@ def test_tiny_pixel_run_end_to_end_records_the_simulator(tmp_path, shared_data, 
     assert "top" in cfg["simulation"]["render"]
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) == 3  # header, BC (iteration 0), one DAPG iteration
+    # load_run evaluates on the simulator the run trained on, and says so
+    from hindex_rl import load_run
+
+    res = load_run(out).evaluate(episodes=1)
+    assert res.simulation["sim"] == "warp" and 0.0 <= res.success_rate <= 1.0

@@ -123,7 +123,7 @@ class Run:
         if n < 1:
             raise ValueError(f"episodes must be >= 1, got {n}")
         kw = self.config.env_kwargs() | ({"background": background} if background is not None else {})
-        simulation = simcheck.fingerprint(self.task, kw, pixels=self.features.obs_mode == "pixels")
+        simulation = simcheck.run_fingerprint(self.task, kw, pixels=self.features.obs_mode == "pixels")
         simcheck.enforce(simulation, strict=strict_sim, where=f"{self.path.name}: ")
         sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw, history=self.config.frame_history)
         try:

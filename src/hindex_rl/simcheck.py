@@ -305,3 +305,19 @@ def record(task: str | TaskSpec, out: Path, *, scene: str | None = None, qualiti
             env.close()
         written += [atomic_save_image(f, out / f"{key}__{cam}__{quality}.png") for cam, f in frames.items()]
     return written
+
+
+def run_fingerprint(task: str | TaskSpec, env_kwargs: dict | None, *, pixels: bool) -> dict[str, Any]:
+    """The fingerprint a run (training, ``load_run(...).evaluate``) records for its env settings:
+    ``fingerprint`` of the MuJoCo C side and, under ``sim="warp"``, MuJoCo Warp measured against it
+    (``hindex_rl.envs.warp.parity.with_warp``; the frames check compares the ray tracer with OpenGL
+    instead of OpenGL with the shipped references)."""
+    spec = get_task(task)
+    kwargs = dict(env_kwargs or {})
+    sim = kwargs.pop("sim", "mujoco")
+    fp = fingerprint(spec, kwargs, pixels=pixels and sim == "mujoco")
+    if sim == "warp":
+        from .envs.warp import parity
+
+        fp = parity.with_warp(fp, spec.name, kwargs, pixels=pixels)
+    return fp

@@ -95,13 +95,7 @@ class Trainer:
             check_writable(hindex_home() / "features")
         self.env_kwargs = cfg.env_kwargs()
         # before anything costly: a drifted simulator warns (or, --strict-sim, refuses) here
-        mujoco_kwargs = {k: v for k, v in self.env_kwargs.items() if k != "sim"}
-        pixels = cfg.obs != "state"
-        self.simulation = simcheck.fingerprint(self.spec, mujoco_kwargs, pixels=pixels and cfg.sim == "mujoco")
-        if cfg.sim == "warp":  # the batched simulator, measured against MuJoCo C at run start
-            from .envs.warp import parity
-
-            self.simulation = parity.with_warp(self.simulation, self.spec.name, self.env_kwargs, pixels=pixels)
+        self.simulation = simcheck.run_fingerprint(self.spec, self.env_kwargs, pixels=cfg.obs != "state")
         simcheck.enforce(self.simulation, strict=cfg.strict_sim, where=f"{self.out.name}: ")
         self._phase("loading the encoder and starting env workers", cfg.workers, "workers")
         torch.manual_seed(cfg.seed)
