@@ -67,8 +67,8 @@ def test_resets_are_the_cpu_envs_and_only_ended_worlds_reset(task):
         obs4, *_ = venv.step(zero)
         third, _ = cpu[0].reset()
         np.testing.assert_array_equal(obs4[0], third)
-        assert not torch.equal(venv.worlds.qpos[1], before) or task == "pen"  # world 1 moved (door: it falls open)
-        assert venv._t.tolist() == [0, 2]
+        assert not torch.equal(venv.worlds.qpos[1], before)  # world 1 stepped on from where it was
+        assert venv._t.tolist() == [0, 1]
     finally:
         venv.close()
         for e in cpu:
