@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from hindex_repr.errors import ConfigError
 from hindex_rl.bench import SweepConfig, build_report, get_protocol, load_references, run_sweep
 from hindex_rl.bench.references import REFERENCE_SETS
 from hindex_rl.cli import main
@@ -300,3 +301,84 @@ def test_a_pixel_run_with_frame_history_trains_and_reloads(shared_data, renderin
     assert run.evaluate(2).mean_return == pytest.approx(float(logged["eval_return"]), rel=1e-5)
     with pytest.raises(Exception, match="frame_history=3 fuses encoder features"):
         TrainConfig(frame_history=3).resolve()
+
+
+# --- a flag the user typed wins, always (issue 36 §1) ----------------------------------------------
+
+
+def _dry_plan(argv: list[str], capsys) -> tuple[list[dict], str]:
+    assert main(["sweep", "--dry-run", "--no-estimate", "--out", "unused", *argv]) == 0
+    captured = capsys.readouterr()
+    return json.loads(captured.out), captured.err
+
+
+def test_typed_flags_equal_to_the_defaults_win_over_the_protocol(capsys) -> None:
+    # each value typed here is TrainConfig's default; quick sets 5 / 100 / relu
+    argv = ["--protocol", "quick", "--encoders", "state", "--tasks", "door", "--seeds", "0",
+            "--eval-episodes", "25", "--bc-epochs", "5", "--policy-activation", "tanh"]  # fmt: skip
+    (trial,), err = _dry_plan(argv, capsys)
+    cfg = trial["config"]
+    assert (cfg["eval_episodes"], cfg["bc_epochs"], cfg["policy_activation"]) == (25, 5, "tanh")
+    assert cfg["bc_batch_size"] == 256 and cfg["num_demos"] == 10  # the flags not typed keep the protocol's
+    (line,) = [ln for ln in err.splitlines() if "replace protocol quick's values" in ln]
+    for part in ("eval_episodes 25 (protocol: 5)", "bc_epochs 5 (protocol: 100)",
+                 "policy_activation tanh (protocol: relu)"):  # fmt: skip
+        assert part in line
+    assert "protocol quick:" in err and "statistic: final" in err
+    assert (trial["protocol"], trial["statistic"]) == ("quick", "final")
+
+
+def test_typed_backend_and_precision_win_and_the_dry_run_says_what_will_run(capsys) -> None:
+    argv = ["--protocol", "quick", "--encoders", "rrl", "--tasks", "door", "--seeds", "0", "--allow-random-weights"]
+    (auto,), _ = _dry_plan(argv, capsys)
+    assert (auto["config"]["encoder_backend"], auto["config"]["precision"]) == ("auto", "auto")
+    from hindex_repr.backends import openvino_available
+
+    # what auto resolves to here (no GPU in the test: the CPU's rule, docs/sweeps.md)
+    assert auto["runs"]["backend"].split()[0] == ("openvino" if openvino_available() else "torch")
+    assert auto["runs"]["weights"].startswith("RANDOM WEIGHTS")
+    (typed,), err = _dry_plan([*argv, "--encoder-backend", "torch", "--precision", "fp32"], capsys)
+    assert (typed["config"]["encoder_backend"], typed["config"]["precision"]) == ("torch", "fp32")
+    assert typed["runs"]["backend"] == "torch (requested)" and typed["runs"]["precision"] == "fp32"
+    assert "encoder_backend torch (protocol: auto), precision fp32 (protocol: auto)" in err
+
+
+def test_typed_bc_eval_every_0_wins_under_cortexbench(capsys) -> None:
+    argv = ["--protocol", "cortexbench", "--encoders", "state", "--tasks", "pen", "--seeds", "100"]
+    (trial,), _ = _dry_plan([*argv, "--bc-eval-every", "0"], capsys)
+    assert trial["config"]["bc_eval_every"] == 0  # CortexBench's 5 replaced by the typed 0
+    (untyped,), _ = _dry_plan(argv, capsys)
+    assert untyped["config"]["bc_eval_every"] == 5
+
+
+def test_typed_flags_are_found_in_every_spelling() -> None:
+    from hindex_repr.cli_app import typed_fields
+    from hindex_rl.cli import SweepArgs
+
+    got = typed_fields(SweepArgs, ["--eval-episodes=25", "--camera", "top", "--no-strict-sim", "--min-log-std", "-3",
+                                   "--quality", "fast", "--out", "x"])  # fmt: skip
+    train = {f.removeprefix("config.train.") for f in got if f.startswith("config.train.")}
+    assert train == {"eval_episodes", "cameras", "strict_sim", "min_log_std", "render_quality"}
+
+
+def test_sweep_json_records_the_typed_flags_and_what_they_replaced(monkeypatch, tmp_path) -> None:
+    import hindex_rl.bench.executors as executors
+    import hindex_rl.bench.sweep as sweep
+
+    monkeypatch.setattr(sweep, "check_simulation", lambda trials, strict: {})
+    monkeypatch.setattr(executors, "run_local", lambda jobs, fn, on_done, **kw: None)  # record, run nothing
+    argv = ["sweep", "--protocol", "quick", "--encoders", "state", "--tasks", "door", "--seeds", "0", "--no-estimate",
+            "--no-report", "--eval-episodes", "25", "--num-demos", "10", "--out", str(tmp_path / "s")]  # fmt: skip
+    main(argv)
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["overrides"]["fields"] == {"eval_episodes": 25, "num_demos": 10}  # typed, both (10 is quick's own)
+    assert doc["overrides"]["replaced"] == {"eval_episodes": {"value": 25, "protocol": [5]}}
+
+
+def test_library_callers_name_their_overrides() -> None:
+    p = get_protocol("quick")
+    base = TrainConfig(eval_episodes=25)  # equal to the default: only an explicit override keeps it
+    assert p.train_config(base, "door").eval_episodes == 5
+    assert p.train_config(base, "door", overrides=["eval_episodes"]).eval_episodes == 25
+    with pytest.raises(ConfigError, match="not TrainConfig fields"):
+        p.train_config(base, "door", overrides=["eval_episode"])

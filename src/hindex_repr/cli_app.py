@@ -9,6 +9,7 @@ prints one line, ``error: ...``, and exits 2; anything else is a bug and prints 
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -16,6 +17,10 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ConfigError, HindexError
+
+EXPLICIT = "explicit"
+"""A verb's arguments dataclass with a (suppressed) field of this name receives the dotted paths of
+the fields whose flags were typed (``typed_fields``): what the user chose, as opposed to defaults."""
 
 
 @dataclass
@@ -82,6 +87,8 @@ class App:
 
         verb, rest = self.find(argv)
         args = tyro.cli(verb.args, args=rest, prog=f"{self.prog} {verb.name}", description=verb.help)
+        if any(f.name == EXPLICIT for f in dataclasses.fields(verb.args)):
+            args = dataclasses.replace(args, **{EXPLICIT: tuple(sorted(typed_fields(verb.args, rest)))})
         return verb, args
 
     def main(self, argv: Sequence[str] | None = None) -> int:
@@ -108,6 +115,29 @@ class App:
             names = ", ".join(v.name for v in self.verbs)
             return f"{self.prog}: unknown verb {bad!r}; verbs: {names}. Run `{self.prog} --help`."
         return "\n".join(lines)
+
+
+def typed_fields(args_cls: type, argv: Sequence[str]) -> frozenset[str]:
+    """The fields of ``args_cls`` (dotted paths through nested dataclasses, e.g.
+    ``config.train.eval_episodes``) whose flags appear in ``argv``, in any spelling tyro accepts
+    (aliases, ``--no-`` forms, ``--flag=value``). A flag typed with the default value counts:
+    this is what the user said, not which values differ from the defaults."""
+    import warnings
+
+    import tyro.extras
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # the parser is read, never run
+        parser = tyro.extras.get_parser(args_cls)
+    by_flag = {s: a.dest.replace("-", "_") for a in parser._actions for s in a.option_strings if a.dest != "help"}
+    given = set()
+    for token in argv:
+        if token == "--":
+            break
+        flag = token.split("=", 1)[0]
+        if flag in by_flag:
+            given.add(by_flag[flag])
+    return frozenset(given)
 
 
 def one_line(exc: BaseException) -> str:

@@ -308,26 +308,80 @@ class SweepArgs:
     report: bool = True
     """Write the report (OUT/report/REPORT.md) when the sweep ends."""
     dry_run: bool = False
-    """Print the trials the sweep would run (JSON) and, after a short probe of this machine, each
-    trial's estimated wall time, peak memory and disk (a table on stderr), then stop; nothing is
-    written."""
+    """Print the trials the sweep would run (JSON: each resolved config and what will run: weights,
+    backend, precision) and, after a short probe of this machine, each trial's estimated wall time,
+    peak memory and disk (a table on stderr), then the protocol, its statistic and the protocol
+    values your flags replace; nothing is written."""
+    explicit: Annotated[tuple[str, ...], tyro.conf.Suppress] = ()
+    """The flags typed (filled by the command line: ``hindex_repr.cli_app.typed_fields``)."""
+
+
+TRAIN_PREFIX = "config.train."
+
+
+def sweep_config(args: SweepArgs) -> SweepConfig:
+    """The sweep's config with ``overrides`` = the ``train`` flags the user typed (they win over
+    the protocol's values, whatever their value)."""
+    import dataclasses
+
+    typed = tuple(sorted(f[len(TRAIN_PREFIX) :] for f in args.explicit if f.startswith(TRAIN_PREFIX)))
+    return dataclasses.replace(args.config, overrides=typed)
+
+
+def _will_run(cfg: TrainConfig, weights_note: str | None) -> dict[str, str]:
+    """What a trial will actually run on this machine: weights, and the encoder's backend and
+    precision as they resolve here (``auto`` resolved), not as requested."""
+    if cfg.obs == "state":
+        return {"weights": "none (privileged state)"}
+    import torch
+
+    from hindex_repr.backends import resolve_backend
+    from hindex_repr.hardware import resolve_precision
+
+    device = cfg.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    backend, why = resolve_backend(cfg.encoder_backend, device)  # type: ignore[arg-type]
+    precision = resolve_precision("bf16" if cfg.bf16 else cfg.precision, device)
+    weights = "RANDOM WEIGHTS" if cfg.weights == "random" else cfg.weights
+    if weights_note:
+        weights += f" ({weights_note})"
+    return {"weights": weights, "device": device, "backend": f"{backend} ({why})", "precision": precision}
 
 
 def cmd_sweep(args: SweepArgs) -> int:
     import logging
 
     from .bench import enumerate_trials, run_sweep
+    from .bench.sweep import plan_weights
+    from .protocols import STATISTICS, get_protocol
 
+    config = sweep_config(args)
     if args.dry_run:
-        trials = enumerate_trials(args.config)
+        tasks, encoders, _ = config.grid()
+        weights = plan_weights(config, tasks, encoders)
+        trials = enumerate_trials(config, weights.weights | dict.fromkeys(weights.skipped, config.train.weights))
         estimates = {}
-        if args.config.estimate:
+        if config.estimate:
             from .bench.estimate import estimate_trials, format_table
 
-            estimates = estimate_trials(trials)
-            print("\n".join(format_table(trials, estimates, args.config.parallel)), file=sys.stderr)
+            runnable = [t for t in trials if t.encoder not in weights.skipped]
+            estimates = estimate_trials(runnable)
+            print("\n".join(format_table(runnable, estimates, config.parallel)), file=sys.stderr)
+        protocol = get_protocol(config.protocol)
+        print(f"protocol {protocol.name}: {protocol.summary}", file=sys.stderr)
+        print(f"statistic: {protocol.statistic} ({STATISTICS[protocol.statistic]})", file=sys.stderr)
+        for line in [config.replaced_line(), *weights.lines()]:
+            if line:
+                print(line, file=sys.stderr)
         plan = [
-            {"name": t.name, "config": t.config.resolved().to_json()}
+            {
+                "name": t.name,
+                "protocol": protocol.name,
+                "statistic": protocol.statistic,
+                "runs": {"skipped": weights.skipped[t.encoder]}
+                if t.encoder in weights.skipped
+                else _will_run(t.config, "official weights unavailable" if t.encoder in weights.missing else None),
+                "config": t.config.resolved().to_json(),
+            }
             | ({"estimate": estimates[t.name].to_json()} if t.name in estimates else {})
             for t in trials
         ]
@@ -338,7 +392,7 @@ def cmd_sweep(args: SweepArgs) -> int:
     logger = logging.getLogger("hindex_rl")
     logger.addHandler(handler)
     logger.setLevel(logging.INFO)
-    sweep = run_sweep(args.config, args.out)
+    sweep = run_sweep(config, args.out)
     doc = json.loads(sweep.read_text())
     status = [t["status"] for t in doc["trials"].values()]
     print(f"wrote {sweep}: {status.count('done')} of {len(status)} trials done", end="")

@@ -4,8 +4,9 @@ A protocol is the whole recipe behind a number: the learner, every setting it ch
 tasks and seeds it was published on, and the statistic it reports. ``hindex-rl sweep
 --protocol NAME`` applies one; each trial's ``config.json`` records the protocol's name in
 ``config.protocol`` (so runs of different protocols never mix in a table) and ``sweep.json``
-records the whole protocol. Values a user passes explicitly (any ``train`` flag that differs
-from ``TrainConfig``'s default) win over the protocol's.
+records the whole protocol. A setting the user gave explicitly (a ``train`` flag typed on the
+``sweep`` command line, recorded in ``sweep.json``'s ``overrides``) wins over the protocol's,
+whatever its value, even one equal to ``TrainConfig``'s default.
 
 Statistics (what a seed's score is):
 
@@ -20,7 +21,7 @@ Statistics (what a seed's score is):
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -49,6 +50,9 @@ class Protocol:
     """``TrainConfig`` fields set for every task."""
     per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     """``TrainConfig`` fields set for one task (over ``settings``)."""
+    per_encoder: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """``TrainConfig`` fields set for one encoder column (a sweep's encoder name, ``state`` for the
+    state row), over ``settings`` and ``per_task``: e.g. the EMA-BN only H-InDex's encoder ran."""
     tasks: tuple[str, ...] = ()
     """The tasks it was published on (the sweep's default ``--tasks``; empty: none fixed)."""
     seeds: tuple[int, ...] = ()
@@ -59,14 +63,36 @@ class Protocol:
     """Release files (and lines) every value above was read from."""
     differences: tuple[str, ...] = ()
     """Where this library's tasks or learner cannot match the original, in words."""
+    statistic_basis: str = ""
+    """Why the statistic is the published numbers' (read from code, or inferred, and from what)."""
 
-    def train_config(self, base: TrainConfig, task: str) -> TrainConfig:
-        """``base`` with this protocol's values filled in for ``task``; fields of ``base`` that
-        differ from ``TrainConfig``'s defaults were set by the user and are kept."""
-        default = TrainConfig()
-        values = {**self.settings, **self.per_task.get(task, {})}
-        chosen = {k: v for k, v in values.items() if getattr(base, k) == getattr(default, k)}
+    def values(self, task: str, encoder: str | None = None) -> dict[str, Any]:
+        """Every ``TrainConfig`` value this protocol sets for ``task`` and the encoder column
+        ``encoder`` (``state``, a zoo name, ``timm:...``; None: no encoder-specific values)."""
+        return {**self.settings, **self.per_task.get(task, {}), **self.per_encoder.get(encoder or "", {})}
+
+    def train_config(
+        self, base: TrainConfig, task: str, encoder: str | None = None, *, overrides: Iterable[str] | None = None
+    ) -> TrainConfig:
+        """``base`` with this protocol's values for ``task`` and ``encoder`` filled in, except the
+        fields named in ``overrides`` (the settings the user gave explicitly: those keep ``base``'s
+        value, whatever it is). ``overrides=None`` (a caller that cannot say which were given)
+        takes the fields of ``base`` that differ from ``TrainConfig``'s defaults."""
+        kept = explicit_fields(base, overrides)
+        chosen = {k: v for k, v in self.values(task, encoder).items() if k not in kept}
         return dataclasses.replace(base, **chosen, learner=self.learner, protocol=self.name)
+
+    def replaced(
+        self, base: TrainConfig, task: str, encoder: str | None = None, *, overrides: Iterable[str] | None = None
+    ) -> dict[str, tuple[Any, Any]]:
+        """``{field: (the user's value, the protocol's value)}`` for each explicit setting that
+        replaced a different value of this protocol for ``task`` and ``encoder``."""
+        kept = explicit_fields(base, overrides)
+        return {
+            k: (getattr(base, k), v)
+            for k, v in self.values(task, encoder).items()
+            if k in kept and _norm(getattr(base, k)) != _norm(v)
+        }
 
     def to_json(self) -> dict[str, Any]:
         """The whole protocol as ``sweep.json`` records it."""
@@ -75,13 +101,32 @@ class Protocol:
         return d
 
 
+def explicit_fields(base: TrainConfig, overrides: Iterable[str] | None) -> frozenset[str]:
+    """The ``TrainConfig`` fields the user set: ``overrides`` when known (unknown names are
+    refused), else those of ``base`` that differ from ``TrainConfig``'s defaults."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    if overrides is None:
+        default = TrainConfig()
+        return frozenset(k for k in known if getattr(base, k) != getattr(default, k))
+    given = frozenset(overrides)
+    if given - known:
+        raise ConfigError(
+            f"overrides {sorted(given - known)} are not TrainConfig fields; name fields such as 'eval_episodes'"
+        )
+    return given
+
+
+def _norm(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
 _PROTOCOLS: dict[str, Protocol] = {}
 
 
 def register_protocol(p: Protocol) -> Protocol:
     """Add a protocol (a name may be registered once); unknown ``TrainConfig`` fields are refused."""
     known = {f.name for f in dataclasses.fields(TrainConfig)}
-    bad = [k for m in (p.settings, *p.per_task.values()) for k in m if k not in known]
+    bad = [k for m in (p.settings, *p.per_task.values(), *p.per_encoder.values()) for k in m if k not in known]
     if bad or p.name in _PROTOCOLS or p.statistic not in STATISTICS:
         raise ValueError(f"protocol {p.name!r}: unknown fields {bad}, duplicate name or bad statistic")
     _PROTOCOLS[p.name] = p

@@ -43,7 +43,7 @@ from hindex_repr.rundir import (
 )
 
 from ..config import ENCODER_ONLY, TrainConfig, obs_setting
-from ..protocols import get_protocol
+from ..protocols import explicit_fields, get_protocol
 from .runs import SWEEP_FILE
 
 log = logging.getLogger("hindex_rl.sweep")
@@ -106,6 +106,44 @@ class SweepConfig:
     cost in the report."""
     train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=SweepTrainConfig)
     """Settings of every trial (the same flags as `hindex-rl train`; task, obs and seed come from the grid)."""
+    overrides: Annotated[tuple[str, ...] | None, tyro.conf.Suppress] = None
+    """The ``train`` fields the user gave explicitly: each keeps its value over the protocol's,
+    whatever it is (the command line fills it from the flags typed). None: the fields of ``train``
+    that differ from ``TrainConfig``'s defaults (for callers that cannot say which were given)."""
+
+    def explicit(self) -> frozenset[str]:
+        """The ``train`` fields that win over the protocol (``overrides``, validated)."""
+        return explicit_fields(self.train, self.overrides)
+
+    def replaced(self) -> dict[str, dict[str, Any]]:
+        """``{field: {"value": the user's, "protocol": the protocol's values it replaced}}`` over
+        the grid's tasks and encoders: what ``sweep.json`` records and the sweep states in one line."""
+        tasks, encoders, _ = self.grid()
+        protocol = get_protocol(self.protocol)
+        out: dict[str, dict[str, Any]] = {}
+        for t in tasks:
+            for e in encoders:
+                for k, (mine, theirs) in protocol.replaced(self.train, t, e, overrides=self.overrides).items():
+                    if e == "state" and k in ENCODER_ONLY:
+                        continue
+                    row = out.setdefault(k, {"value": _jsonable(mine), "protocol": []})
+                    if _jsonable(theirs) not in row["protocol"]:
+                        row["protocol"].append(_jsonable(theirs))
+        return out
+
+    def replaced_line(self) -> str | None:
+        """One line naming the protocol values the user's flags replaced, or None."""
+        rows = self.replaced()
+        if not rows:
+            return None
+        parts = [
+            f"{k} {_short(r['value'])} (protocol: {' / '.join(_short(v) for v in r['protocol'])})"
+            for k, r in rows.items()
+        ]
+        return (
+            f"your flags replace protocol {self.protocol}'s values: {', '.join(parts)}; "
+            f"these trials are not {self.protocol}'s record"
+        )
 
     def grid(self) -> tuple[list[str], list[str], list[int]]:
         """(tasks, encoders, seeds) with suite names expanded and comma lists split, validated."""
@@ -118,6 +156,7 @@ class SweepConfig:
         protocol = get_protocol(self.protocol)
         default = TrainConfig()
         moved = [k for k in GRID_KEYS if getattr(self.train, k) != getattr(default, k)]
+        moved += [k for k in GRID_KEYS if k in explicit_fields(self.train, self.overrides) and k not in moved]
         if moved:
             raise ConfigError(f"a sweep sets {moved} itself: use --tasks, --encoders, --seeds and --protocol instead")
         tasks: list[str] = []
@@ -153,6 +192,14 @@ class Trial:
         return f"{self.task}__{slug(self.encoder)}__s{self.seed}"
 
 
+def _jsonable(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _short(v: Any) -> str:
+    return ",".join(map(str, v)) if isinstance(v, list | tuple) else str(v)
+
+
 def slug(encoder: str) -> str:
     """An encoder name as a folder-name part (``timm:resnet18`` -> ``timm-resnet18``)."""
 
@@ -160,13 +207,21 @@ def slug(encoder: str) -> str:
 
 
 def trial_config(
-    base: TrainConfig, task: str, encoder: str, seed: int, weights: str | None = None, protocol: str = "dapg"
+    base: TrainConfig,
+    task: str,
+    encoder: str,
+    seed: int,
+    weights: str | None = None,
+    protocol: str = "dapg",
+    overrides: tuple[str, ...] | frozenset[str] | None = None,
 ) -> TrainConfig:
-    """A trial's TrainConfig: the protocol's settings for ``task`` under the sweep's explicit ones,
+    """A trial's TrainConfig: the protocol's settings for ``task`` and ``encoder`` under the
+    sweep's explicit ones (``overrides``: the fields the user gave; ``SweepConfig.overrides``),
     with the grid's task, observation and seed."""
     obs = obs_setting(encoder)
     base = TrainConfig.from_json(base.to_json())  # a plain TrainConfig (not the sweep's CLI view)
-    cfg = dataclasses.replace(get_protocol(protocol).train_config(base, task), task=task, obs=obs, seed=seed)
+    made = get_protocol(protocol).train_config(base, task, encoder, overrides=overrides)
+    cfg = dataclasses.replace(made, task=task, obs=obs, seed=seed)
     if encoder == "state":
         default = TrainConfig()  # encoder-only settings do not apply to the state reference row
         cfg = dataclasses.replace(cfg, **{k: getattr(default, k) for k in ENCODER_ONLY})
@@ -183,11 +238,57 @@ def enumerate_trials(cfg: SweepConfig, weights: dict[str, str] | None = None) ->
     tasks, encoders, seeds = cfg.grid()
     kept = encoders if weights is None else [e for e in encoders if e in weights]
     return [
-        Trial(t, e, s, trial_config(cfg.train, t, e, s, (weights or {}).get(e), cfg.protocol))
+        Trial(t, e, s, trial_config(cfg.train, t, e, s, (weights or {}).get(e), cfg.protocol, cfg.overrides))
         for t in tasks
         for e in kept
         for s in seeds
     ]
+
+
+@dataclass
+class WeightsPlan:
+    """Which weights each encoder of a sweep runs with, and the encoders that cannot run."""
+
+    weights: dict[str, str]
+    """encoder -> the ``weights`` setting its trials use (``random`` for a random-weight run)."""
+    skipped: dict[str, str]
+    """encoder -> why it is skipped (official weights missing, no --allow-random-weights)."""
+    broken: dict[str, str]
+    """encoder -> why it cannot be built (its trials fail)."""
+    random: list[str]
+    """Encoders that run with RANDOM WEIGHTS."""
+    missing: dict[str, str] = field(default_factory=dict)
+    """encoder -> why its official weights are unavailable (random-weight runs)."""
+
+    def lines(self) -> list[str]:
+        """One line per encoder that does not run with the weights asked for."""
+        out = [f"{e} cannot be built: {why} (its trials fail; the others run)" for e, why in self.broken.items()]
+        out += [f"{e}: official weights unavailable ({why}); running with RANDOM WEIGHTS" for e, why in
+                self.missing.items()]  # fmt: skip
+        return out + [f"skipping {e}: {why}" for e, why in self.skipped.items()]
+
+
+def plan_weights(cfg: SweepConfig, tasks: list[str], encoders: list[str]) -> WeightsPlan:
+    """Check each encoder's weights (``check_encoder``) and decide what its trials run with."""
+    plan = WeightsPlan({"state": "official"}, {}, {}, [])
+    for enc in encoders:
+        if enc == "state":
+            continue
+        why = check_encoder(enc, cfg.train, tasks)
+        if why is None:
+            plan.weights[enc] = cfg.train.weights
+        elif why[0] == "broken":
+            plan.weights[enc] = cfg.train.weights
+            plan.broken[enc] = why[1]
+        elif cfg.allow_random_weights:
+            plan.weights[enc] = "random"
+            plan.random.append(enc)
+            plan.missing[enc] = why[1]
+        else:
+            plan.skipped[enc] = why[1]
+    if cfg.train.weights == "random":
+        plan.random = [e for e in encoders if e != "state" and e not in plan.broken]
+    return plan
 
 
 def check_encoder_name(name: str) -> None:
@@ -364,29 +465,13 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
     out.mkdir(parents=True, exist_ok=True)
     lock = folder_lock(out / ".sweep.lock", f"sweep folder {out}", "choose another --out")
     try:
-        skipped: dict[str, str] = {}
-        broken: dict[str, str] = {}
-        random_weights: list[str] = []
-        weights: dict[str, str] = {"state": "official"}
-        for enc in encoders:
-            if enc == "state":
-                continue
-            why = check_encoder(enc, cfg.train, tasks)
-            if why is None:
-                weights[enc] = cfg.train.weights
-            elif why[0] == "broken":
-                weights[enc] = cfg.train.weights
-                broken[enc] = why[1]
-                log.warning("%s cannot be built: %s (its trials fail; the others run)", enc, why[1])
-            elif cfg.allow_random_weights:
-                weights[enc] = "random"
-                random_weights.append(enc)
-                log.warning("%s: official weights unavailable (%s); running with RANDOM WEIGHTS", enc, why[1])
-            else:
-                skipped[enc] = why[1]
-                log.warning("skipping %s: %s", enc, why[1])
-        if cfg.train.weights == "random":
-            random_weights = [e for e in encoders if e != "state" and e not in broken]
+        plan = plan_weights(cfg, tasks, encoders)
+        weights, skipped, broken, random_weights = plan.weights, plan.skipped, plan.broken, plan.random
+        for line in plan.lines():
+            log.warning("%s", line)
+        replaced = cfg.replaced()
+        if replaced:
+            log.warning("%s", cfg.replaced_line())
         trials = enumerate_trials(cfg, weights)
         states = {
             t.name: ("failed", []) if t.encoder in broken else trial_state(out / t.name, t.config) for t in trials
@@ -422,6 +507,10 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
             "statistic": protocol.statistic,
             "backend": cfg.backend,
             "train": cfg.train.to_json(),
+            "overrides": {
+                "fields": {k: _jsonable(v) for k, v in cfg.train.to_json().items() if k in cfg.explicit()},
+                "replaced": replaced,
+            },
             "library": library_info(),
             "skipped_encoders": skipped,
             "failed_encoders": broken,
