@@ -56,6 +56,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "lam0": (["0.02"], 0.02),
     "lam1": (["0.9"], 0.9),
     "eval_seed": (["77"], 77),
+    "eval_seeding": (["run"], "run"),
     "preset": (["release"], "release"),
     "ema_scope": (["stem"], "stem"),
     "ema_updates": (["release"], "release"),

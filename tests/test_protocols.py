@@ -104,7 +104,7 @@ def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], 
     trials = {}
     for (task, enc), values in cells.items():
         for seed, v in zip(seeds_all, values, strict=False):
-            cfg = p.train_config(TrainConfig(), task)
+            cfg = p.train_config(TrainConfig(), task, enc)
             cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
                                          "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
             name = f"{task}__{enc}__s{seed}"
@@ -382,3 +382,46 @@ def test_library_callers_name_their_overrides() -> None:
     assert p.train_config(base, "door", overrides=["eval_episodes"]).eval_episodes == 25
     with pytest.raises(ConfigError, match="not TrainConfig fields"):
         p.train_config(base, "door", overrides=["eval_episode"])
+
+
+# --- issue 35: each protocol as its numbers were made, resolved through the library ---------------
+
+
+def _resolved(protocol: str, task: str, encoder: str, seed: int = 0) -> TrainConfig:
+    from hindex_rl.bench.sweep import trial_config
+
+    return trial_config(TrainConfig(), task, encoder, seed, protocol=protocol).resolved()
+
+
+def test_hindex_runs_ema_bn_on_the_hindex_encoder_only_as_the_release_did() -> None:
+    # the release passes test_time_momentum only to HInDexEncoderBN (stage3_RL/rrl/multicam.py:23-48);
+    # its module swap converts only the stem bn1 and updates in eval mode too: preset release
+    for task in get_protocol("hindex").tasks:
+        ours = _resolved("hindex", task, "hindex")
+        assert ours.momentum == get_task(task).defaults.ema_momentum, task
+        assert (ours.ema_scope, ours.ema_updates, ours.minibatches) == ("stem", "release", "mjrl"), task
+        for baseline in ("rrl", "r3m", "mvp", "vc1"):
+            assert _resolved("hindex", task, baseline).momentum == 0.0, (task, baseline)
+    assert any("only used in our algorithm" in s for s in get_protocol("hindex").sources)
+
+
+def test_hindex_evaluates_28_adroit_32_dexmv_episodes_seeded_from_the_run_seed() -> None:
+    # num_cpu * ceil(25 / num_cpu): num_cpu 4 (scripts/adroit/train.sh), 8 (scripts/dexmv/train.sh);
+    # sample_paths(base_seed=seed): worker i, episode j resets with seed + i * per_cpu + j
+    def release_seeds(seed: int, num_cpu: int) -> list[int]:
+        per_cpu = math.ceil(25 / num_cpu)
+        return [seed + i * per_cpu + j for i in range(num_cpu) for j in range(per_cpu)]
+
+    for task, num_cpu in (("door", 4), ("hammer", 4), ("pen", 4), ("pour", 8), ("relocate_mug", 8)):
+        for seed in (0, 2):
+            cfg = _resolved("hindex", task, "hindex", seed)
+            assert cfg.eval_seeds() == release_seeds(seed, num_cpu), (task, seed)
+    assert TrainConfig().eval_seeds(2) == [10_000, 10_001]  # outside the protocol: fixed seeds
+
+
+def test_hindex_declares_its_statistic_inferred_and_pen_translucent() -> None:
+    p = get_protocol("hindex")
+    assert p.statistic_basis.startswith("inferred") and "never says" in p.statistic_basis
+    assert p.to_json()["statistic_basis"] == p.statistic_basis  # sweep.json records it
+    assert any("pen" in d and "translucent" in d for d in p.differences)
+    assert any("Table 4" in s and "Table 5" in s for s in p.sources)

@@ -182,7 +182,7 @@ def _eval_backgrounds(run, args: EvalArgs) -> int:
     frames = []
     for r in rows:
         env = make(run.task, **(run.config.env_kwargs() | {"background": r["background"]}))
-        obs, _ = env.reset(seed=run.config.eval_seed)
+        obs, _ = env.reset(seed=run.config.eval_seeds(1)[0])
         frames.append(obs["pixels"])
         env.close()
     sheet = contact_sheet(

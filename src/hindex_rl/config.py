@@ -190,7 +190,11 @@ class TrainConfig:
     lam1: float = 0.95
     """DAPG demo-weight decay lambda1 (weight lambda0 * lambda1^k at iteration k)."""
     eval_seed: int = 10_000
-    """Evaluation episode i resets with seed eval_seed + i, the same every iteration."""
+    """Evaluation episode i resets with seed eval_seed + i, the same every iteration (with
+    --eval-seeding fixed)."""
+    eval_seeding: Literal["fixed", "run"] = "fixed"
+    """'fixed' (episode i resets with eval_seed + i, the same episodes for every run seed) or 'run'
+    (with the run's seed + i, as the H-InDex release's evaluation did: mjrl sample_paths(base_seed=seed))."""
     preset: Preset = "paper"
     """'paper' (the method as the paper describes it) or 'release' (what the released code ran);
     fills every release-fidelity option below that is not given."""
@@ -248,6 +252,11 @@ class TrainConfig:
     def resolved(self) -> TrainConfig:
         """``resolve()``'s config alone."""
         return self.resolve()[0]
+
+    def eval_seeds(self, n: int | None = None) -> list[int]:
+        """The reset seeds of the ``n`` evaluation episodes (default ``eval_episodes``)."""
+        first = self.seed if self.eval_seeding == "run" else self.eval_seed
+        return [first + i for i in range(self.eval_episodes if n is None else n)]
 
     def validate(self, spec: TaskSpec | None = None) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""

@@ -127,7 +127,7 @@ class Run:
         simcheck.enforce(simulation, strict=strict_sim, where=f"{self.path.name}: ")
         sampler = Sampler(self.task, self.features, workers=workers, env_kwargs=kw, history=self.config.frame_history)
         try:
-            seeds = [self.config.eval_seed + i for i in range(n)]
+            seeds = self.config.eval_seeds(n)
             pause = self.config.ema_updates != "release"
             ret, succ, trajs = evaluate_policy(sampler, self.policy, seeds, pause=pause)
         finally:
@@ -148,7 +148,7 @@ class Run:
         obs_mode = "pixels" if (record or self.features.obs_mode == "pixels") else "state"
         env = make(self.task, obs=obs_mode, **kw)
         try:
-            obs, _ = env.reset(seed=self.config.eval_seed if seed is None else seed)
+            obs, _ = env.reset(seed=self.config.eval_seeds(1)[0] if seed is None else seed)
             frames: dict[str, list[np.ndarray]] = {}
             rewards, info, done = [], {"goal_steps": 0}, False
             window: list[np.ndarray] = []

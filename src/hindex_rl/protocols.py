@@ -21,6 +21,7 @@ Statistics (what a seed's score is):
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -174,13 +175,26 @@ HINDEX_TASKS = (
     "relocate_potted_meat_can",
 )  # fmt: skip
 
+def _hindex_eval_episodes(task: str) -> int:
+    """The release's evaluation size: ``num_cpu * ceil(25 / num_cpu)`` episodes (mjrl sample_paths
+    splits 25 over its workers and rounds up), num_cpu 4 for Adroit and 8 for DexMV."""
+    from .tasks import get_task
+
+    num_cpu = 4 if get_task(task).suite == "adroit" else 8
+    return num_cpu * math.ceil(25 / num_cpu)
+
+
 register_protocol(
     Protocol(
         "hindex",
-        "the H-InDex paper's runs: DAPG at each task's env-step budget, 25 evaluation episodes",
+        "the H-InDex paper's runs as the release made them: DAPG at each task's env-step budget, the "
+        "release's EMA-BN (stem bn1, updated also in evaluation) on the hindex encoder only, every other "
+        "encoder frozen, 28 (Adroit) / 32 (DexMV) evaluation episodes seeded from the run seed",
         learner="dapg",
         statistic="final",
-        settings={"eval_episodes": 25},
+        settings={"preset": "release", "momentum": 0.0, "eval_seeding": "run"},
+        per_task={t: {"eval_episodes": _hindex_eval_episodes(t)} for t in HINDEX_TASKS},
+        per_encoder={"hindex": {"momentum": None}},  # None: the task registry's momentum (hammer 0.1, ...)
         tasks=HINDEX_TASKS,
         seeds=(0, 1, 2),
         reference="hindex-paper",
@@ -188,14 +202,35 @@ register_protocol(
             "H-InDex paper, appendix table 'Success rates for main experiments' (budgets in the task names: "
             "Hammer (2M), Door (4M), Pen (8M), ...); the registry's trajectories x iterations x horizon "
             "equal them (tasks/adroit.py, tasks/dexmv.py, from stage3_RL/examples/config/*/*_dapg.yaml "
-            "rl_num_traj / rl_num_iter)",
-            "statistic: the release logs eval_success_rate of 'eval_rollouts' (25) mean-action episodes every "
-            "iteration (stage3_RL/mjrl/mjrl/utils/train_agent.py:114-125); the table reads it at the budget",
+            "rl_num_traj / rl_num_iter). The paper contradicts itself: App. F Table 4's training steps differ "
+            "from the task names for 6 tasks and Table 5 says 100 trajectories; the library follows the "
+            "released configs, which agree with the table's task names (the numbers were made with them)",
+            "EMA-BN: 'all the hyperparameters are shared except the momentum m, which is only used in our "
+            "algorithm' (paper App. F); the release passes test_time_momentum only to HInDexEncoderBN "
+            "(stage3_RL/rrl/multicam.py:23-48): momentum 0 (frozen BatchNorm) for every other encoder",
+            "preset release on every encoder (the baselines ran through the same stage3_RL/mjrl code): its "
+            "module swap converts only the stem bn1 (stage3_RL/rrl/representations/hindex_encoder.py:48-63), "
+            "statistics also move in eval mode (demo conversion, evaluation rollouts; stage3_RL/rrl/modules.py:"
+            "10-24, examples/train_adroit.py:100,153-171), mjrl's with-replacement minibatches",
+            "evaluation: num_cpu * ceil(25 / num_cpu) episodes, 28 on Adroit (scripts/adroit/train.sh:3, "
+            "num_cpu 4) and 32 on DexMV (scripts/dexmv/train.sh:4, num_cpu 8) (stage3_RL/mjrl/mjrl/samplers/"
+            "core.py:204-211); episode i reset with seed + i (sample_paths(base_seed=seed), "
+            "utils/train_agent.py:117-118, core.py:77-91,209)",
             "seeds 0, 1, 2: the reference table's n_seeds / seeds columns",
         ),
+        statistic_basis=(
+            "inferred: the paper never says whether its table is the final, best or an averaged evaluation; "
+            "the release logs eval_success_rate of mean-action evaluation rollouts every iteration "
+            "(stage3_RL/mjrl/mjrl/utils/train_agent.py:114-125) and the table's budgets are the runs' full "
+            "lengths, so 'final' (the evaluation at the budget) is the reading that fits; not stated by the authors"
+        ),
         differences=(
-            "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files, newer "
-            "simulator); contact-rich replays move between MuJoCo versions",
+            "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files for door and "
+            "hammer, newer simulator); contact-rich replays move between MuJoCo versions",
+            "pen: the release's fork draws the pen and its target opaque (DAPG_pen.xml:70-71,85-86); "
+            "gymnasium-robotics' model draws them translucent (alpha 0.6 / 0.3), and that is what renders here",
+            "evaluation episodes are seeded with the run seed + i as the release's were, but a seed gives "
+            "another initial state in gymnasium-robotics than in the release's mj_envs / dexmv-sim",
             "DexMV runs on the library's MuJoCo-4 migration of dexmv-sim",
         ),
     )

@@ -235,7 +235,7 @@ class Trainer:
         (the DAPG iteration fits its value baseline meanwhile); calling the result collects it.
         The policy must not change before then."""
         n = self.cfg.eval_episodes if episodes is None else episodes
-        seeds = [self.cfg.eval_seed + i for i in range(n)]
+        seeds = self.cfg.eval_seeds(n)
         pending = evaluate_policy_later(
             self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release",
             on_episodes=lambda done, total: self._note(f"evaluating {done}/{total} episodes"),
