@@ -175,6 +175,7 @@ HINDEX_TASKS = (
     "relocate_potted_meat_can",
 )  # fmt: skip
 
+
 def _hindex_eval_episodes(task: str) -> int:
     """The release's evaluation size: ``num_cpu * ceil(25 / num_cpu)`` episodes (mjrl sample_paths
     splits 25 over its workers and rounds up), num_cpu 4 for Adroit and 8 for DexMV."""
