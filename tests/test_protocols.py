@@ -425,3 +425,58 @@ def test_hindex_declares_its_statistic_inferred_and_pen_translucent() -> None:
     assert p.to_json()["statistic_basis"] == p.statistic_basis  # sweep.json records it
     assert any("pen" in d and "translucent" in d for d in p.differences)
     assert any("Table 4" in s and "Table 5" in s for s in p.sources)
+
+
+def _fork_camera_quat(euler: str) -> np.ndarray:
+    """The orientation MuJoCo's XML compiler gives a camera the fork declares with ``euler``."""
+    import mujoco
+
+    xml = f'<mujoco><compiler angle="radian"/><worldbody><camera name="c" euler="{euler}"/></worldbody></mujoco>'
+    return mujoco.MjModel.from_xml_string(xml).cam_quat[0]
+
+
+def test_rrl_renders_rrls_cameras() -> None:
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    assert _resolved("rrl", "pen", "rrl34").cameras == ("vil_camera_near",)
+    assert _resolved("rrl", "relocate", "rrl34").cameras == ("bottom", "cam2", "cam3")  # bottom, top, left_cross
+    env = make("relocate", obs="state")
+    try:
+        fork = {
+            "bottom": ("0 -0.04 -1.0", "-3.14 0 3.14"),
+            "cam2": ("0 0.8 0.2", "-1.57 0 3.14"),
+            "cam3": ("0.8 0. 0.2", "0 1.57 1.57"),
+        }  # fmt: skip  (DAPG_relocate.xml: bottom, top, left_cross)
+        for name, (pos, euler) in fork.items():
+            i = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+            np.testing.assert_allclose(env.model.cam_pos[i], [float(x) for x in pos.split()], atol=1e-12)
+            np.testing.assert_allclose(env.model.cam_quat[i], _fork_camera_quat(euler), atol=1e-9)
+    finally:
+        env.close()
+    env = make("pen", obs="state")  # the fork's pen vil_camera: (0, -0.8, 0.8) (DAPG_pen.xml:27)
+    try:
+        i = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, "vil_camera_near")
+        np.testing.assert_allclose(env.model.cam_pos[i], (0, -0.8, 0.8), atol=1e-12)
+    finally:
+        env.close()
+
+
+def test_rrl_runs_the_forks_sparse_rewards_and_a_frozen_encoder() -> None:
+    from hindex_rl.tasks.adroit import AdroitFrame
+
+    for task in ("door", "hammer", "pen", "relocate"):
+        cfg = _resolved("rrl", task, "rrl34")
+        assert (cfg.reward, cfg.momentum) == ("sparse", 0.0), task  # RRL's ResNet-34 is frozen
+    for task in ("door", "hammer", "pen"):  # the fork's USE_SPARSE_REWARDS branch is the paper reward
+        assert get_task(task).rewards["sparse"] is get_task(task).rewards["paper"]
+    # relocate: reward = 0; +10 within 0.1 m; +20 more within 0.05 m (relocate_v0.py:57-62)
+    dists = np.array([0.3, 0.1, 0.099, 0.05, 0.049, 0.0])
+    want = [0.0, 0.0, 10.0, 10.0, 30.0, 30.0]
+    n = len(dists)
+    ball = np.zeros((n, 3))
+    target = np.stack([dists, np.zeros(n), np.zeros(n)], 1)
+    frame = AdroitFrame(qpos=np.zeros((n, 36)), qvel=np.zeros((n, 36)), site={"palm": ball + 0.5, "target": target},
+                        body={"ball": ball}, quat={}, joint={}, sensor={}, const={})  # fmt: skip
+    np.testing.assert_array_equal(get_task("relocate").rewards["sparse"](frame), want)

@@ -28,7 +28,7 @@ def _task_choices() -> Any:
     return Literal[tuple(list_tasks())]  # type: ignore[valid-type]
 
 
-Reward = Literal["paper", "v0", "dense"]
+Reward = Literal["paper", "v0", "dense", "sparse"]
 RenderQuality = Literal["auto", "fast", "full"]
 Preset = Literal["paper", "release"]
 
@@ -91,7 +91,8 @@ class TrainConfig:
     eval_episodes: int = 25
     """Evaluation episodes after BC and after each iteration (mean action, fixed seeds)."""
     reward: Reward = "paper"
-    """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's) or 'dense' (gymnasium-robotics')."""
+    """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's), 'dense' (gymnasium-robotics')
+    or 'sparse' (Adroit: the RRL fork's USE_SPARSE_REWARDS rewards; door, hammer, pen: the paper's)."""
     demos: str | None = None
     """Demonstrations: 'human', 'expert' or a demo file path (default: the task's first source,
     'human' for Adroit; 'expert' for DexMV, whose human demos are not public)."""
@@ -321,11 +322,14 @@ class TrainConfig:
         need(self.num_demos is None or self.num_demos >= 1, f"num_demos={self.num_demos}: must be >= 1")
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
         need(self.demo_steps is None or self.demo_steps >= 1, f"demo_steps={self.demo_steps}: must be >= 1")
-        need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
+        need(
+            self.reward in ("paper", "v0", "dense", "sparse"),
+            f"reward={self.reward!r}: use 'paper', 'v0', 'dense' or 'sparse'",
+        )
         need(self.sim in ("mujoco", "warp"), f"sim={self.sim!r}: use 'mujoco' or 'warp'")
         need(
             self.sim != "warp" or self.reward != "dense",
-            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper or v0 "
+            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper, v0 or sparse "
             "('dense' is gymnasium-robotics' own, computed inside its CPU step)",
         )
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")

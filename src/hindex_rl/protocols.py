@@ -288,16 +288,23 @@ register_protocol(
 register_protocol(
     Protocol(
         "rrl",
-        "RRL's committed DAPG runs (ResNet-34 features + proprio): 300 iterations, 25 human demos, "
-        "statistic = success of the training rollouts at the last iteration",
+        "RRL's committed DAPG runs (frozen ResNet-34 features + proprio): 300 iterations, 25 human demos, the "
+        "fork's sparse rewards, statistic = success of the training rollouts at the last iteration",
         learner="dapg",
         statistic="train_rollouts",
-        settings={"iterations": 300, "eval_episodes": 25, "bc_epochs": 5, "bc_batch_size": 32, "reward": "v0"},
+        settings={
+            "iterations": 300,
+            "eval_episodes": 25,
+            "bc_epochs": 5,
+            "bc_batch_size": 32,
+            "reward": "sparse",
+            "momentum": 0.0,
+        },
         per_task={
             "door": {"trajectories": 200, "cameras": ("top",)},
             "hammer": {"trajectories": 200, "cameras": ("top",)},
-            "pen": {"trajectories": 400, "cameras": ("vil_camera",)},
-            "relocate": {"trajectories": 200, "policy_hidden": (512, 512)},
+            "pen": {"trajectories": 400, "cameras": ("vil_camera_near",)},
+            "relocate": {"trajectories": 200, "policy_hidden": (512, 512), "cameras": ("bottom", "cam2", "cam3")},
         },
         tasks=("door", "hammer", "pen", "relocate"),
         seeds=(10, 11, 12),
@@ -307,13 +314,23 @@ register_protocol(
             "job_config.json: rl_num_iter 300, rl_num_traj 200 (pen 400), eval_rollouts 25, bc_epochs 5, "
             "bc_batch_size 32, policy_size 256,256 (relocate 512,512), lam_0 0.01, lam_1 0.95, "
             "rl_step_size 0.05, cam1 top (pen vil_camera; relocate bottom, top, left_cross), encoder resnet34",
+            "cameras: the fork's pen vil_camera sits at (0, -0.8, 0.8) (ShahRutav/mj_envs DAPG_pen.xml:27), the "
+            "registry's vil_camera_near; its relocate top and left_cross are the registry's cam2 and cam3 (renamed "
+            "with unchanged poses, ShahRutav/mj_envs@d9bf8b8), bottom is pos 0 -0.04 -1.0, euler -3.14 0 3.14 "
+            "(DAPG_relocate.xml)",
+            "reward: the pinned fork sets USE_SPARSE_REWARDS = True for all four tasks (ShahRutav/mj_envs@5ee75c6 "
+            "door_v0.py:8, hammer_v0.py:9, pen_v0.py:9, relocate_v0.py:8,57-62); the logs agree (pen returns in "
+            "multiples of 50, relocate of 10, minimum exactly 0; door never below -49.3). Door, hammer and pen's "
+            "sparse reward is the paper reward; relocate's is 0, +10 within 0.1 m, +20 more within 0.05 m",
+            "no EMA-BN: RRL's ResNet-34 is frozen (rrl/encoder.py, rrl/multicam.py:14-26,58): momentum 0",
             "statistic: logs/log.csv success_rate at the last iteration (299; relocate seed 12 at 275)",
         ),
         differences=(
-            "relocate: RRL's cameras bottom, top and left_cross are not in gymnasium-robotics' model; the "
-            "registry's vil_camera, cam2, cam3 are used",
             "the reference rows are the ResNet-34: compare with encoder rrl34",
-            "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port; rewards: mj_envs v0 dense (reward v0)",
+            "scenes: the fork's relocate has an invisible table (so the bottom camera sees the hand from below), a "
+            "red ball, target alpha 0.3 and no shadows, and its pen and target are opaque "
+            "(DAPG_relocate.xml:23,35-39,64,75, DAPG_pen.xml); gymnasium-robotics' models render here",
+            "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port (RRL: mujoco-py, MuJoCo 2)",
         ),
     )
 )

@@ -7,7 +7,10 @@ The door reward of the fork (and so the paper's) is hinge-only: it has no reach 
 Relocate's paper reward is mj_envs v0's dense reward: gymnasium-robotics 1.4.2's v1 flips
 the sign of its 0.1 * ||palm - object|| reach term (fixed upstream only in v2). ``v0`` is
 mj_envs v0's dense reward for every task (the DAPG paper's), with the reach terms' sign as
-v0 had it; ``dense`` is gymnasium-robotics' own.
+v0 had it; ``dense`` is gymnasium-robotics' own. ``sparse`` is the RRL fork's
+``USE_SPARSE_REWARDS`` reward (ShahRutav/mj_envs, set True for all four tasks; what RRL's logs
+were made with): door, hammer and pen the paper's reward (the same function), relocate 0 with
++10 for the ball within 0.1 m of the target and +20 more within 0.05 m.
 
 Run settings (H-InDex paper / released configs): hammer 100 trajectories x 100 iterations
 (2M steps at horizon 200), door 100 x 200 (4M), pen 200 x 400 (8M at horizon 100), relocate
@@ -40,8 +43,11 @@ HAND_DAPG_URL = (
 DOOR_TOP = CameraSpec("top", pos=(0.0, 0.0, 1.5), euler=(0.0, 0.0, 3.14))
 HAMMER_TOP = CameraSpec("top", pos=(0.0, 0.0, 1.1), euler=(0.0, 0.0, 3.14))
 PEN_VIL_NEAR = CameraSpec("vil_camera_near", pos=(0.0, -0.8, 0.8), quat=(0.92388, 0.382683, 0.0, 0.0))
-RELOCATE_CAM2 = CameraSpec("cam2", pos=(0.0, 0.8, 0.2), euler=(-1.57, 0.0, 3.14))
-RELOCATE_CAM3 = CameraSpec("cam3", pos=(0.8, 0.0, 0.2), euler=(0.0, 1.57, 1.57))
+RELOCATE_CAM2 = CameraSpec("cam2", pos=(0.0, 0.8, 0.2), euler=(-1.57, 0.0, 3.14))  # the fork's "top"
+RELOCATE_CAM3 = CameraSpec("cam3", pos=(0.8, 0.0, 0.2), euler=(0.0, 1.57, 1.57))  # the fork's "left_cross"
+RELOCATE_BOTTOM = CameraSpec("bottom", pos=(0.0, -0.04, -1.0), euler=(-3.14, 0.0, 3.14))
+"""RRL's first relocate camera (ShahRutav/mj_envs DAPG_relocate.xml): from the floor, looking up
+through the fork's invisible table."""
 
 
 @dataclass(frozen=True)
@@ -300,6 +306,13 @@ def relocate_reward(f: AdroitFrame) -> np.ndarray:
     return r + 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
 
 
+def relocate_reward_sparse(f: AdroitFrame) -> np.ndarray:
+    """The RRL fork's sparse relocate reward: 0, +10 with the ball within 0.1 m of the target,
+    +20 more within 0.05 m (ShahRutav/mj_envs relocate_v0.py, USE_SPARSE_REWARDS)."""
+    d = _norms(f.body["ball"] - f.site["target"])
+    return 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
+
+
 def relocate_goal(f: AdroitFrame) -> np.ndarray:
     return _norms(f.body["ball"] - f.site["target"]) < 0.1
 
@@ -326,6 +339,7 @@ def _adroit(
     gym_success: FrameFn,
     fell: Any = None,
     alt_goals: Any = None,
+    sparse: Any = None,
 ) -> TaskSpec:
     return register_task(
         TaskSpec(
@@ -339,7 +353,7 @@ def _adroit(
             act_dim=act_dim,
             goal=goal,
             success=SuccessRule(goal_text, min_steps),
-            rewards={"paper": paper, "v0": v0, "dense": None},
+            rewards={"paper": paper, "v0": v0, "dense": None, "sparse": paper if sparse is None else sparse},
             defaults=defaults,
             demos=DemoSources(
                 init_keys=init_keys,
@@ -427,7 +441,7 @@ RELOCATE = _adroit(
     f"{_GR}.adroit_relocate:AdroitHandRelocateEnv",
     horizon=200,
     cameras=("vil_camera", "cam2", "cam3"),  # relocate_dapg.yaml; features concatenated in this order
-    extra_cameras=(RELOCATE_CAM2, RELOCATE_CAM3),
+    extra_cameras=(RELOCATE_CAM2, RELOCATE_CAM3, RELOCATE_BOTTOM),
     proprio=slice(6, -6),
     state_dim=39,
     act_dim=30,
@@ -436,6 +450,7 @@ RELOCATE = _adroit(
     min_steps=25,
     paper=relocate_reward,
     v0=relocate_reward,
+    sparse=relocate_reward_sparse,
     defaults=PaperDefaults(trajectories=200, iterations=300, ema_momentum=0.01),
     reads=RELOCATE_READS,
     observe=relocate_obs,
