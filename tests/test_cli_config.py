@@ -68,6 +68,10 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "bc_eval_every": (["5"], 5),
     "frame_history": (["3"], 3),
     "policy_activation": (["relu"], "relu"),
+    "policy_input": (["batchnorm"], "batchnorm"),
+    "success_rule": (["mj_envs"], "mj_envs"),
+    "visuals": (["fork"], "fork"),
+    "proprio": (["arm_hand"], "arm_hand"),
     "precision": (["auto"], "auto"),
     "demo_construction": (["release"], "release"),
     "dexmv_scenes": (["rl"], "rl"),
@@ -122,10 +126,12 @@ def _dry_run(app, argv: list[str], capsys) -> dict:
 def test_every_train_flag_reaches_the_config(field, capsys, tmp_path) -> None:
     words, expected = TRAIN_VALUES[field]
     base = ["train", "--task", "door", "--out", str(tmp_path / "r")]
-    if field in ("weights", "adapter", "bf16", "encoder_backend", "frame_history", "precision"):
+    if field in ("weights", "adapter", "bf16", "encoder_backend", "frame_history", "precision", "proprio"):
         base += ["--obs", "encoder:rrl"]  # encoder-only settings are refused with obs=state
-    if field == "bc_eval_every":
-        base += ["--learner", "bc"]  # evaluations during BC belong to the BC learner
+    if field == "proprio":
+        base += ["--task", "relocate"]  # the arm's joints: relocate's 30
+    if field in ("bc_eval_every", "policy_input"):
+        base += ["--learner", "bc"]  # evaluations during BC, CortexBench's BC network: the BC learner
     if field == "env_groups":
         base += ["--workers", "4"]  # groups must divide the workers
     default = _dry_run(RL_APP, base, capsys)[field]

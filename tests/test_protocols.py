@@ -77,7 +77,8 @@ def test_cortexbench_sweep_records_the_protocol_and_reports_best_beside_last3(sh
     assert "highest eval success seen during training" in md and "| last-3 mean | best during training |" in md
     row = next(r for r in csv_rows(out / "report" / "success_table.csv") if r["task"] == "pen")
     best = [
-        max(float(x["eval_success"]) for x in csv_rows(out / f"pen__state__s{s}" / "metrics.csv")) for s in (100, 200)
+        max(float(x["eval_success_mj_envs"]) for x in csv_rows(out / f"pen__state__s{s}" / "metrics.csv"))
+        for s in (100, 200)  # pen's score under cortexbench: mj_envs' rule
     ]
     assert float(row["success_mean"]) == pytest.approx(np.mean(best)) and row["statistic"] == "best"
 
@@ -114,11 +115,14 @@ def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], 
                 pretrained = (task, enc) not in random_weights
                 feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": pretrained}}}
                 rd.write_config(cfg.to_json(), features=feats)
-                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success")
+                rule = "eval_success" if cfg.success_rule == "paper" else f"eval_success_{cfg.success_rule}"
+                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success",
+                        *([rule] if rule != "eval_success" else []))  # fmt: skip
                 log = rd.metrics(cols, resume_iteration=None)
-                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
+                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0, rule: 0.0}
                 log.log({"iteration": 1, "env_steps": 10, **zero})
-                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v})
+                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v,
+                         rule: v})  # fmt: skip
                 rd.finish({"iteration": 2})
     (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
     return root
@@ -419,12 +423,60 @@ def test_hindex_evaluates_28_adroit_32_dexmv_episodes_seeded_from_the_run_seed()
     assert TrainConfig().eval_seeds(2) == [10_000, 10_001]  # outside the protocol: fixed seeds
 
 
-def test_hindex_declares_its_statistic_inferred_and_pen_translucent() -> None:
+def test_hindex_declares_its_statistic_inferred() -> None:
     p = get_protocol("hindex")
     assert p.statistic_basis.startswith("inferred") and "never says" in p.statistic_basis
     assert p.to_json()["statistic_basis"] == p.statistic_basis  # sweep.json records it
-    assert any("pen" in d and "translucent" in d for d in p.differences)
     assert any("Table 4" in s and "Table 5" in s for s in p.sources)
+
+
+def _model(task: str, visuals: str = "gymnasium"):
+    from hindex_rl.envs import make
+
+    env = make(task, obs="state", **({"visuals": visuals} if visuals != "gymnasium" else {}))
+    return env, env.model
+
+
+def test_the_forks_looks_render_under_hindex_and_rrl() -> None:
+    import mujoco
+
+    assert _resolved("hindex", "pen", "hindex").visuals == "fork"
+    assert _resolved("hindex", "door", "hindex").visuals == "gymnasium"
+    assert {t: _resolved("rrl", t, "rrl34").visuals for t in ("door", "hammer", "pen", "relocate")} == {
+        "door": "gymnasium", "hammer": "gymnasium", "pen": "fork", "relocate": "fork"}  # fmt: skip
+    geom = mujoco.mjtObj.mjOBJ_GEOM
+    env, m = _model("pen", "fork")  # DAPG_pen.xml:70-71,85-86: pen and target rgba .6 .6 .6 1
+    for name in ("pen", "target"):
+        np.testing.assert_allclose(m.geom_rgba[mujoco.mj_name2id(m, geom, name)], [0.6, 0.6, 0.6, 1.0])
+    env.close()
+    env, m = _model("pen")  # gymnasium-robotics: .6 .6 .6 .6 and .3
+    assert [m.geom_rgba[mujoco.mj_name2id(m, geom, n)][3] for n in ("pen", "target")] == pytest.approx([0.6, 0.3])
+    env.close()
+    env, m = _model("relocate", "fork")  # ShahRutav/mj_envs DAPG_relocate.xml
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "table")
+    legs = [i for i in range(m.ngeom) if m.geom_bodyid[i] == table]
+    assert len(legs) == 5 and all((m.geom_rgba[i] == 0).all() for i in legs)  # rgba="0 0 0 0"
+    ball = mujoco.mj_name2id(m, geom, "sphere")
+    np.testing.assert_allclose(m.geom_rgba[ball], [1, 0, 0, 1])
+    assert m.geom_matid[ball] == -1
+    np.testing.assert_allclose(m.site_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")], [0, 1, 0, 0.3])
+    assert not m.light_castshadow.any()  # castshadow="false"
+    env.close()
+
+
+def test_the_forks_looks_change_no_physics() -> None:
+    from hindex_rl.simcheck import reference_actions, replay_states
+
+    spec = get_task("relocate")
+    actions = reference_actions(spec, steps=10)
+    states = []
+    for visuals in ("gymnasium", "fork"):
+        env, _ = _model("relocate", visuals)
+        states.append(replay_states(env, actions, 0))
+        env.close()
+    np.testing.assert_array_equal(*states)  # the invisible table still holds the ball
+    with pytest.raises(ConfigError, match="looks gymnasium"):
+        TrainConfig(task="pour", visuals="fork").resolved()
 
 
 def _fork_camera_quat(euler: str) -> np.ndarray:
@@ -480,3 +532,104 @@ def test_rrl_runs_the_forks_sparse_rewards_and_a_frozen_encoder() -> None:
     frame = AdroitFrame(qpos=np.zeros((n, 36)), qvel=np.zeros((n, 36)), site={"palm": ball + 0.5, "target": target},
                         body={"ball": ball}, quat={}, joint={}, sensor={}, const={})  # fmt: skip
     np.testing.assert_array_equal(get_task("relocate").rewards["sparse"](frame), want)
+
+
+def test_cortexbench_clones_into_cortexbenchs_batchnorm_mlp() -> None:
+    import torch
+    from torch import nn
+
+    from hindex_rl.agent import build_policy
+    from hindex_rl.algos import behaviour_clone
+
+    cfg = _resolved("cortexbench", "relocate", "vc1", 100)
+    assert cfg.policy_input == "batchnorm"
+    policy = build_policy(cfg, get_task("relocate"), 40)
+    assert not policy.training  # acts on running statistics outside BC updates
+    obs = np.random.default_rng(0).normal(3.0, 2.0, (64, 40)).astype(np.float32)
+    act = np.random.default_rng(1).normal(0.5, 0.1, (64, 30)).astype(np.float32)
+    policy.set_transforms(obs, act)  # FCNetworkWithBatchNorm.set_transformations: pass
+    assert torch.equal(policy.in_shift, torch.zeros(40)) and torch.equal(policy.out_scale, torch.ones(30))
+    behaviour_clone(policy, obs, act, epochs=3, batch_size=16, lr=1e-3)
+    assert not policy.training and policy.input_bn.num_batches_tracked > 0
+
+    # mjrl@83d35df FCNetworkWithBatchNorm.forward, written out: BatchNorm1d, (Linear, ReLU) x 3, Linear
+    ref_bn = nn.BatchNorm1d(40).eval()
+    ref_bn.load_state_dict(policy.input_bn.state_dict())
+    x = torch.as_tensor(obs[:5])
+    h = ref_bn(x)
+    for layer in policy.layers[:-1]:
+        h = torch.relu(nn.functional.linear(h, layer.weight, layer.bias))
+    want = nn.functional.linear(h, policy.layers[-1].weight, policy.layers[-1].bias)  # raw output
+    torch.testing.assert_close(policy.act(x), want)
+    with pytest.raises(ValueError, match="BC only"):
+        policy.mean_jvp(x)
+    with pytest.raises(ConfigError, match="behaviour cloning"):
+        TrainConfig(policy_input="batchnorm").resolved()  # DAPG's NPG step needs the standardised input
+
+
+def test_cortexbench_scores_pen_by_mj_envs_rule() -> None:
+    from hindex_rl.tasks.adroit import AdroitFrame
+
+    assert _resolved("cortexbench", "pen", "vc1", 100).success_rule == "mj_envs"
+    assert _resolved("cortexbench", "relocate", "vc1", 100).success_rule == "paper"
+    assert _resolved("hindex", "pen", "hindex").success_rule == "paper"  # the fork's rule: orientation only
+    # mj_envs pen_v0: goal_achieved = dist < 0.075 and orien_similarity > 0.95, axes scaled by their lengths
+    spec = get_task("pen")
+    rule = spec.alt_goals["mj_envs"][1]
+    n = 3
+    goal = np.zeros((n, 3))
+    pen = np.array([[0.0, 0.0, 0.05], [0.08, 0.0, 0.0], [0.0, 0.0, 0.0]])  # 0.05 m, 0.08 m, at the goal
+    top = np.array([0.0, 0.0, 0.065])
+    cos = np.array([1.0, 1.0, 0.9])  # the pen's axis against the target's
+    axis = np.stack([np.sqrt(1 - cos**2), np.zeros(n), cos], 1) * 0.065
+    frame = AdroitFrame(
+        qpos=np.zeros((n, 30)), qvel=np.zeros((n, 30)),
+        site={"goal": goal, "pen_top": pen + axis, "pen_bottom": pen - axis, "target_top": np.tile(top, (n, 1)),
+              "target_bottom": np.tile(-top, (n, 1))},
+        body={"pen": pen}, quat={}, joint={}, sensor={},
+        const={"pen_length": np.full(n, 0.13), "tar_length": np.full(n, 0.13)},
+    )  # fmt: skip
+    dist = np.linalg.norm(pen - goal, axis=1)
+    orien = np.sum((2 * axis / 0.13) * (2 * np.tile(top, (n, 1)) / 0.13), axis=1)
+    np.testing.assert_array_equal(rule(frame), (dist < 0.075) & (orien > 0.95))
+    np.testing.assert_array_equal(rule(frame), [True, False, False])
+    np.testing.assert_array_equal(spec.goal(frame), [True, True, False])  # the fork's rule ignores the distance
+
+
+def test_a_runs_score_is_its_success_rule(tmp_path) -> None:
+    from hindex_repr.rundir import RunDir
+    from hindex_rl.bench.runs import collect_runs
+
+    cfg = TrainConfig(task="pen", learner="bc", success_rule="mj_envs")
+    with RunDir.start(tmp_path / "r", "rl", cfg.to_json()) as rd:
+        rd.write_config(cfg.to_json(), features={"extractors": {}})
+        log = rd.metrics(("iteration", "env_steps", "eval_return", "eval_success", "eval_success_mj_envs"),
+                         resume_iteration=None)  # fmt: skip
+        log.log({"iteration": 5, "env_steps": 0, "eval_return": 1.0, "eval_success": 0.8, "eval_success_mj_envs": 0.4})
+        rd.finish({"iteration": 5})
+    (run,), _ = collect_runs(tmp_path)
+    assert run.success.tolist() == [0.4]
+
+
+def test_cortexbench_feeds_relocates_30_d_proprio() -> None:
+    from hindex_rl.envs import make
+
+    cfg = _resolved("cortexbench", "relocate", "vc1", 100)
+    assert cfg.proprio == "arm_hand" and _resolved("cortexbench", "pen", "vc1", 100).proprio == "hand"
+    assert _resolved("cortexbench", "relocate", "state", 100).proprio == "hand"  # state rows see no proprio
+    assert get_task("relocate").proprio_width(cfg.proprio) == 30
+    env = make("relocate", obs="pixels", proprio="arm_hand", width=32, height=32, cameras=("vil_camera",))
+    try:
+        obs, _ = env.reset(seed=100)
+        d = env.data
+        # mj_envs relocate_v0.get_obs(): [qp[:-6], palm - obj, palm - target, obj - target]; CortexBench takes [:30]
+        qp = d.qpos.ravel()
+        palm = d.site_xpos[env.sim.S_grasp_site_id]
+        ball, target = d.xpos[env.sim.obj_body_id], d.site_xpos[env.sim.target_obj_site_id]
+        get_obs = np.concatenate([qp[:-6], palm - ball, palm - target, ball - target])
+        np.testing.assert_array_equal(obs["proprio"], get_obs[:30].astype(np.float32))
+        assert env.observation_space["proprio"].shape == (30,)
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="proprioceptions hand"):
+        TrainConfig(task="door", obs="encoder:rrl", proprio="arm_hand").resolved()

@@ -44,13 +44,15 @@ def build_features(cfg: TrainConfig, spec: TaskSpec, *, device: str | None = Non
             device=dev,
             precision="bf16" if cfg.bf16 else cfg.precision,
             backend=cfg.encoder_backend,
+            proprio=cfg.proprio,
         )
 
 
 def build_policy(
     cfg: TrainConfig, spec: TaskSpec, features_dim: int, *, demo_actions: np.ndarray | None = None
 ) -> GaussianMLPPolicy:
-    """The Gaussian MLP policy; its log-std starts at log(std of the demo actions) when given."""
+    """The Gaussian MLP policy (in eval mode: an input BatchNorm uses its running statistics
+    outside BC updates); its log-std starts at log(std of the demo actions) when given."""
     init_log_std = np.maximum(np.log(demo_actions.std(0) + 1e-8), cfg.min_log_std) if demo_actions is not None else 0.0
     return GaussianMLPPolicy(
         features_dim,
@@ -59,7 +61,8 @@ def build_policy(
         init_log_std=init_log_std,
         min_log_std=cfg.min_log_std,
         activation=cfg.policy_activation,
-    )
+        input_norm=cfg.policy_input,
+    ).eval()
 
 
 def policy_state(policy: GaussianMLPPolicy, features: CombinedFeatures) -> dict[str, torch.Tensor]:

@@ -56,7 +56,7 @@ def obs_setting(encoder: str) -> str:
     return "state" if encoder == "state" else f"encoder:{encoder}"
 
 
-ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history")
+ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history", "proprio")
 """Settings that only mean something with an encoder (refused with ``obs='state'``; a sweep's
 state rows take their defaults)."""
 
@@ -128,6 +128,13 @@ class TrainConfig:
     cameras, e.g. relocate's vil_camera, cam2, cam3 as the release rendered them)."""
     size: int = 256
     """Render size; encoders then resize to 256 and centre-crop 224."""
+    proprio: Literal["hand", "arm_hand"] = "hand"
+    """Proprioception beside the encoder features: 'hand' (the 24 hand joints, the paper's) or
+    'arm_hand' (the arm's joints too: relocate's 30, as CortexBench feeds get_obs()[:30]; pen's 24)."""
+    visuals: Literal["gymnasium", "fork"] = "gymnasium"
+    """Adroit scene looks: 'gymnasium' (gymnasium-robotics' models) or 'fork' (the RRL / H-InDex
+    mj_envs fork's: pen and target opaque; relocate's table invisible, a red ball, the target at
+    alpha 0.3, no shadows; door and hammer unchanged). What the cameras see, never the physics."""
     render_quality: Annotated[RenderQuality, tyro.conf.arg(aliases=("--quality",))] = "auto"
     """'auto' (fast on software GL, full on GPU), 'fast' or 'full'."""
     sim: Literal["mujoco", "warp"] = "mujoco"
@@ -166,6 +173,14 @@ class TrainConfig:
     differences of consecutive frames' features and the current one, then proprio once."""
     policy_activation: Literal["tanh", "relu"] = "tanh"
     """Policy MLP nonlinearity: 'tanh' (mjrl's Gaussian MLP, DAPG) or 'relu' (CortexBench's BC MLP)."""
+    policy_input: Literal["standardise", "batchnorm"] = "standardise"
+    """How the policy sees its input: 'standardise' (mjrl's Gaussian MLP: inputs standardised and
+    actions de-standardised with the demos' mean and std) or 'batchnorm' (CortexBench's BatchNormMLP:
+    a BatchNorm1d on the input and a raw linear output; behaviour cloning only)."""
+    success_rule: str = "paper"
+    """Which success rule a run's score (eval_success of the report, verify) uses: 'paper' (the
+    task's rule) or one of the task's other published rules, logged beside it in every run
+    (``hindex-rl tasks``: pen 'mj_envs', CortexBench's; door 'mj_envs')."""
     vf_hidden: tuple[int, ...] = (128, 128)
     """Value-baseline MLP hidden sizes (ReLU)."""
     vf_lr: float = 1e-3
@@ -291,6 +306,10 @@ class TrainConfig:
             need(not self.bf16, "bf16 casts the encoder: pass --obs encoder:<name>")
             need(self.precision == "fp32", f"precision={self.precision!r} needs an encoder: pass --obs encoder:<name>")
             need(
+                self.proprio == "hand",
+                f"proprio={self.proprio!r} goes beside encoder features: pass --obs encoder:<name>",
+            )
+            need(
                 self.encoder_backend == "torch",
                 f"encoder_backend={self.encoder_backend!r} needs an encoder: pass --obs encoder:<name>",
             )
@@ -343,6 +362,11 @@ class TrainConfig:
             self.bc_eval_every == 0 or self.learner == "bc",
             f"bc_eval_every={self.bc_eval_every} needs --learner bc (DAPG evaluates after every iteration)",
         )
+        need(
+            self.policy_input == "standardise" or self.learner == "bc",
+            f"policy_input={self.policy_input!r} is for behaviour cloning: add --learner bc (DAPG's NPG step "
+            "needs the standardised input)",
+        )
         need(self.bc_batch_size >= 1 and self.vf_batch_size >= 1, "bc_batch_size and vf_batch_size must be >= 1")
         need(self.cg_iters >= 1, f"cg_iters={self.cg_iters}: must be >= 1")
         need(all(h >= 1 for h in (*self.policy_hidden, *self.vf_hidden)), "hidden sizes must be >= 1")
@@ -355,6 +379,23 @@ class TrainConfig:
             need(
                 self.reward in spec.rewards,
                 f"reward={self.reward!r}: {spec.name} has rewards {', '.join(spec.rewards)}",
+            )
+            need(
+                self.sim != "warp" or self.proprio == "hand",
+                f"proprio={self.proprio!r}: MuJoCo Warp's worlds give the 24 hand joints; use --sim mujoco",
+            )
+            need(
+                self.proprio == "hand" or self.proprio in spec.proprio_options,
+                f"proprio={self.proprio!r}: {spec.name} has proprioceptions "
+                f"{', '.join(['hand', *spec.proprio_options])}",
+            )
+            need(
+                self.visuals == "gymnasium" or self.visuals in spec.visuals,
+                f"visuals={self.visuals!r}: {spec.name} has looks {', '.join(['gymnasium', *spec.visuals])}",
+            )
+            need(
+                self.success_rule == "paper" or self.success_rule in spec.alt_goals,
+                f"success_rule={self.success_rule!r}: {spec.name} has rules {', '.join(['paper', *spec.alt_goals])}",
             )
         if errs:
             raise ConfigError("invalid training config: " + "; ".join(errs))
@@ -383,6 +424,7 @@ class TrainConfig:
             "cameras": tuple(self.cameras),
             "max_episode_steps": self.horizon,
             "reward": self.reward,
+            **self.render_kwargs(),
             **get_task(self.task).scene_kwargs(self.scene("rl")),
             **self.sim_kwargs(),
         }
@@ -392,6 +434,14 @@ class TrainConfig:
         default simulator, so the env settings, cache keys and fingerprints of MuJoCo runs are the
         ones they always were."""
         return {"sim": self.sim} if self.sim != "mujoco" else {}
+
+    def render_kwargs(self) -> dict[str, str]:
+        """``make``'s ``visuals`` and ``proprio`` keywords where they are not the defaults (what a
+        demo's frames and proprio are rendered with too)."""
+        return {
+            **({"visuals": self.visuals} if self.visuals != "gymnasium" else {}),
+            **({"proprio": self.proprio} if self.proprio != "hand" else {}),
+        }
 
     def demo_env_kwargs(self) -> dict[str, Any]:
         """The scene this config's demos are collected and replayed in (DexMV: ``{"scene": ...}``)."""

@@ -306,8 +306,11 @@ def make_features(
     device: str | None = None,
     precision: str = "fp32",
     backend: str = "torch",
+    proprio: str = "hand",
 ) -> CombinedFeatures:
     """``"state"`` or ``"encoder:<name>"`` (any of ``hindex_repr.list_encoders()``) for ``task``.
+
+    ``proprio``: which proprioception goes beside the encoder features (``TaskSpec.proprio_width``).
 
     ``cameras`` default to the task's paper cameras; with several, one encoder sees all. The
     encoder settings go to ``load_encoder`` unchanged (``precision``: ``fp32``, ``bf16`` or
@@ -334,7 +337,8 @@ def make_features(
     )
     cams = tuple(cameras) or spec.cameras
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
-    return CombinedFeatures({"pixels": EncoderFeatures(enc, keys=keys), "proprio": ProprioFeatures(spec.proprio_dim)})
+    width = spec.proprio_width(proprio)
+    return CombinedFeatures({"pixels": EncoderFeatures(enc, keys=keys), "proprio": ProprioFeatures(width)})
 
 
 class FrameHistory:

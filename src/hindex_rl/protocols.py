@@ -194,7 +194,10 @@ register_protocol(
         learner="dapg",
         statistic="final",
         settings={"preset": "release", "momentum": 0.0, "eval_seeding": "run"},
-        per_task={t: {"eval_episodes": _hindex_eval_episodes(t)} for t in HINDEX_TASKS},
+        per_task={
+            t: {"eval_episodes": _hindex_eval_episodes(t), **({"visuals": "fork"} if t == "pen" else {})}
+            for t in HINDEX_TASKS
+        },
         per_encoder={"hindex": {"momentum": None}},  # None: the task registry's momentum (hammer 0.1, ...)
         tasks=HINDEX_TASKS,
         seeds=(0, 1, 2),
@@ -217,6 +220,8 @@ register_protocol(
             "num_cpu 4) and 32 on DexMV (scripts/dexmv/train.sh:4, num_cpu 8) (stage3_RL/mjrl/mjrl/samplers/"
             "core.py:204-211); episode i reset with seed + i (sample_paths(base_seed=seed), "
             "utils/train_agent.py:117-118, core.py:77-91,209)",
+            "pen looks: the fork makes the pen and its target opaque (stage3_RL/mj_envs/mj_envs/"
+            "hand_manipulation_suite/assets/DAPG_pen.xml:70-71,85-86, rgba .6 .6 .6 1): visuals fork",
             "seeds 0, 1, 2: the reference table's n_seeds / seeds columns",
         ),
         statistic_basis=(
@@ -228,8 +233,8 @@ register_protocol(
         differences=(
             "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files for door and "
             "hammer, newer simulator); contact-rich replays move between MuJoCo versions",
-            "pen: the release's fork draws the pen and its target opaque (DAPG_pen.xml:70-71,85-86); "
-            "gymnasium-robotics' model draws them translucent (alpha 0.6 / 0.3), and that is what renders here",
+            "pen renders the release fork's opaque pen and target (visuals fork) on gymnasium-robotics' model; "
+            "the simulation fingerprint has no shipped reference frame for that look (render check: no reference)",
             "evaluation episodes are seeded with the run seed + i as the release's were, but a seed gives "
             "another initial state in gymnasium-robotics than in the release's mj_envs / dexmv-sim",
             "DexMV runs on the library's MuJoCo-4 migration of dexmv-sim",
@@ -258,7 +263,10 @@ register_protocol(
             "bc_eval_every": 5,
             "eval_episodes": 25,
             "frame_history": 3,
+            "policy_input": "batchnorm",
+            "eval_seeding": "run",
         },
+        per_task={"pen": {"success_rule": "mj_envs"}, "relocate": {"proprio": "arm_hand"}},
         tasks=("pen", "relocate"),
         seeds=(100, 200, 300),
         reference="cortexbench",
@@ -271,14 +279,23 @@ register_protocol(
             "epoch > 0 or at the last epoch; eval/highest_success is the running maximum",
             "cortexbench/mujoco_vc/visual_imitation/launch_all_jobs.sh: env=pen-v0,relocate-v0 seed=100,200,300",
             "cortexbench/mujoco_vc/src/mujoco_vc/supported_envs.py: pen-v0 and relocate-v0 are the Adroit suite",
+            "policy: BatchNormMLP (mjrl@83d35df mjrl/utils/fc_network.py:86-104, FCNetworkWithBatchNorm): "
+            "BatchNorm1d on the input, raw linear output, no transforms: policy_input batchnorm",
+            "pen success: mj_envs' goal_achieved = dist < 0.075 and orien_similarity > 0.95 on > 20 steps "
+            "(robohive@c1557f5 mj_envs/envs/hand_manipulation_suite/pen_v0.py:86,137-142): success_rule mj_envs",
+            "relocate proprio: get_obs()[:30] (eai-vc cortexbench/mujoco_vc/src/mujoco_vc/gym_wrapper.py:268-271), "
+            "qpos[:30], the 6 arm joints and 24 hand joints: proprio arm_hand (pen: get_obs()[:24], the hand's)",
+            "evaluation seeds: train_loop.py sample_paths(..., base_seed=config['seed']): episode i resets with "
+            "seed + i",
         ),
         differences=(
             "demos: CortexBench's adroit-expert-v1.0 files are not public here; the 100 expert demos are "
             "rollouts of the hand_dapg expert policies (noisy, successful only), generated on first use",
-            "policy input: standardised with the demos' mean/std, where CortexBench's BatchNormMLP puts a "
-            "BatchNorm1d layer in front of the MLP",
             "evaluations after 5, 10, ..., 100 trained epochs (CortexBench: after 6, 11, ..., 96 and 100)",
-            "evaluation episodes reset with seeds eval_seed + i, not CortexBench's base_seed = the run seed",
+            "simulator: CortexBench ran mj_envs v0 on mujoco-py / MuJoCo 2; here gymnasium-robotics' MuJoCo-4 "
+            "port (same model files; contact-rich replays move between MuJoCo versions)",
+            "evaluation episodes reset with seeds seed + i as CortexBench's (mjrl sample_paths(base_seed=seed)), "
+            "but a seed gives another initial state in gymnasium-robotics than in mj_envs",
         ),
     )
 )
@@ -303,8 +320,13 @@ register_protocol(
         per_task={
             "door": {"trajectories": 200, "cameras": ("top",)},
             "hammer": {"trajectories": 200, "cameras": ("top",)},
-            "pen": {"trajectories": 400, "cameras": ("vil_camera_near",)},
-            "relocate": {"trajectories": 200, "policy_hidden": (512, 512), "cameras": ("bottom", "cam2", "cam3")},
+            "pen": {"trajectories": 400, "cameras": ("vil_camera_near",), "visuals": "fork"},
+            "relocate": {
+                "trajectories": 200,
+                "policy_hidden": (512, 512),
+                "cameras": ("bottom", "cam2", "cam3"),
+                "visuals": "fork",
+            },
         },
         tasks=("door", "hammer", "pen", "relocate"),
         seeds=(10, 11, 12),
@@ -322,14 +344,16 @@ register_protocol(
             "door_v0.py:8, hammer_v0.py:9, pen_v0.py:9, relocate_v0.py:8,57-62); the logs agree (pen returns in "
             "multiples of 50, relocate of 10, minimum exactly 0; door never below -49.3). Door, hammer and pen's "
             "sparse reward is the paper reward; relocate's is 0, +10 within 0.1 m, +20 more within 0.05 m",
+            "scenes (visuals fork): the fork's relocate has an invisible table (the bottom camera sees the hand from "
+            "below), a red ball, target alpha 0.3 and no shadows; its pen and target are opaque "
+            "(ShahRutav/mj_envs DAPG_relocate.xml:23,35-39,64,75, DAPG_pen.xml)",
             "no EMA-BN: RRL's ResNet-34 is frozen (rrl/encoder.py, rrl/multicam.py:14-26,58): momentum 0",
             "statistic: logs/log.csv success_rate at the last iteration (299; relocate seed 12 at 275)",
         ),
         differences=(
             "the reference rows are the ResNet-34: compare with encoder rrl34",
-            "scenes: the fork's relocate has an invisible table (so the bottom camera sees the hand from below), a "
-            "red ball, target alpha 0.3 and no shadows, and its pen and target are opaque "
-            "(DAPG_relocate.xml:23,35-39,64,75, DAPG_pen.xml); gymnasium-robotics' models render here",
+            "pen and relocate render the fork's looks (visuals fork) on gymnasium-robotics' models; the simulation "
+            "fingerprint has no shipped reference frame for them (render check: no reference)",
             "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port (RRL: mujoco-py, MuJoCo 2)",
         ),
     )

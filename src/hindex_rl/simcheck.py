@@ -195,7 +195,7 @@ def fingerprint(
     if pixels:
         out["render"] = {}
         cams = tuple(kwargs.get("cameras") or spec.cameras)
-        unseen = kwargs.get("background") is not None or kwargs.get("arena", 0)
+        unseen = kwargs.get("background") is not None or kwargs.get("arena", 0) or "visuals" in kwargs
         if ref is not None and not unseen:
             env = build("pixels", **{**kwargs, "cameras": cams, "quality": quality,
                                      "width": RENDER_SIZE, "height": RENDER_SIZE})  # fmt: skip
@@ -214,7 +214,7 @@ def fingerprint(
                                       "verdict": _verdict(mean if d.any() else 0.0, RENDER_CLOSE)}  # fmt: skip
                 parts.append(out["render"][cam]["verdict"])
         else:
-            why = "an unseen scene (background / arena) has no reference frame" if unseen else "no reference"
+            why = "an unseen scene (background / arena / visuals) has no reference frame" if unseen else "no reference"
             out["render"] = {"verdict": "no reference", "hint": why}
     out["verdict"] = _worst(parts) if parts else "no reference"
     out["setup"] = setup_id(out)

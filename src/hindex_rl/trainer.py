@@ -190,7 +190,7 @@ class Trainer:
                 size=cfg.size,
                 quality=cfg.render_quality,
                 progress=self.progress,
-                env_kwargs=scene | cfg.sim_kwargs(),  # --sim warp: demo frames from the ray tracer too
+                env_kwargs=scene | cfg.sim_kwargs() | cfg.render_kwargs(),  # --sim warp: demo frames from the ray tracer too
                 on_demo=lambda done, _: self._done(done),
             )
             self._phase("encoding demo frames", len(chosen), "demos")
@@ -211,6 +211,7 @@ class Trainer:
             "construction": cfg.demo_construction,
             **scene,
             **cfg.sim_kwargs(),
+            **cfg.render_kwargs(),  # old entries (gymnasium-robotics' looks) stay valid
             **({"demo_steps": cfg.demo_steps} if cfg.demo_steps is not None else {}),  # old entries stay valid
         }
         release = cfg.ema_updates == "release"

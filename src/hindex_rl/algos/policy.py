@@ -17,6 +17,11 @@ class GaussianMLPPolicy(nn.Module):
     The last layer starts 100x smaller than PyTorch's default init (mjrl), so the initial
     mean is close to ``out_shift``. ``log_std`` is state independent and clamped at
     ``min_log_std`` after every update.
+
+    ``input_norm="batchnorm"`` is CortexBench's ``BatchNormMLP`` (mjrl@83d35df
+    ``FCNetworkWithBatchNorm``): a ``BatchNorm1d`` on the input (batch statistics in train mode,
+    running ones in eval mode), a raw linear output, and no data transforms (``set_transforms``
+    does nothing). It is for behaviour cloning: the NPG step's ``mean_jvp`` refuses it.
     """
 
     def __init__(
@@ -28,11 +33,15 @@ class GaussianMLPPolicy(nn.Module):
         init_log_std: float | np.ndarray = 0.0,
         min_log_std: float = -3.0,
         activation: str = "tanh",
+        input_norm: str = "standardise",
     ) -> None:
         super().__init__()
         acts = {"tanh": torch.tanh, "relu": torch.relu}
         if activation not in acts:
             raise ValueError(f"activation={activation!r}: use one of {sorted(acts)}")
+        if input_norm not in ("standardise", "batchnorm"):
+            raise ValueError(f"input_norm={input_norm!r}: use 'standardise' or 'batchnorm'")
+        self.input_norm = input_norm
         self.activation = acts[activation]
         sizes = [obs_dim, *hidden, act_dim]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
@@ -47,14 +56,18 @@ class GaussianMLPPolicy(nn.Module):
         self.log_std = nn.Parameter(torch.from_numpy(init))
         self.min_log_std = float(min_log_std)
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.input_bn = nn.BatchNorm1d(obs_dim) if input_norm == "batchnorm" else None
         self.clamp_log_std()
 
     def set_transforms(self, obs: np.ndarray, act: np.ndarray, *, min_scale: float = 1e-3) -> None:
         """Fix input/output standardisation from data (demo observations and actions).
 
         mjrl divides by ``std + 1e-8``; the std here is floored at ``min_scale`` so a feature
-        that is constant in the demos cannot be blown up by 1e8 when it varies later.
+        that is constant in the demos cannot be blown up by 1e8 when it varies later. With
+        ``input_norm="batchnorm"`` nothing is set (CortexBench's network has no transforms).
         """
+        if self.input_bn is not None:
+            return
         with torch.no_grad():
             self.in_shift.copy_(torch.as_tensor(obs.mean(0)))
             self.in_scale.copy_(torch.as_tensor(np.maximum(obs.std(0), min_scale)))
@@ -63,6 +76,11 @@ class GaussianMLPPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Action mean."""
+        if self.input_bn is not None:
+            h = self.input_bn(obs)
+            for layer in self.layers[:-1]:
+                h = self.activation(layer(h))
+            return self.layers[-1](h)
         h = (obs - self.in_shift) / (self.in_scale + 1e-8)
         for layer in self.layers[:-1]:
             h = self.activation(layer(h))
@@ -79,6 +97,8 @@ class GaussianMLPPolicy(nn.Module):
         input), then ``tanh_backward`` / ``threshold_backward`` of the activation, then the output
         scale; so the bits are ``jvp``'s (``tests/test_rl_algos.py``), and learning curves are too.
         """
+        if self.input_bn is not None:
+            raise ValueError("mean_jvp needs the standardised input: a BatchNorm-input policy is for BC only")
         derivative = {torch.tanh: torch.ops.aten.tanh_backward, torch.relu: _relu_jvp}[self.activation]
         with torch.no_grad():
             h = (obs - self.in_shift) / (self.in_scale + 1e-8)

@@ -76,6 +76,11 @@ class RunRecord:
         return float(self.returns[-1])
 
 
+def success_column(rule: str) -> str:
+    """The ``metrics.csv`` column of a run's success rule (``TrainConfig.success_rule``)."""
+    return "eval_success" if rule == "paper" else f"eval_success_{rule}"
+
+
 def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list[RunRecord], list[str]]:
     """Every valid RL run folder below ``root`` (and notes on the folders left out, each with its
     reason). ``trials``: the run folder names that belong (a sweep's grid); others are left out."""
@@ -90,7 +95,9 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
             continue
         try:
             summary = validate_run_dir(folder, "rl")
-            rows = [r for r in read_metrics(folder / METRICS) if "eval_success" in r]
+            c0 = summary.config
+            column = success_column(c0.get("success_rule", "paper"))
+            rows = [r for r in read_metrics(folder / METRICS) if column in r]
         except (RunDirError, ValueError, KeyError) as exc:
             notes.append(f"left out {folder.name}: {one_line(exc)}")
             continue
@@ -113,7 +120,7 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
                 weights=weights_label(summary.document.get("features", {})),
                 done=summary.done is not None,
                 steps=np.array([r["env_steps"] for r in rows]),
-                success=np.array([r["eval_success"] for r in rows]),
+                success=np.array([r[column] for r in rows]),
                 returns=np.array([r["eval_return"] for r in rows]),
                 config=c,
                 train_success=np.array([r["train_success"] for r in rows if "train_success" in r]),

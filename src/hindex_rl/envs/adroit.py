@@ -54,13 +54,22 @@ def _camera_env_class(base: type) -> type:
     """``base`` (a gymnasium-robotics env) whose model is compiled with extra cameras."""
 
     class WithCameras(base):  # type: ignore[misc, valid-type]
-        def __init__(self, extra_cameras: tuple[CameraSpec, ...], background: int | None = None, **kwargs: Any) -> None:
+        def __init__(
+            self,
+            extra_cameras: tuple[CameraSpec, ...],
+            background: int | None = None,
+            visuals: Any = None,
+            **kwargs: Any,
+        ) -> None:
             self._extra_cameras = extra_cameras
             self._background = background
+            self._visuals = visuals
             super().__init__(**kwargs)
 
         def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
-            model = model_with_cameras(self.fullpath, self._extra_cameras, background=self._background)
+            model = model_with_cameras(
+                self.fullpath, self._extra_cameras, background=self._background, visuals=self._visuals
+            )
             model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
             model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
             return model, mujoco.MjData(model)
@@ -143,15 +152,24 @@ class AdroitEnv(TaskEnv):
         max_episode_steps: int | None = None,
         extra_cameras: tuple[CameraSpec, ...] = (),
         background: int | None = None,
+        visuals: str = "gymnasium",
+        proprio: str = "hand",
         render_mode: str | None = None,
         renderer: str = "opengl",
     ) -> None:
         spec = self._init_task(task, obs, reward, max_episode_steps, camera, cameras)
+        self.proprio_dim = spec.proprio_width(proprio)  # refuses a proprioception the task has not
+        self.proprio_mode = proprio
+        self._proprio = spec.sim.proprio if proprio == "hand" else spec.sim.proprio_options[proprio]
+        if visuals != "gymnasium" and visuals not in spec.visuals:
+            raise ConfigError(f"visuals={visuals!r}: {spec.name} has looks {', '.join(['gymnasium', *spec.visuals])}")
         cls = _camera_env_class(_sim_class(spec.sim.env_class))
         self.background = background
+        self.visuals = visuals
         self.sim = cls(
             extra_cameras=spec.extra_cameras + tuple(extra_cameras),
             background=background,
+            visuals=spec.visuals.get(visuals) if visuals != "gymnasium" else None,
             reward_type="dense",
             width=width,
             height=height,
@@ -252,8 +270,9 @@ class AdroitEnv(TaskEnv):
 
     @property
     def proprio(self) -> np.ndarray:
-        """The 24 hand-joint positions the policy sees (float32)."""
-        return self.data.qpos[self.task_spec.sim.proprio].astype(np.float32)
+        """The joint positions the policy sees (float32): the 24 hand joints, or with
+        ``proprio="arm_hand"`` the arm's too (relocate's 30, CortexBench's)."""
+        return self.data.qpos[self._proprio].astype(np.float32)
 
     def get_env_state(self) -> dict[str, np.ndarray]:
         return self.sim.get_env_state()
@@ -270,6 +289,8 @@ class AdroitEnv(TaskEnv):
             "horizon": self.horizon,
             "frame_skip": self.sim.frame_skip,
             "background": self.background,
+            **({"visuals": self.visuals} if self.visuals != "gymnasium" else {}),
+            **({"proprio": self.proprio_mode} if self.proprio_mode != "hand" else {}),
             "render": self.render_config.as_dict(),
             **({"renderer": "warp"} if self.renderer_kind == "warp" else {}),
         }

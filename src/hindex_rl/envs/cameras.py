@@ -7,6 +7,8 @@ are radians in MuJoCo's default ``xyz`` sequence, converted exactly as the XML c
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 import numpy as np
 
@@ -38,11 +40,18 @@ def add_cameras(spec: mujoco.MjSpec, cameras: tuple[CameraSpec, ...]) -> None:
 
 
 def model_with_cameras(
-    xml_path: str, cameras: tuple[CameraSpec, ...], *, background: int | None = None
+    xml_path: str,
+    cameras: tuple[CameraSpec, ...],
+    *,
+    background: int | None = None,
+    visuals: Callable[[mujoco.MjSpec], None] | None = None,
 ) -> mujoco.MjModel:
-    """Compile ``xml_path`` with extra cameras (and, given ``background``, an unseen scene)."""
+    """Compile ``xml_path`` with extra cameras (given ``visuals``, another published look of the
+    scene, ``TaskSpec.visuals``; given ``background``, an unseen scene)."""
     spec = mujoco.MjSpec.from_file(xml_path)
     add_cameras(spec, cameras)
+    if visuals is not None:
+        visuals(spec)
     if background is not None:
         from .backgrounds import apply_background
 

@@ -28,17 +28,25 @@ Renderer = Literal["opengl", "warp"]
 
 
 def observation_space(
-    spec: TaskSpec, obs: str, cameras: tuple[str, ...], state_space: spaces.Space, width: int, height: int
+    spec: TaskSpec,
+    obs: str,
+    cameras: tuple[str, ...],
+    state_space: spaces.Space,
+    width: int,
+    height: int,
+    *,
+    proprio_dim: int | None = None,
 ) -> spaces.Space:
     """One env's observations: the state space, or the pixel dict (a frame per camera, ``proprio``
-    and ``state``); the CPU envs' and, batched, MuJoCo Warp's (``envs.warp.WarpVectorEnv``)."""
+    (``proprio_dim`` wide, default the task's) and ``state``); the CPU envs' and, batched, MuJoCo
+    Warp's (``envs.warp.WarpVectorEnv``)."""
     if obs == "state":
         return state_space
     frame = spaces.Box(0, 255, (height, width, 3), np.uint8)
     return spaces.Dict(
         {
             **{camera_key(i, c): frame for i, c in enumerate(cameras)},
-            "proprio": spaces.Box(-np.inf, np.inf, (spec.proprio_dim,), np.float32),
+            "proprio": spaces.Box(-np.inf, np.inf, (proprio_dim or spec.proprio_dim,), np.float32),
             "state": state_space,
         }
     )
@@ -68,6 +76,7 @@ class TaskEnv(gym.Env):
         self.task, self.obs_mode, self.reward_mode = spec.name, obs, reward
         self.horizon = max_episode_steps or spec.horizon
         self.cameras: tuple[str, ...] = tuple(cameras) if cameras else ((camera,) if camera else spec.cameras)
+        self.proprio_dim = spec.proprio_dim
         self._reset_goals()
         return spec
 
@@ -105,7 +114,7 @@ class TaskEnv(gym.Env):
         """The state space, or the pixel dict: a frame per camera, ``proprio`` and ``state``."""
         self.action_space = action_space
         self.observation_space = observation_space(
-            self.task_spec, self.obs_mode, self.cameras, state_space, width, height
+            self.task_spec, self.obs_mode, self.cameras, state_space, width, height, proprio_dim=self.proprio_dim
         )
 
     # --- success-rule bookkeeping ------------------------------------------------------------

@@ -114,6 +114,8 @@ class AdroitSim:
     """gymnasium-robotics' state observation (its ``_get_obs``, value for value)."""
     gym_success: FrameFn
     """gymnasium-robotics' per-step ``info["success"]``."""
+    proprio_options: Mapping[str, slice] = field(default_factory=dict)
+    """Other proprioceptions by name (``arm_hand``: CortexBench's, the arm's joints too), as qpos slices."""
 
 
 def _norms(v: np.ndarray) -> np.ndarray:
@@ -261,7 +263,10 @@ def _pen_distance(f: AdroitFrame) -> np.ndarray:
 
 
 def pen_gym_success(f: AdroitFrame) -> np.ndarray:
-    """gymnasium-robotics' flag: near the goal and the length-scaled axes' dot product > 0.95."""
+    """gymnasium-robotics' flag: near the goal and the length-scaled axes' dot product > 0.95. It is
+    also mj_envs' (and so CortexBench's) goal: ``dist < 0.075 and orien_similarity > 0.95``
+    (robohive@c1557f5 mj_envs/envs/hand_manipulation_suite/pen_v0.py:86,137-142), the pen's
+    ``mj_envs`` rule (the RRL / H-InDex fork dropped the distance)."""
     return (_pen_distance(f) < 0.075) & (_dots(*_pen_axes(f)) > 0.95)
 
 
@@ -317,6 +322,35 @@ def relocate_goal(f: AdroitFrame) -> np.ndarray:
     return _norms(f.body["ball"] - f.site["target"]) < 0.1
 
 
+# --- the fork's looks (``visuals="fork"``) -------------------------------------------------------
+
+
+def _unchanged_visuals(model: Any) -> None:
+    """Door and hammer: the fork's models look as gymnasium-robotics' do."""
+
+
+def pen_fork_visuals(model: Any) -> None:
+    """The RRL / H-InDex fork's pen: the pen and its target opaque (H-InDex
+    stage3_RL/mj_envs/.../DAPG_pen.xml:70-71,85-86: rgba .6 .6 .6 1), where gymnasium-robotics
+    draws them translucent (alpha .6 / .3)."""
+    for name in ("pen", "target"):
+        model.geom(name).rgba[3] = 1.0
+
+
+def relocate_fork_visuals(model: Any) -> None:
+    """RRL's fork relocate (ShahRutav/mj_envs DAPG_relocate.xml:23,35-39,64,75): the table and its
+    legs invisible (rgba 0 0 0 0, still colliding), a red ball (rgba 1 0 0 1, no material), the
+    target at alpha 0.3, and a light that casts no shadow."""
+    for geom in model.body("table").geoms:
+        geom.rgba = [0.0, 0.0, 0.0, 0.0]
+    ball = model.geom("sphere")
+    ball.material = ""
+    ball.rgba = [1.0, 0.0, 0.0, 1.0]
+    model.site("target").rgba = [0.0, 1.0, 0.0, 0.3]
+    for light in model.lights:
+        light.castshadow = False
+
+
 def _adroit(
     name: str,
     env_class: str,
@@ -340,6 +374,8 @@ def _adroit(
     fell: Any = None,
     alt_goals: Any = None,
     sparse: Any = None,
+    fork_visuals: Callable[[Any], None] = _unchanged_visuals,
+    proprio_options: Mapping[str, tuple[slice, int]] | None = None,
 ) -> TaskSpec:
     return register_task(
         TaskSpec(
@@ -366,8 +402,18 @@ def _adroit(
             ),
             fell=fell,
             alt_goals=alt_goals or {},
+            visuals={"fork": fork_visuals},
             extra_cameras=extra_cameras,
-            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio, reads, observe, gym_success),
+            proprio_options={k: width for k, (_, width) in (proprio_options or {}).items()},
+            sim=AdroitSim(
+                env_class,
+                f"AdroitHand{name.capitalize()}-v1",
+                proprio,
+                reads,
+                observe,
+                gym_success,
+                {k: sl for k, (sl, _) in (proprio_options or {}).items()},
+            ),
         )
     )
 
@@ -435,6 +481,14 @@ PEN = _adroit(
     gym_success=pen_gym_success,
     init_keys=("desired_orien", "qpos", "qvel"),
     fell=pen_fell,
+    fork_visuals=pen_fork_visuals,
+    proprio_options={"arm_hand": (slice(None, -6), 24)},  # CortexBench: get_obs()[:24], the same 24 joints
+    alt_goals={
+        "mj_envs": (
+            "pen within 0.075 m of the goal and length-scaled axes' dot product > 0.95 (original mj_envs, CortexBench)",
+            pen_gym_success,
+        )
+    },
 )
 RELOCATE = _adroit(
     "relocate",
@@ -451,6 +505,8 @@ RELOCATE = _adroit(
     paper=relocate_reward,
     v0=relocate_reward,
     sparse=relocate_reward_sparse,
+    fork_visuals=relocate_fork_visuals,
+    proprio_options={"arm_hand": (slice(None, -6), 30)},  # CortexBench: get_obs()[:30] = qpos[:30], arm and hand
     defaults=PaperDefaults(trajectories=200, iterations=300, ema_momentum=0.01),
     reads=RELOCATE_READS,
     observe=relocate_obs,

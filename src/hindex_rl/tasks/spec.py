@@ -117,10 +117,27 @@ class TaskSpec:
     """Suite-specific description the builder reads (model class, qpos slices...)."""
     default_reward: str = "paper"
     notes: str = ""
+    proprio_options: Mapping[str, int] = field(default_factory=dict)
+    """Other proprioceptions the builder can give, by name -> width (``arm_hand``: the arm's
+    joints too, CortexBench's); ``hand`` is ``proprio_dim``."""
+    visuals: Mapping[str, Callable[[Any], None]] = field(default_factory=dict)
+    """Other published looks of the task's scene, by name (``fork``: the RRL / H-InDex mj_envs
+    fork's): each edits a ``mujoco.MjSpec`` of the model before it compiles, changing what the
+    cameras see (colours, visibility, shadows) and never the physics."""
     alt_goals: Mapping[str, tuple[str, Callable[[Any], bool]]] = field(default_factory=dict)
     """Other published success rules, reported beside the paper's: name -> (goal in words,
     per-step goal). Each is held on more than ``success.min_steps`` steps like the main rule;
     runs log ``eval_success_<name>`` for it (door: ``mj_envs``, the original >= 1.35 rad)."""
+
+    def proprio_width(self, proprio: str = "hand") -> int:
+        """The width of the ``proprio`` observation ``proprio`` names (``hand``: ``proprio_dim``)."""
+        if proprio == "hand":
+            return self.proprio_dim
+        if proprio not in self.proprio_options:
+            raise ConfigError(
+                f"proprio={proprio!r}: {self.name} has proprioceptions {', '.join(['hand', *self.proprio_options])}"
+            )
+        return self.proprio_options[proprio]
 
     def episode_success(self, goal_steps: int) -> bool:
         """The paper's episode-level success rule."""
