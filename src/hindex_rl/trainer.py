@@ -190,7 +190,8 @@ class Trainer:
                 size=cfg.size,
                 quality=cfg.render_quality,
                 progress=self.progress,
-                env_kwargs=scene | cfg.sim_kwargs() | cfg.render_kwargs(),  # --sim warp: demo frames from the ray tracer too
+                # --sim warp: demo frames from the ray tracer too; --visuals / --proprio as the run sees them
+                env_kwargs=scene | cfg.sim_kwargs() | cfg.render_kwargs(),
                 on_demo=lambda done, _: self._done(done),
             )
             self._phase("encoding demo frames", len(chosen), "demos")
