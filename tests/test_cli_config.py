@@ -35,6 +35,7 @@ TRAIN_VALUES: dict[str, tuple[list[str], object]] = {
     "cameras": (["fixed", "top"], ["fixed", "top"]),
     "size": (["96"], 96),
     "render_quality": (["full"], "full"),
+    "sim": (["warp"], "warp"),
     "device": (["cpu"], "cpu"),
     "bf16": ([], True),
     "encoder_backend": (["openvino"], "openvino"),

@@ -348,7 +348,7 @@ class TrainConfig:
         need(self.sim in ("mujoco", "warp"), f"sim={self.sim!r}: use 'mujoco' or 'warp'")
         need(
             self.sim != "warp" or self.reward != "dense",
-            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper, v0 or sparse "
+            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper or v0 (or sparse) "
             "('dense' is gymnasium-robotics' own, computed inside its CPU step)",
         )
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
