@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from hindex_repr.errors import ConfigError
 from hindex_rl.bench import SweepConfig, build_report, get_protocol, load_references, run_sweep
 from hindex_rl.bench.references import REFERENCE_SETS
 from hindex_rl.cli import main
@@ -76,7 +77,8 @@ def test_cortexbench_sweep_records_the_protocol_and_reports_best_beside_last3(sh
     assert "highest eval success seen during training" in md and "| last-3 mean | best during training |" in md
     row = next(r for r in csv_rows(out / "report" / "success_table.csv") if r["task"] == "pen")
     best = [
-        max(float(x["eval_success"]) for x in csv_rows(out / f"pen__state__s{s}" / "metrics.csv")) for s in (100, 200)
+        max(float(x["eval_success_mj_envs"]) for x in csv_rows(out / f"pen__state__s{s}" / "metrics.csv"))
+        for s in (100, 200)  # pen's score under cortexbench: mj_envs' rule
     ]
     assert float(row["success_mean"]) == pytest.approx(np.mean(best)) and row["statistic"] == "best"
 
@@ -103,7 +105,7 @@ def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], 
     trials = {}
     for (task, enc), values in cells.items():
         for seed, v in zip(seeds_all, values, strict=False):
-            cfg = p.train_config(TrainConfig(), task)
+            cfg = p.train_config(TrainConfig(), task, enc)
             cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
                                          "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
             name = f"{task}__{enc}__s{seed}"
@@ -113,11 +115,14 @@ def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], 
                 pretrained = (task, enc) not in random_weights
                 feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": pretrained}}}
                 rd.write_config(cfg.to_json(), features=feats)
-                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success")
+                rule = "eval_success" if cfg.success_rule == "paper" else f"eval_success_{cfg.success_rule}"
+                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success",
+                        *([rule] if rule != "eval_success" else []))  # fmt: skip
                 log = rd.metrics(cols, resume_iteration=None)
-                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
+                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0, rule: 0.0}
                 log.log({"iteration": 1, "env_steps": 10, **zero})
-                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v})
+                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v,
+                         rule: v})  # fmt: skip
                 rd.finish({"iteration": 2})
     (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
     return root
@@ -300,3 +305,331 @@ def test_a_pixel_run_with_frame_history_trains_and_reloads(shared_data, renderin
     assert run.evaluate(2).mean_return == pytest.approx(float(logged["eval_return"]), rel=1e-5)
     with pytest.raises(Exception, match="frame_history=3 fuses encoder features"):
         TrainConfig(frame_history=3).resolve()
+
+
+# --- a flag the user typed wins, always (issue 36 §1) ----------------------------------------------
+
+
+def _dry_plan(argv: list[str], capsys) -> tuple[list[dict], str]:
+    assert main(["sweep", "--dry-run", "--no-estimate", "--out", "unused", *argv]) == 0
+    captured = capsys.readouterr()
+    return json.loads(captured.out), captured.err
+
+
+def test_typed_flags_equal_to_the_defaults_win_over_the_protocol(capsys) -> None:
+    # each value typed here is TrainConfig's default; quick sets 5 / 100 / relu
+    argv = ["--protocol", "quick", "--encoders", "state", "--tasks", "door", "--seeds", "0",
+            "--eval-episodes", "25", "--bc-epochs", "5", "--policy-activation", "tanh"]  # fmt: skip
+    (trial,), err = _dry_plan(argv, capsys)
+    cfg = trial["config"]
+    assert (cfg["eval_episodes"], cfg["bc_epochs"], cfg["policy_activation"]) == (25, 5, "tanh")
+    assert cfg["bc_batch_size"] == 256 and cfg["num_demos"] == 10  # the flags not typed keep the protocol's
+    (line,) = [ln for ln in err.splitlines() if "replace protocol quick's values" in ln]
+    for part in ("eval_episodes 25 (protocol: 5)", "bc_epochs 5 (protocol: 100)",
+                 "policy_activation tanh (protocol: relu)"):  # fmt: skip
+        assert part in line
+    assert "protocol quick:" in err and "statistic: final" in err
+    assert (trial["protocol"], trial["statistic"]) == ("quick", "final")
+
+
+def test_typed_backend_and_precision_win_and_the_dry_run_says_what_will_run(capsys) -> None:
+    argv = ["--protocol", "quick", "--encoders", "rrl", "--tasks", "door", "--seeds", "0", "--allow-random-weights"]
+    (auto,), _ = _dry_plan(argv, capsys)
+    assert (auto["config"]["encoder_backend"], auto["config"]["precision"]) == ("auto", "auto")
+    from hindex_repr.backends import openvino_available
+
+    # what auto resolves to here (no GPU in the test: the CPU's rule, docs/sweeps.md)
+    assert auto["runs"]["backend"].split()[0] == ("openvino" if openvino_available() else "torch")
+    assert auto["runs"]["weights"].startswith("RANDOM WEIGHTS")
+    (typed,), err = _dry_plan([*argv, "--encoder-backend", "torch", "--precision", "fp32"], capsys)
+    assert (typed["config"]["encoder_backend"], typed["config"]["precision"]) == ("torch", "fp32")
+    assert typed["runs"]["backend"] == "torch (requested)" and typed["runs"]["precision"] == "fp32"
+    assert "encoder_backend torch (protocol: auto), precision fp32 (protocol: auto)" in err
+
+
+def test_typed_bc_eval_every_0_wins_under_cortexbench(capsys) -> None:
+    argv = ["--protocol", "cortexbench", "--encoders", "state", "--tasks", "pen", "--seeds", "100"]
+    (trial,), _ = _dry_plan([*argv, "--bc-eval-every", "0"], capsys)
+    assert trial["config"]["bc_eval_every"] == 0  # CortexBench's 5 replaced by the typed 0
+    (untyped,), _ = _dry_plan(argv, capsys)
+    assert untyped["config"]["bc_eval_every"] == 5
+
+
+def test_typed_flags_are_found_in_every_spelling() -> None:
+    from hindex_repr.cli_app import typed_fields
+    from hindex_rl.cli import SweepArgs
+
+    got = typed_fields(SweepArgs, ["--eval-episodes=25", "--camera", "top", "--no-strict-sim", "--min-log-std", "-3",
+                                   "--quality", "fast", "--out", "x"])  # fmt: skip
+    train = {f.removeprefix("config.train.") for f in got if f.startswith("config.train.")}
+    assert train == {"eval_episodes", "cameras", "strict_sim", "min_log_std", "render_quality"}
+
+
+def test_sweep_json_records_the_typed_flags_and_what_they_replaced(monkeypatch, tmp_path) -> None:
+    import hindex_rl.bench.executors as executors
+    import hindex_rl.bench.sweep as sweep
+
+    monkeypatch.setattr(sweep, "check_simulation", lambda trials, strict: {})
+    monkeypatch.setattr(executors, "run_local", lambda jobs, fn, on_done, **kw: None)  # record, run nothing
+    argv = ["sweep", "--protocol", "quick", "--encoders", "state", "--tasks", "door", "--seeds", "0", "--no-estimate",
+            "--no-report", "--eval-episodes", "25", "--num-demos", "10", "--out", str(tmp_path / "s")]  # fmt: skip
+    main(argv)
+    doc = json.loads((tmp_path / "s" / "sweep.json").read_text())
+    assert doc["overrides"]["fields"] == {"eval_episodes": 25, "num_demos": 10}  # typed, both (10 is quick's own)
+    assert doc["overrides"]["replaced"] == {"eval_episodes": {"value": 25, "protocol": [5]}}
+
+
+def test_library_callers_name_their_overrides() -> None:
+    p = get_protocol("quick")
+    base = TrainConfig(eval_episodes=25)  # equal to the default: only an explicit override keeps it
+    assert p.train_config(base, "door").eval_episodes == 5
+    assert p.train_config(base, "door", overrides=["eval_episodes"]).eval_episodes == 25
+    with pytest.raises(ConfigError, match="not TrainConfig fields"):
+        p.train_config(base, "door", overrides=["eval_episode"])
+
+
+# --- issue 35: each protocol as its numbers were made, resolved through the library ---------------
+
+
+def _resolved(protocol: str, task: str, encoder: str, seed: int = 0) -> TrainConfig:
+    from hindex_rl.bench.sweep import trial_config
+
+    return trial_config(TrainConfig(), task, encoder, seed, protocol=protocol).resolved()
+
+
+def test_hindex_runs_ema_bn_on_the_hindex_encoder_only_as_the_release_did() -> None:
+    # the release passes test_time_momentum only to HInDexEncoderBN (stage3_RL/rrl/multicam.py:23-48);
+    # its module swap converts only the stem bn1 and updates in eval mode too: preset release
+    for task in get_protocol("hindex").tasks:
+        ours = _resolved("hindex", task, "hindex")
+        assert ours.momentum == get_task(task).defaults.ema_momentum, task
+        assert (ours.ema_scope, ours.ema_updates, ours.minibatches) == ("stem", "release", "mjrl"), task
+        for baseline in ("rrl", "r3m", "mvp", "vc1"):
+            assert _resolved("hindex", task, baseline).momentum == 0.0, (task, baseline)
+    assert any("only used in our algorithm" in s for s in get_protocol("hindex").sources)
+
+
+def test_hindex_evaluates_28_adroit_32_dexmv_episodes_seeded_from_the_run_seed() -> None:
+    # num_cpu * ceil(25 / num_cpu): num_cpu 4 (scripts/adroit/train.sh), 8 (scripts/dexmv/train.sh);
+    # sample_paths(base_seed=seed): worker i, episode j resets with seed + i * per_cpu + j
+    def release_seeds(seed: int, num_cpu: int) -> list[int]:
+        per_cpu = math.ceil(25 / num_cpu)
+        return [seed + i * per_cpu + j for i in range(num_cpu) for j in range(per_cpu)]
+
+    for task, num_cpu in (("door", 4), ("hammer", 4), ("pen", 4), ("pour", 8), ("relocate_mug", 8)):
+        for seed in (0, 2):
+            cfg = _resolved("hindex", task, "hindex", seed)
+            assert cfg.eval_seeds() == release_seeds(seed, num_cpu), (task, seed)
+    assert TrainConfig().eval_seeds(2) == [10_000, 10_001]  # outside the protocol: fixed seeds
+
+
+def test_hindex_declares_its_statistic_inferred() -> None:
+    p = get_protocol("hindex")
+    assert p.statistic_basis.startswith("inferred") and "never says" in p.statistic_basis
+    assert p.to_json()["statistic_basis"] == p.statistic_basis  # sweep.json records it
+    assert any("Table 4" in s and "Table 5" in s for s in p.sources)
+
+
+def _model(task: str, visuals: str = "gymnasium"):
+    from hindex_rl.envs import make
+
+    env = make(task, obs="state", **({"visuals": visuals} if visuals != "gymnasium" else {}))
+    return env, env.model
+
+
+def test_the_forks_looks_render_under_hindex_and_rrl() -> None:
+    import mujoco
+
+    assert _resolved("hindex", "pen", "hindex").visuals == "fork"
+    assert _resolved("hindex", "door", "hindex").visuals == "gymnasium"
+    assert {t: _resolved("rrl", t, "rrl34").visuals for t in ("door", "hammer", "pen", "relocate")} == {
+        "door": "gymnasium", "hammer": "gymnasium", "pen": "fork", "relocate": "fork"}  # fmt: skip
+    geom = mujoco.mjtObj.mjOBJ_GEOM
+    env, m = _model("pen", "fork")  # DAPG_pen.xml:70-71,85-86: pen and target rgba .6 .6 .6 1
+    for name in ("pen", "target"):
+        np.testing.assert_allclose(m.geom_rgba[mujoco.mj_name2id(m, geom, name)], [0.6, 0.6, 0.6, 1.0])
+    env.close()
+    env, m = _model("pen")  # gymnasium-robotics: .6 .6 .6 .6 and .3
+    assert [m.geom_rgba[mujoco.mj_name2id(m, geom, n)][3] for n in ("pen", "target")] == pytest.approx([0.6, 0.3])
+    env.close()
+    env, m = _model("relocate", "fork")  # ShahRutav/mj_envs DAPG_relocate.xml
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "table")
+    legs = [i for i in range(m.ngeom) if m.geom_bodyid[i] == table]
+    assert len(legs) == 5 and all((m.geom_rgba[i] == 0).all() for i in legs)  # rgba="0 0 0 0"
+    ball = mujoco.mj_name2id(m, geom, "sphere")
+    np.testing.assert_allclose(m.geom_rgba[ball], [1, 0, 0, 1])
+    assert m.geom_matid[ball] == -1
+    np.testing.assert_allclose(m.site_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")], [0, 1, 0, 0.3])
+    assert not m.light_castshadow.any()  # castshadow="false"
+    env.close()
+
+
+def test_the_forks_looks_change_no_physics() -> None:
+    from hindex_rl.simcheck import reference_actions, replay_states
+
+    spec = get_task("relocate")
+    actions = reference_actions(spec, steps=10)
+    states = []
+    for visuals in ("gymnasium", "fork"):
+        env, _ = _model("relocate", visuals)
+        states.append(replay_states(env, actions, 0))
+        env.close()
+    np.testing.assert_array_equal(*states)  # the invisible table still holds the ball
+    with pytest.raises(ConfigError, match="looks gymnasium"):
+        TrainConfig(task="pour", visuals="fork").resolved()
+
+
+def _fork_camera_quat(euler: str) -> np.ndarray:
+    """The orientation MuJoCo's XML compiler gives a camera the fork declares with ``euler``."""
+    import mujoco
+
+    xml = f'<mujoco><compiler angle="radian"/><worldbody><camera name="c" euler="{euler}"/></worldbody></mujoco>'
+    return mujoco.MjModel.from_xml_string(xml).cam_quat[0]
+
+
+def test_rrl_renders_rrls_cameras() -> None:
+    import mujoco
+
+    from hindex_rl.envs import make
+
+    assert _resolved("rrl", "pen", "rrl34").cameras == ("vil_camera_near",)
+    assert _resolved("rrl", "relocate", "rrl34").cameras == ("bottom", "cam2", "cam3")  # bottom, top, left_cross
+    env = make("relocate", obs="state")
+    try:
+        fork = {
+            "bottom": ("0 -0.04 -1.0", "-3.14 0 3.14"),
+            "cam2": ("0 0.8 0.2", "-1.57 0 3.14"),
+            "cam3": ("0.8 0. 0.2", "0 1.57 1.57"),
+        }  # fmt: skip  (DAPG_relocate.xml: bottom, top, left_cross)
+        for name, (pos, euler) in fork.items():
+            i = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+            np.testing.assert_allclose(env.model.cam_pos[i], [float(x) for x in pos.split()], atol=1e-12)
+            np.testing.assert_allclose(env.model.cam_quat[i], _fork_camera_quat(euler), atol=1e-9)
+    finally:
+        env.close()
+    env = make("pen", obs="state")  # the fork's pen vil_camera: (0, -0.8, 0.8) (DAPG_pen.xml:27)
+    try:
+        i = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, "vil_camera_near")
+        np.testing.assert_allclose(env.model.cam_pos[i], (0, -0.8, 0.8), atol=1e-12)
+    finally:
+        env.close()
+
+
+def test_rrl_runs_the_forks_sparse_rewards_and_a_frozen_encoder() -> None:
+    from hindex_rl.tasks.adroit import AdroitFrame
+
+    for task in ("door", "hammer", "pen", "relocate"):
+        cfg = _resolved("rrl", task, "rrl34")
+        assert (cfg.reward, cfg.momentum) == ("sparse", 0.0), task  # RRL's ResNet-34 is frozen
+    for task in ("door", "hammer", "pen"):  # the fork's USE_SPARSE_REWARDS branch is the paper reward
+        assert get_task(task).rewards["sparse"] is get_task(task).rewards["paper"]
+    # relocate: reward = 0; +10 within 0.1 m; +20 more within 0.05 m (relocate_v0.py:57-62)
+    dists = np.array([0.3, 0.1, 0.099, 0.05, 0.049, 0.0])
+    want = [0.0, 0.0, 10.0, 10.0, 30.0, 30.0]
+    n = len(dists)
+    ball = np.zeros((n, 3))
+    target = np.stack([dists, np.zeros(n), np.zeros(n)], 1)
+    frame = AdroitFrame(qpos=np.zeros((n, 36)), qvel=np.zeros((n, 36)), site={"palm": ball + 0.5, "target": target},
+                        body={"ball": ball}, quat={}, joint={}, sensor={}, const={})  # fmt: skip
+    np.testing.assert_array_equal(get_task("relocate").rewards["sparse"](frame), want)
+
+
+def test_cortexbench_clones_into_cortexbenchs_batchnorm_mlp() -> None:
+    import torch
+    from torch import nn
+
+    from hindex_rl.agent import build_policy
+    from hindex_rl.algos import behaviour_clone
+
+    cfg = _resolved("cortexbench", "relocate", "vc1", 100)
+    assert cfg.policy_input == "batchnorm"
+    policy = build_policy(cfg, get_task("relocate"), 40)
+    assert not policy.training  # acts on running statistics outside BC updates
+    obs = np.random.default_rng(0).normal(3.0, 2.0, (64, 40)).astype(np.float32)
+    act = np.random.default_rng(1).normal(0.5, 0.1, (64, 30)).astype(np.float32)
+    policy.set_transforms(obs, act)  # FCNetworkWithBatchNorm.set_transformations: pass
+    assert torch.equal(policy.in_shift, torch.zeros(40)) and torch.equal(policy.out_scale, torch.ones(30))
+    behaviour_clone(policy, obs, act, epochs=3, batch_size=16, lr=1e-3)
+    assert not policy.training and policy.input_bn.num_batches_tracked > 0
+
+    # mjrl@83d35df FCNetworkWithBatchNorm.forward, written out: BatchNorm1d, (Linear, ReLU) x 3, Linear
+    ref_bn = nn.BatchNorm1d(40).eval()
+    ref_bn.load_state_dict(policy.input_bn.state_dict())
+    x = torch.as_tensor(obs[:5])
+    h = ref_bn(x)
+    for layer in policy.layers[:-1]:
+        h = torch.relu(nn.functional.linear(h, layer.weight, layer.bias))
+    want = nn.functional.linear(h, policy.layers[-1].weight, policy.layers[-1].bias)  # raw output
+    torch.testing.assert_close(policy.act(x), want)
+    with pytest.raises(ValueError, match="BC only"):
+        policy.mean_jvp(x)
+    with pytest.raises(ConfigError, match="behaviour cloning"):
+        TrainConfig(policy_input="batchnorm").resolved()  # DAPG's NPG step needs the standardised input
+
+
+def test_cortexbench_scores_pen_by_mj_envs_rule() -> None:
+    from hindex_rl.tasks.adroit import AdroitFrame
+
+    assert _resolved("cortexbench", "pen", "vc1", 100).success_rule == "mj_envs"
+    assert _resolved("cortexbench", "relocate", "vc1", 100).success_rule == "paper"
+    assert _resolved("hindex", "pen", "hindex").success_rule == "paper"  # the fork's rule: orientation only
+    # mj_envs pen_v0: goal_achieved = dist < 0.075 and orien_similarity > 0.95, axes scaled by their lengths
+    spec = get_task("pen")
+    rule = spec.alt_goals["mj_envs"][1]
+    n = 3
+    goal = np.zeros((n, 3))
+    pen = np.array([[0.0, 0.0, 0.05], [0.08, 0.0, 0.0], [0.0, 0.0, 0.0]])  # 0.05 m, 0.08 m, at the goal
+    top = np.array([0.0, 0.0, 0.065])
+    cos = np.array([1.0, 1.0, 0.9])  # the pen's axis against the target's
+    axis = np.stack([np.sqrt(1 - cos**2), np.zeros(n), cos], 1) * 0.065
+    frame = AdroitFrame(
+        qpos=np.zeros((n, 30)), qvel=np.zeros((n, 30)),
+        site={"goal": goal, "pen_top": pen + axis, "pen_bottom": pen - axis, "target_top": np.tile(top, (n, 1)),
+              "target_bottom": np.tile(-top, (n, 1))},
+        body={"pen": pen}, quat={}, joint={}, sensor={},
+        const={"pen_length": np.full(n, 0.13), "tar_length": np.full(n, 0.13)},
+    )  # fmt: skip
+    dist = np.linalg.norm(pen - goal, axis=1)
+    orien = np.sum((2 * axis / 0.13) * (2 * np.tile(top, (n, 1)) / 0.13), axis=1)
+    np.testing.assert_array_equal(rule(frame), (dist < 0.075) & (orien > 0.95))
+    np.testing.assert_array_equal(rule(frame), [True, False, False])
+    np.testing.assert_array_equal(spec.goal(frame), [True, True, False])  # the fork's rule ignores the distance
+
+
+def test_a_runs_score_is_its_success_rule(tmp_path) -> None:
+    from hindex_repr.rundir import RunDir
+    from hindex_rl.bench.runs import collect_runs
+
+    cfg = TrainConfig(task="pen", learner="bc", success_rule="mj_envs")
+    with RunDir.start(tmp_path / "r", "rl", cfg.to_json()) as rd:
+        rd.write_config(cfg.to_json(), features={"extractors": {}})
+        log = rd.metrics(("iteration", "env_steps", "eval_return", "eval_success", "eval_success_mj_envs"),
+                         resume_iteration=None)  # fmt: skip
+        log.log({"iteration": 5, "env_steps": 0, "eval_return": 1.0, "eval_success": 0.8, "eval_success_mj_envs": 0.4})
+        rd.finish({"iteration": 5})
+    (run,), _ = collect_runs(tmp_path)
+    assert run.success.tolist() == [0.4]
+
+
+def test_cortexbench_feeds_relocates_30_d_proprio() -> None:
+    from hindex_rl.envs import make
+
+    cfg = _resolved("cortexbench", "relocate", "vc1", 100)
+    assert cfg.proprio == "arm_hand" and _resolved("cortexbench", "pen", "vc1", 100).proprio == "hand"
+    assert _resolved("cortexbench", "relocate", "state", 100).proprio == "hand"  # state rows see no proprio
+    assert get_task("relocate").proprio_width(cfg.proprio) == 30
+    env = make("relocate", obs="pixels", proprio="arm_hand", width=32, height=32, cameras=("vil_camera",))
+    try:
+        obs, _ = env.reset(seed=100)
+        d = env.data
+        # mj_envs relocate_v0.get_obs(): [qp[:-6], palm - obj, palm - target, obj - target]; CortexBench takes [:30]
+        qp = d.qpos.ravel()
+        palm = d.site_xpos[env.sim.S_grasp_site_id]
+        ball, target = d.xpos[env.sim.obj_body_id], d.site_xpos[env.sim.target_obj_site_id]
+        get_obs = np.concatenate([qp[:-6], palm - ball, palm - target, ball - target])
+        np.testing.assert_array_equal(obs["proprio"], get_obs[:30].astype(np.float32))
+        assert env.observation_space["proprio"].shape == (30,)
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="proprioceptions hand"):
+        TrainConfig(task="door", obs="encoder:rrl", proprio="arm_hand").resolved()

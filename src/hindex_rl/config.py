@@ -28,7 +28,7 @@ def _task_choices() -> Any:
     return Literal[tuple(list_tasks())]  # type: ignore[valid-type]
 
 
-Reward = Literal["paper", "v0", "dense"]
+Reward = Literal["paper", "v0", "dense", "sparse"]
 RenderQuality = Literal["auto", "fast", "full"]
 Preset = Literal["paper", "release"]
 
@@ -56,7 +56,7 @@ def obs_setting(encoder: str) -> str:
     return "state" if encoder == "state" else f"encoder:{encoder}"
 
 
-ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history")
+ENCODER_ONLY = ("weights", "adapter", "bf16", "precision", "encoder_backend", "frame_history", "proprio")
 """Settings that only mean something with an encoder (refused with ``obs='state'``; a sweep's
 state rows take their defaults)."""
 
@@ -91,7 +91,8 @@ class TrainConfig:
     eval_episodes: int = 25
     """Evaluation episodes after BC and after each iteration (mean action, fixed seeds)."""
     reward: Reward = "paper"
-    """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's) or 'dense' (gymnasium-robotics')."""
+    """'paper' (H-InDex's rewards), 'v0' (mj_envs v0 dense, the DAPG paper's), 'dense' (gymnasium-robotics')
+    or 'sparse' (Adroit: the RRL fork's USE_SPARSE_REWARDS rewards; door, hammer, pen: the paper's)."""
     demos: str | None = None
     """Demonstrations: 'human', 'expert' or a demo file path (default: the task's first source,
     'human' for Adroit; 'expert' for DexMV, whose human demos are not public)."""
@@ -127,6 +128,13 @@ class TrainConfig:
     cameras, e.g. relocate's vil_camera, cam2, cam3 as the release rendered them)."""
     size: int = 256
     """Render size; encoders then resize to 256 and centre-crop 224."""
+    proprio: Literal["hand", "arm_hand"] = "hand"
+    """Proprioception beside the encoder features: 'hand' (the 24 hand joints, the paper's) or
+    'arm_hand' (the arm's joints too: relocate's 30, as CortexBench feeds get_obs()[:30]; pen's 24)."""
+    visuals: Literal["gymnasium", "fork"] = "gymnasium"
+    """Adroit scene looks: 'gymnasium' (gymnasium-robotics' models) or 'fork' (the RRL / H-InDex
+    mj_envs fork's: pen and target opaque; relocate's table invisible, a red ball, the target at
+    alpha 0.3, no shadows; door and hammer unchanged). What the cameras see, never the physics."""
     render_quality: Annotated[RenderQuality, tyro.conf.arg(aliases=("--quality",))] = "auto"
     """'auto' (fast on software GL, full on GPU), 'fast' or 'full'."""
     sim: Literal["mujoco", "warp"] = "mujoco"
@@ -165,6 +173,14 @@ class TrainConfig:
     differences of consecutive frames' features and the current one, then proprio once."""
     policy_activation: Literal["tanh", "relu"] = "tanh"
     """Policy MLP nonlinearity: 'tanh' (mjrl's Gaussian MLP, DAPG) or 'relu' (CortexBench's BC MLP)."""
+    policy_input: Literal["standardise", "batchnorm"] = "standardise"
+    """How the policy sees its input: 'standardise' (mjrl's Gaussian MLP: inputs standardised and
+    actions de-standardised with the demos' mean and std) or 'batchnorm' (CortexBench's BatchNormMLP:
+    a BatchNorm1d on the input and a raw linear output; behaviour cloning only)."""
+    success_rule: str = "paper"
+    """Which success rule a run's score (eval_success of the report, verify) uses: 'paper' (the
+    task's rule) or one of the task's other published rules, logged beside it in every run
+    (``hindex-rl tasks``: pen 'mj_envs', CortexBench's; door 'mj_envs')."""
     vf_hidden: tuple[int, ...] = (128, 128)
     """Value-baseline MLP hidden sizes (ReLU)."""
     vf_lr: float = 1e-3
@@ -190,7 +206,11 @@ class TrainConfig:
     lam1: float = 0.95
     """DAPG demo-weight decay lambda1 (weight lambda0 * lambda1^k at iteration k)."""
     eval_seed: int = 10_000
-    """Evaluation episode i resets with seed eval_seed + i, the same every iteration."""
+    """Evaluation episode i resets with seed eval_seed + i, the same every iteration (with
+    --eval-seeding fixed)."""
+    eval_seeding: Literal["fixed", "run"] = "fixed"
+    """'fixed' (episode i resets with eval_seed + i, the same episodes for every run seed) or 'run'
+    (with the run's seed + i, as the H-InDex release's evaluation did: mjrl sample_paths(base_seed=seed))."""
     preset: Preset = "paper"
     """'paper' (the method as the paper describes it) or 'release' (what the released code ran);
     fills every release-fidelity option below that is not given."""
@@ -249,6 +269,11 @@ class TrainConfig:
         """``resolve()``'s config alone."""
         return self.resolve()[0]
 
+    def eval_seeds(self, n: int | None = None) -> list[int]:
+        """The reset seeds of the ``n`` evaluation episodes (default ``eval_episodes``)."""
+        first = self.seed if self.eval_seeding == "run" else self.eval_seed
+        return [first + i for i in range(self.eval_episodes if n is None else n)]
+
     def validate(self, spec: TaskSpec | None = None) -> None:
         """Raise ``ConfigError`` naming every bad value and what is accepted."""
 
@@ -281,6 +306,10 @@ class TrainConfig:
             need(not self.bf16, "bf16 casts the encoder: pass --obs encoder:<name>")
             need(self.precision == "fp32", f"precision={self.precision!r} needs an encoder: pass --obs encoder:<name>")
             need(
+                self.proprio == "hand",
+                f"proprio={self.proprio!r} goes beside encoder features: pass --obs encoder:<name>",
+            )
+            need(
                 self.encoder_backend == "torch",
                 f"encoder_backend={self.encoder_backend!r} needs an encoder: pass --obs encoder:<name>",
             )
@@ -312,11 +341,14 @@ class TrainConfig:
         need(self.num_demos is None or self.num_demos >= 1, f"num_demos={self.num_demos}: must be >= 1")
         need(self.horizon is None or self.horizon >= 1, f"horizon={self.horizon}: must be >= 1")
         need(self.demo_steps is None or self.demo_steps >= 1, f"demo_steps={self.demo_steps}: must be >= 1")
-        need(self.reward in ("paper", "v0", "dense"), f"reward={self.reward!r}: use 'paper', 'v0' or 'dense'")
+        need(
+            self.reward in ("paper", "v0", "dense", "sparse"),
+            f"reward={self.reward!r}: use 'paper', 'v0', 'dense' or 'sparse'",
+        )
         need(self.sim in ("mujoco", "warp"), f"sim={self.sim!r}: use 'mujoco' or 'warp'")
         need(
             self.sim != "warp" or self.reward != "dense",
-            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper or v0 "
+            "sim='warp' computes the task's rewards from the worlds' arrays: use --reward paper or v0 (or sparse) "
             "('dense' is gymnasium-robotics' own, computed inside its CPU step)",
         )
         need(self.bc_epochs >= 0, f"bc_epochs={self.bc_epochs}: must be >= 0")
@@ -330,6 +362,11 @@ class TrainConfig:
             self.bc_eval_every == 0 or self.learner == "bc",
             f"bc_eval_every={self.bc_eval_every} needs --learner bc (DAPG evaluates after every iteration)",
         )
+        need(
+            self.policy_input == "standardise" or self.learner == "bc",
+            f"policy_input={self.policy_input!r} is for behaviour cloning: add --learner bc (DAPG's NPG step "
+            "needs the standardised input)",
+        )
         need(self.bc_batch_size >= 1 and self.vf_batch_size >= 1, "bc_batch_size and vf_batch_size must be >= 1")
         need(self.cg_iters >= 1, f"cg_iters={self.cg_iters}: must be >= 1")
         need(all(h >= 1 for h in (*self.policy_hidden, *self.vf_hidden)), "hidden sizes must be >= 1")
@@ -342,6 +379,23 @@ class TrainConfig:
             need(
                 self.reward in spec.rewards,
                 f"reward={self.reward!r}: {spec.name} has rewards {', '.join(spec.rewards)}",
+            )
+            need(
+                self.sim != "warp" or self.proprio == "hand",
+                f"proprio={self.proprio!r}: MuJoCo Warp's worlds give the 24 hand joints; use --sim mujoco",
+            )
+            need(
+                self.proprio == "hand" or self.proprio in spec.proprio_options,
+                f"proprio={self.proprio!r}: {spec.name} has proprioceptions "
+                f"{', '.join(['hand', *spec.proprio_options])}",
+            )
+            need(
+                self.visuals == "gymnasium" or self.visuals in spec.visuals,
+                f"visuals={self.visuals!r}: {spec.name} has looks {', '.join(['gymnasium', *spec.visuals])}",
+            )
+            need(
+                self.success_rule == "paper" or self.success_rule in spec.alt_goals,
+                f"success_rule={self.success_rule!r}: {spec.name} has rules {', '.join(['paper', *spec.alt_goals])}",
             )
         if errs:
             raise ConfigError("invalid training config: " + "; ".join(errs))
@@ -370,6 +424,7 @@ class TrainConfig:
             "cameras": tuple(self.cameras),
             "max_episode_steps": self.horizon,
             "reward": self.reward,
+            **self.render_kwargs(),
             **get_task(self.task).scene_kwargs(self.scene("rl")),
             **self.sim_kwargs(),
         }
@@ -379,6 +434,14 @@ class TrainConfig:
         default simulator, so the env settings, cache keys and fingerprints of MuJoCo runs are the
         ones they always were."""
         return {"sim": self.sim} if self.sim != "mujoco" else {}
+
+    def render_kwargs(self) -> dict[str, str]:
+        """``make``'s ``visuals`` and ``proprio`` keywords where they are not the defaults (what a
+        demo's frames and proprio are rendered with too)."""
+        return {
+            **({"visuals": self.visuals} if self.visuals != "gymnasium" else {}),
+            **({"proprio": self.proprio} if self.proprio != "hand" else {}),
+        }
 
     def demo_env_kwargs(self) -> dict[str, Any]:
         """The scene this config's demos are collected and replayed in (DexMV: ``{"scene": ...}``)."""

@@ -4,8 +4,9 @@ A protocol is the whole recipe behind a number: the learner, every setting it ch
 tasks and seeds it was published on, and the statistic it reports. ``hindex-rl sweep
 --protocol NAME`` applies one; each trial's ``config.json`` records the protocol's name in
 ``config.protocol`` (so runs of different protocols never mix in a table) and ``sweep.json``
-records the whole protocol. Values a user passes explicitly (any ``train`` flag that differs
-from ``TrainConfig``'s default) win over the protocol's.
+records the whole protocol. A setting the user gave explicitly (a ``train`` flag typed on the
+``sweep`` command line, recorded in ``sweep.json``'s ``overrides``) wins over the protocol's,
+whatever its value, even one equal to ``TrainConfig``'s default.
 
 Statistics (what a seed's score is):
 
@@ -20,7 +21,8 @@ Statistics (what a seed's score is):
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -49,6 +51,9 @@ class Protocol:
     """``TrainConfig`` fields set for every task."""
     per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     """``TrainConfig`` fields set for one task (over ``settings``)."""
+    per_encoder: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """``TrainConfig`` fields set for one encoder column (a sweep's encoder name, ``state`` for the
+    state row), over ``settings`` and ``per_task``: e.g. the EMA-BN only H-InDex's encoder ran."""
     tasks: tuple[str, ...] = ()
     """The tasks it was published on (the sweep's default ``--tasks``; empty: none fixed)."""
     seeds: tuple[int, ...] = ()
@@ -59,14 +64,36 @@ class Protocol:
     """Release files (and lines) every value above was read from."""
     differences: tuple[str, ...] = ()
     """Where this library's tasks or learner cannot match the original, in words."""
+    statistic_basis: str = ""
+    """Why the statistic is the published numbers' (read from code, or inferred, and from what)."""
 
-    def train_config(self, base: TrainConfig, task: str) -> TrainConfig:
-        """``base`` with this protocol's values filled in for ``task``; fields of ``base`` that
-        differ from ``TrainConfig``'s defaults were set by the user and are kept."""
-        default = TrainConfig()
-        values = {**self.settings, **self.per_task.get(task, {})}
-        chosen = {k: v for k, v in values.items() if getattr(base, k) == getattr(default, k)}
+    def values(self, task: str, encoder: str | None = None) -> dict[str, Any]:
+        """Every ``TrainConfig`` value this protocol sets for ``task`` and the encoder column
+        ``encoder`` (``state``, a zoo name, ``timm:...``; None: no encoder-specific values)."""
+        return {**self.settings, **self.per_task.get(task, {}), **self.per_encoder.get(encoder or "", {})}
+
+    def train_config(
+        self, base: TrainConfig, task: str, encoder: str | None = None, *, overrides: Iterable[str] | None = None
+    ) -> TrainConfig:
+        """``base`` with this protocol's values for ``task`` and ``encoder`` filled in, except the
+        fields named in ``overrides`` (the settings the user gave explicitly: those keep ``base``'s
+        value, whatever it is). ``overrides=None`` (a caller that cannot say which were given)
+        takes the fields of ``base`` that differ from ``TrainConfig``'s defaults."""
+        kept = explicit_fields(base, overrides)
+        chosen = {k: v for k, v in self.values(task, encoder).items() if k not in kept}
         return dataclasses.replace(base, **chosen, learner=self.learner, protocol=self.name)
+
+    def replaced(
+        self, base: TrainConfig, task: str, encoder: str | None = None, *, overrides: Iterable[str] | None = None
+    ) -> dict[str, tuple[Any, Any]]:
+        """``{field: (the user's value, the protocol's value)}`` for each explicit setting that
+        replaced a different value of this protocol for ``task`` and ``encoder``."""
+        kept = explicit_fields(base, overrides)
+        return {
+            k: (getattr(base, k), v)
+            for k, v in self.values(task, encoder).items()
+            if k in kept and _norm(getattr(base, k)) != _norm(v)
+        }
 
     def to_json(self) -> dict[str, Any]:
         """The whole protocol as ``sweep.json`` records it."""
@@ -75,13 +102,32 @@ class Protocol:
         return d
 
 
+def explicit_fields(base: TrainConfig, overrides: Iterable[str] | None) -> frozenset[str]:
+    """The ``TrainConfig`` fields the user set: ``overrides`` when known (unknown names are
+    refused), else those of ``base`` that differ from ``TrainConfig``'s defaults."""
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    if overrides is None:
+        default = TrainConfig()
+        return frozenset(k for k in known if getattr(base, k) != getattr(default, k))
+    given = frozenset(overrides)
+    if given - known:
+        raise ConfigError(
+            f"overrides {sorted(given - known)} are not TrainConfig fields; name fields such as 'eval_episodes'"
+        )
+    return given
+
+
+def _norm(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
 _PROTOCOLS: dict[str, Protocol] = {}
 
 
 def register_protocol(p: Protocol) -> Protocol:
     """Add a protocol (a name may be registered once); unknown ``TrainConfig`` fields are refused."""
     known = {f.name for f in dataclasses.fields(TrainConfig)}
-    bad = [k for m in (p.settings, *p.per_task.values()) for k in m if k not in known]
+    bad = [k for m in (p.settings, *p.per_task.values(), *p.per_encoder.values()) for k in m if k not in known]
     if bad or p.name in _PROTOCOLS or p.statistic not in STATISTICS:
         raise ValueError(f"protocol {p.name!r}: unknown fields {bad}, duplicate name or bad statistic")
     _PROTOCOLS[p.name] = p
@@ -129,13 +175,30 @@ HINDEX_TASKS = (
     "relocate_potted_meat_can",
 )  # fmt: skip
 
+
+def _hindex_eval_episodes(task: str) -> int:
+    """The release's evaluation size: ``num_cpu * ceil(25 / num_cpu)`` episodes (mjrl sample_paths
+    splits 25 over its workers and rounds up), num_cpu 4 for Adroit and 8 for DexMV."""
+    from .tasks import get_task
+
+    num_cpu = 4 if get_task(task).suite == "adroit" else 8
+    return num_cpu * math.ceil(25 / num_cpu)
+
+
 register_protocol(
     Protocol(
         "hindex",
-        "the H-InDex paper's runs: DAPG at each task's env-step budget, 25 evaluation episodes",
+        "the H-InDex paper's runs as the release made them: DAPG at each task's env-step budget, the "
+        "release's EMA-BN (stem bn1, updated also in evaluation) on the hindex encoder only, every other "
+        "encoder frozen, 28 (Adroit) / 32 (DexMV) evaluation episodes seeded from the run seed",
         learner="dapg",
         statistic="final",
-        settings={"eval_episodes": 25},
+        settings={"preset": "release", "momentum": 0.0, "eval_seeding": "run"},
+        per_task={
+            t: {"eval_episodes": _hindex_eval_episodes(t), **({"visuals": "fork"} if t == "pen" else {})}
+            for t in HINDEX_TASKS
+        },
+        per_encoder={"hindex": {"momentum": None}},  # None: the task registry's momentum (hammer 0.1, ...)
         tasks=HINDEX_TASKS,
         seeds=(0, 1, 2),
         reference="hindex-paper",
@@ -143,14 +206,37 @@ register_protocol(
             "H-InDex paper, appendix table 'Success rates for main experiments' (budgets in the task names: "
             "Hammer (2M), Door (4M), Pen (8M), ...); the registry's trajectories x iterations x horizon "
             "equal them (tasks/adroit.py, tasks/dexmv.py, from stage3_RL/examples/config/*/*_dapg.yaml "
-            "rl_num_traj / rl_num_iter)",
-            "statistic: the release logs eval_success_rate of 'eval_rollouts' (25) mean-action episodes every "
-            "iteration (stage3_RL/mjrl/mjrl/utils/train_agent.py:114-125); the table reads it at the budget",
+            "rl_num_traj / rl_num_iter). The paper contradicts itself: App. F Table 4's training steps differ "
+            "from the task names for 6 tasks and Table 5 says 100 trajectories; the library follows the "
+            "released configs, which agree with the table's task names (the numbers were made with them)",
+            "EMA-BN: 'all the hyperparameters are shared except the momentum m, which is only used in our "
+            "algorithm' (paper App. F); the release passes test_time_momentum only to HInDexEncoderBN "
+            "(stage3_RL/rrl/multicam.py:23-48): momentum 0 (frozen BatchNorm) for every other encoder",
+            "preset release on every encoder (the baselines ran through the same stage3_RL/mjrl code): its "
+            "module swap converts only the stem bn1 (stage3_RL/rrl/representations/hindex_encoder.py:48-63), "
+            "statistics also move in eval mode (demo conversion, evaluation rollouts; stage3_RL/rrl/modules.py:"
+            "10-24, examples/train_adroit.py:100,153-171), mjrl's with-replacement minibatches",
+            "evaluation: num_cpu * ceil(25 / num_cpu) episodes, 28 on Adroit (scripts/adroit/train.sh:3, "
+            "num_cpu 4) and 32 on DexMV (scripts/dexmv/train.sh:4, num_cpu 8) (stage3_RL/mjrl/mjrl/samplers/"
+            "core.py:204-211); episode i reset with seed + i (sample_paths(base_seed=seed), "
+            "utils/train_agent.py:117-118, core.py:77-91,209)",
+            "pen looks: the fork makes the pen and its target opaque (stage3_RL/mj_envs/mj_envs/"
+            "hand_manipulation_suite/assets/DAPG_pen.xml:70-71,85-86, rgba .6 .6 .6 1): visuals fork",
             "seeds 0, 1, 2: the reference table's n_seeds / seeds columns",
         ),
+        statistic_basis=(
+            "inferred: the paper never says whether its table is the final, best or an averaged evaluation; "
+            "the release logs eval_success_rate of mean-action evaluation rollouts every iteration "
+            "(stage3_RL/mjrl/mjrl/utils/train_agent.py:114-125) and the table's budgets are the runs' full "
+            "lengths, so 'final' (the evaluation at the budget) is the reading that fits; not stated by the authors"
+        ),
         differences=(
-            "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files, newer "
-            "simulator); contact-rich replays move between MuJoCo versions",
+            "Adroit runs on gymnasium-robotics' MuJoCo-4 port of mj_envs v0 (same model files for door and "
+            "hammer, newer simulator); contact-rich replays move between MuJoCo versions",
+            "pen renders the release fork's opaque pen and target (visuals fork) on gymnasium-robotics' model; "
+            "the simulation fingerprint has no shipped reference frame for that look (render check: no reference)",
+            "evaluation episodes are seeded with the run seed + i as the release's were, but a seed gives "
+            "another initial state in gymnasium-robotics than in the release's mj_envs / dexmv-sim",
             "DexMV runs on the library's MuJoCo-4 migration of dexmv-sim",
         ),
     )
@@ -177,7 +263,10 @@ register_protocol(
             "bc_eval_every": 5,
             "eval_episodes": 25,
             "frame_history": 3,
+            "policy_input": "batchnorm",
+            "eval_seeding": "run",
         },
+        per_task={"pen": {"success_rule": "mj_envs"}, "relocate": {"proprio": "arm_hand"}},
         tasks=("pen", "relocate"),
         seeds=(100, 200, 300),
         reference="cortexbench",
@@ -190,14 +279,23 @@ register_protocol(
             "epoch > 0 or at the last epoch; eval/highest_success is the running maximum",
             "cortexbench/mujoco_vc/visual_imitation/launch_all_jobs.sh: env=pen-v0,relocate-v0 seed=100,200,300",
             "cortexbench/mujoco_vc/src/mujoco_vc/supported_envs.py: pen-v0 and relocate-v0 are the Adroit suite",
+            "policy: BatchNormMLP (mjrl@83d35df mjrl/utils/fc_network.py:86-104, FCNetworkWithBatchNorm): "
+            "BatchNorm1d on the input, raw linear output, no transforms: policy_input batchnorm",
+            "pen success: mj_envs' goal_achieved = dist < 0.075 and orien_similarity > 0.95 on > 20 steps "
+            "(robohive@c1557f5 mj_envs/envs/hand_manipulation_suite/pen_v0.py:86,137-142): success_rule mj_envs",
+            "relocate proprio: get_obs()[:30] (eai-vc cortexbench/mujoco_vc/src/mujoco_vc/gym_wrapper.py:268-271), "
+            "qpos[:30], the 6 arm joints and 24 hand joints: proprio arm_hand (pen: get_obs()[:24], the hand's)",
+            "evaluation seeds: train_loop.py sample_paths(..., base_seed=config['seed']): episode i resets with "
+            "seed + i",
         ),
         differences=(
             "demos: CortexBench's adroit-expert-v1.0 files are not public here; the 100 expert demos are "
             "rollouts of the hand_dapg expert policies (noisy, successful only), generated on first use",
-            "policy input: standardised with the demos' mean/std, where CortexBench's BatchNormMLP puts a "
-            "BatchNorm1d layer in front of the MLP",
             "evaluations after 5, 10, ..., 100 trained epochs (CortexBench: after 6, 11, ..., 96 and 100)",
-            "evaluation episodes reset with seeds eval_seed + i, not CortexBench's base_seed = the run seed",
+            "simulator: CortexBench ran mj_envs v0 on mujoco-py / MuJoCo 2; here gymnasium-robotics' MuJoCo-4 "
+            "port (same model files; contact-rich replays move between MuJoCo versions)",
+            "evaluation episodes reset with seeds seed + i as CortexBench's (mjrl sample_paths(base_seed=seed)), "
+            "but a seed gives another initial state in gymnasium-robotics than in mj_envs",
         ),
     )
 )
@@ -207,16 +305,28 @@ register_protocol(
 register_protocol(
     Protocol(
         "rrl",
-        "RRL's committed DAPG runs (ResNet-34 features + proprio): 300 iterations, 25 human demos, "
-        "statistic = success of the training rollouts at the last iteration",
+        "RRL's committed DAPG runs (frozen ResNet-34 features + proprio): 300 iterations, 25 human demos, the "
+        "fork's sparse rewards, statistic = success of the training rollouts at the last iteration",
         learner="dapg",
         statistic="train_rollouts",
-        settings={"iterations": 300, "eval_episodes": 25, "bc_epochs": 5, "bc_batch_size": 32, "reward": "v0"},
+        settings={
+            "iterations": 300,
+            "eval_episodes": 25,
+            "bc_epochs": 5,
+            "bc_batch_size": 32,
+            "reward": "sparse",
+            "momentum": 0.0,
+        },
         per_task={
             "door": {"trajectories": 200, "cameras": ("top",)},
             "hammer": {"trajectories": 200, "cameras": ("top",)},
-            "pen": {"trajectories": 400, "cameras": ("vil_camera",)},
-            "relocate": {"trajectories": 200, "policy_hidden": (512, 512)},
+            "pen": {"trajectories": 400, "cameras": ("vil_camera_near",), "visuals": "fork"},
+            "relocate": {
+                "trajectories": 200,
+                "policy_hidden": (512, 512),
+                "cameras": ("bottom", "cam2", "cam3"),
+                "visuals": "fork",
+            },
         },
         tasks=("door", "hammer", "pen", "relocate"),
         seeds=(10, 11, 12),
@@ -226,13 +336,25 @@ register_protocol(
             "job_config.json: rl_num_iter 300, rl_num_traj 200 (pen 400), eval_rollouts 25, bc_epochs 5, "
             "bc_batch_size 32, policy_size 256,256 (relocate 512,512), lam_0 0.01, lam_1 0.95, "
             "rl_step_size 0.05, cam1 top (pen vil_camera; relocate bottom, top, left_cross), encoder resnet34",
+            "cameras: the fork's pen vil_camera sits at (0, -0.8, 0.8) (ShahRutav/mj_envs DAPG_pen.xml:27), the "
+            "registry's vil_camera_near; its relocate top and left_cross are the registry's cam2 and cam3 (renamed "
+            "with unchanged poses, ShahRutav/mj_envs@d9bf8b8), bottom is pos 0 -0.04 -1.0, euler -3.14 0 3.14 "
+            "(DAPG_relocate.xml)",
+            "reward: the pinned fork sets USE_SPARSE_REWARDS = True for all four tasks (ShahRutav/mj_envs@5ee75c6 "
+            "door_v0.py:8, hammer_v0.py:9, pen_v0.py:9, relocate_v0.py:8,57-62); the logs agree (pen returns in "
+            "multiples of 50, relocate of 10, minimum exactly 0; door never below -49.3). Door, hammer and pen's "
+            "sparse reward is the paper reward; relocate's is 0, +10 within 0.1 m, +20 more within 0.05 m",
+            "scenes (visuals fork): the fork's relocate has an invisible table (the bottom camera sees the hand from "
+            "below), a red ball, target alpha 0.3 and no shadows; its pen and target are opaque "
+            "(ShahRutav/mj_envs DAPG_relocate.xml:23,35-39,64,75, DAPG_pen.xml)",
+            "no EMA-BN: RRL's ResNet-34 is frozen (rrl/encoder.py, rrl/multicam.py:14-26,58): momentum 0",
             "statistic: logs/log.csv success_rate at the last iteration (299; relocate seed 12 at 275)",
         ),
         differences=(
-            "relocate: RRL's cameras bottom, top and left_cross are not in gymnasium-robotics' model; the "
-            "registry's vil_camera, cam2, cam3 are used",
             "the reference rows are the ResNet-34: compare with encoder rrl34",
-            "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port; rewards: mj_envs v0 dense (reward v0)",
+            "pen and relocate render the fork's looks (visuals fork) on gymnasium-robotics' models; the simulation "
+            "fingerprint has no shipped reference frame for them (render check: no reference)",
+            "mj_envs v0 tasks on gymnasium-robotics' MuJoCo-4 port (RRL: mujoco-py, MuJoCo 2)",
         ),
     )
 )

@@ -190,7 +190,8 @@ class Trainer:
                 size=cfg.size,
                 quality=cfg.render_quality,
                 progress=self.progress,
-                env_kwargs=scene | cfg.sim_kwargs(),  # --sim warp: demo frames from the ray tracer too
+                # --sim warp: demo frames from the ray tracer too; --visuals / --proprio as the run sees them
+                env_kwargs=scene | cfg.sim_kwargs() | cfg.render_kwargs(),
                 on_demo=lambda done, _: self._done(done),
             )
             self._phase("encoding demo frames", len(chosen), "demos")
@@ -211,6 +212,7 @@ class Trainer:
             "construction": cfg.demo_construction,
             **scene,
             **cfg.sim_kwargs(),
+            **cfg.render_kwargs(),  # old entries (gymnasium-robotics' looks) stay valid
             **({"demo_steps": cfg.demo_steps} if cfg.demo_steps is not None else {}),  # old entries stay valid
         }
         release = cfg.ema_updates == "release"
@@ -235,7 +237,7 @@ class Trainer:
         (the DAPG iteration fits its value baseline meanwhile); calling the result collects it.
         The policy must not change before then."""
         n = self.cfg.eval_episodes if episodes is None else episodes
-        seeds = [self.cfg.eval_seed + i for i in range(n)]
+        seeds = self.cfg.eval_seeds(n)
         pending = evaluate_policy_later(
             self.sampler, self.policy, seeds, pause=self.cfg.ema_updates != "release",
             on_episodes=lambda done, total: self._note(f"evaluating {done}/{total} episodes"),

@@ -7,7 +7,10 @@ The door reward of the fork (and so the paper's) is hinge-only: it has no reach 
 Relocate's paper reward is mj_envs v0's dense reward: gymnasium-robotics 1.4.2's v1 flips
 the sign of its 0.1 * ||palm - object|| reach term (fixed upstream only in v2). ``v0`` is
 mj_envs v0's dense reward for every task (the DAPG paper's), with the reach terms' sign as
-v0 had it; ``dense`` is gymnasium-robotics' own.
+v0 had it; ``dense`` is gymnasium-robotics' own. ``sparse`` is the RRL fork's
+``USE_SPARSE_REWARDS`` reward (ShahRutav/mj_envs, set True for all four tasks; what RRL's logs
+were made with): door, hammer and pen the paper's reward (the same function), relocate 0 with
++10 for the ball within 0.1 m of the target and +20 more within 0.05 m.
 
 Run settings (H-InDex paper / released configs): hammer 100 trajectories x 100 iterations
 (2M steps at horizon 200), door 100 x 200 (4M), pen 200 x 400 (8M at horizon 100), relocate
@@ -40,8 +43,11 @@ HAND_DAPG_URL = (
 DOOR_TOP = CameraSpec("top", pos=(0.0, 0.0, 1.5), euler=(0.0, 0.0, 3.14))
 HAMMER_TOP = CameraSpec("top", pos=(0.0, 0.0, 1.1), euler=(0.0, 0.0, 3.14))
 PEN_VIL_NEAR = CameraSpec("vil_camera_near", pos=(0.0, -0.8, 0.8), quat=(0.92388, 0.382683, 0.0, 0.0))
-RELOCATE_CAM2 = CameraSpec("cam2", pos=(0.0, 0.8, 0.2), euler=(-1.57, 0.0, 3.14))
-RELOCATE_CAM3 = CameraSpec("cam3", pos=(0.8, 0.0, 0.2), euler=(0.0, 1.57, 1.57))
+RELOCATE_CAM2 = CameraSpec("cam2", pos=(0.0, 0.8, 0.2), euler=(-1.57, 0.0, 3.14))  # the fork's "top"
+RELOCATE_CAM3 = CameraSpec("cam3", pos=(0.8, 0.0, 0.2), euler=(0.0, 1.57, 1.57))  # the fork's "left_cross"
+RELOCATE_BOTTOM = CameraSpec("bottom", pos=(0.0, -0.04, -1.0), euler=(-3.14, 0.0, 3.14))
+"""RRL's first relocate camera (ShahRutav/mj_envs DAPG_relocate.xml): from the floor, looking up
+through the fork's invisible table."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +114,8 @@ class AdroitSim:
     """gymnasium-robotics' state observation (its ``_get_obs``, value for value)."""
     gym_success: FrameFn
     """gymnasium-robotics' per-step ``info["success"]``."""
+    proprio_options: Mapping[str, slice] = field(default_factory=dict)
+    """Other proprioceptions by name (``arm_hand``: CortexBench's, the arm's joints too), as qpos slices."""
 
 
 def _norms(v: np.ndarray) -> np.ndarray:
@@ -255,7 +263,10 @@ def _pen_distance(f: AdroitFrame) -> np.ndarray:
 
 
 def pen_gym_success(f: AdroitFrame) -> np.ndarray:
-    """gymnasium-robotics' flag: near the goal and the length-scaled axes' dot product > 0.95."""
+    """gymnasium-robotics' flag: near the goal and the length-scaled axes' dot product > 0.95. It is
+    also mj_envs' (and so CortexBench's) goal: ``dist < 0.075 and orien_similarity > 0.95``
+    (robohive@c1557f5 mj_envs/envs/hand_manipulation_suite/pen_v0.py:86,137-142), the pen's
+    ``mj_envs`` rule (the RRL / H-InDex fork dropped the distance)."""
     return (_pen_distance(f) < 0.075) & (_dots(*_pen_axes(f)) > 0.95)
 
 
@@ -300,8 +311,44 @@ def relocate_reward(f: AdroitFrame) -> np.ndarray:
     return r + 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
 
 
+def relocate_reward_sparse(f: AdroitFrame) -> np.ndarray:
+    """The RRL fork's sparse relocate reward: 0, +10 with the ball within 0.1 m of the target,
+    +20 more within 0.05 m (ShahRutav/mj_envs relocate_v0.py, USE_SPARSE_REWARDS)."""
+    d = _norms(f.body["ball"] - f.site["target"])
+    return 10.0 * (d < 0.1) + 20.0 * (d < 0.05)
+
+
 def relocate_goal(f: AdroitFrame) -> np.ndarray:
     return _norms(f.body["ball"] - f.site["target"]) < 0.1
+
+
+# --- the fork's looks (``visuals="fork"``) -------------------------------------------------------
+
+
+def _unchanged_visuals(model: Any) -> None:
+    """Door and hammer: the fork's models look as gymnasium-robotics' do."""
+
+
+def pen_fork_visuals(model: Any) -> None:
+    """The RRL / H-InDex fork's pen: the pen and its target opaque (H-InDex
+    stage3_RL/mj_envs/.../DAPG_pen.xml:70-71,85-86: rgba .6 .6 .6 1), where gymnasium-robotics
+    draws them translucent (alpha .6 / .3)."""
+    for name in ("pen", "target"):
+        model.geom(name).rgba[3] = 1.0
+
+
+def relocate_fork_visuals(model: Any) -> None:
+    """RRL's fork relocate (ShahRutav/mj_envs DAPG_relocate.xml:23,35-39,64,75): the table and its
+    legs invisible (rgba 0 0 0 0, still colliding), a red ball (rgba 1 0 0 1, no material), the
+    target at alpha 0.3, and a light that casts no shadow."""
+    for geom in model.body("table").geoms:
+        geom.rgba = [0.0, 0.0, 0.0, 0.0]
+    ball = model.geom("sphere")
+    ball.material = ""
+    ball.rgba = [1.0, 0.0, 0.0, 1.0]
+    model.site("target").rgba = [0.0, 1.0, 0.0, 0.3]
+    for light in model.lights:
+        light.castshadow = False
 
 
 def _adroit(
@@ -326,6 +373,9 @@ def _adroit(
     gym_success: FrameFn,
     fell: Any = None,
     alt_goals: Any = None,
+    sparse: Any = None,
+    fork_visuals: Callable[[Any], None] = _unchanged_visuals,
+    proprio_options: Mapping[str, tuple[slice, int]] | None = None,
 ) -> TaskSpec:
     return register_task(
         TaskSpec(
@@ -339,7 +389,7 @@ def _adroit(
             act_dim=act_dim,
             goal=goal,
             success=SuccessRule(goal_text, min_steps),
-            rewards={"paper": paper, "v0": v0, "dense": None},
+            rewards={"paper": paper, "v0": v0, "dense": None, "sparse": paper if sparse is None else sparse},
             defaults=defaults,
             demos=DemoSources(
                 init_keys=init_keys,
@@ -352,8 +402,18 @@ def _adroit(
             ),
             fell=fell,
             alt_goals=alt_goals or {},
+            visuals={"fork": fork_visuals},
             extra_cameras=extra_cameras,
-            sim=AdroitSim(env_class, f"AdroitHand{name.capitalize()}-v1", proprio, reads, observe, gym_success),
+            proprio_options={k: width for k, (_, width) in (proprio_options or {}).items()},
+            sim=AdroitSim(
+                env_class,
+                f"AdroitHand{name.capitalize()}-v1",
+                proprio,
+                reads,
+                observe,
+                gym_success,
+                {k: sl for k, (sl, _) in (proprio_options or {}).items()},
+            ),
         )
     )
 
@@ -421,13 +481,21 @@ PEN = _adroit(
     gym_success=pen_gym_success,
     init_keys=("desired_orien", "qpos", "qvel"),
     fell=pen_fell,
+    fork_visuals=pen_fork_visuals,
+    proprio_options={"arm_hand": (slice(None, -6), 24)},  # CortexBench: get_obs()[:24], the same 24 joints
+    alt_goals={
+        "mj_envs": (
+            "pen within 0.075 m of the goal and length-scaled axes' dot product > 0.95 (original mj_envs, CortexBench)",
+            pen_gym_success,
+        )
+    },
 )
 RELOCATE = _adroit(
     "relocate",
     f"{_GR}.adroit_relocate:AdroitHandRelocateEnv",
     horizon=200,
     cameras=("vil_camera", "cam2", "cam3"),  # relocate_dapg.yaml; features concatenated in this order
-    extra_cameras=(RELOCATE_CAM2, RELOCATE_CAM3),
+    extra_cameras=(RELOCATE_CAM2, RELOCATE_CAM3, RELOCATE_BOTTOM),
     proprio=slice(6, -6),
     state_dim=39,
     act_dim=30,
@@ -436,6 +504,9 @@ RELOCATE = _adroit(
     min_steps=25,
     paper=relocate_reward,
     v0=relocate_reward,
+    sparse=relocate_reward_sparse,
+    fork_visuals=relocate_fork_visuals,
+    proprio_options={"arm_hand": (slice(None, -6), 30)},  # CortexBench: get_obs()[:30] = qpos[:30], arm and hand
     defaults=PaperDefaults(trajectories=200, iterations=300, ema_momentum=0.01),
     reads=RELOCATE_READS,
     observe=relocate_obs,
