@@ -119,7 +119,7 @@ def _runnable(verb: str, argv: list[str]) -> str | None:
     if verb == "embed" and "--weights random" not in joined:
         return "needs the encoder's official weights"
     if verb == "verify":
-        return "compares pretrained encoders' runs with the published numbers (tests/test_protocols.py runs it)"
+        return "compares pretrained encoders' runs with the published numbers (tests/test_verify.py runs it)"
     if "--sim warp" in joined:
         return "compiles MuJoCo Warp's kernels (minutes): tests/test_warp.py runs it in the slow tier"
     if verb == "sweep" and ("--backend ray" in joined or "mypkg" in joined):

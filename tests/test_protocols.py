@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
 import warnings
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from hindex_rl.bench import SweepConfig, build_report, get_protocol, load_references, run_sweep
-from hindex_rl.bench.references import REFERENCE_SETS
-from hindex_rl.cli import main
 from hindex_rl.config import TrainConfig
 from hindex_rl.tasks import get_task
 
@@ -46,10 +42,18 @@ def test_shipped_references_are_the_transcribed_files(shared_data) -> None:
     for name in ("hindex_paper_success.csv", "cortexbench_adroit.csv", "rrl_logs_final_success.csv"):
         shipped = resources.files("hindex_rl.bench").joinpath("published", name).read_text()
         assert shipped == (shared_data.parent / "references" / name).read_text()
-    # the README's stated averages: unweighted means of the success rows (81.2 / 42.2 / 63.1 / 70.8 / 91.2)
-    means = {e: np.mean([r.mean for r in load_references("hindex-paper") if r.encoder == e]) for e in
+    # the README's averages: the unweighted row means are exactly 81.25 / 42.25 / 63.08 / 70.75 / 91.25, which
+    # round half up to the paper's Average row 81.3 / 42.3 / 63.1 / 70.8 / 91.3
+    from decimal import ROUND_HALF_UP, Decimal
+
+    means = {e: sum(r.mean * 100 for r in load_references("hindex-paper") if r.encoder == e) / 12 for e in
              ("rrl", "r3m", "mvp", "vc1", "hindex")}  # fmt: skip
-    assert [100 * v for v in means.values()] == pytest.approx([81.2, 42.2, 63.1, 70.8, 91.2], abs=0.051)
+    assert list(means.values()) == pytest.approx([81.25, 42.25, 63.0833, 70.75, 91.25], abs=1e-3)
+    paper = [Decimal(f"{v:.4f}").quantize(Decimal("0.1"), ROUND_HALF_UP) for v in means.values()]
+    assert [str(v) for v in paper] == ["81.3", "42.3", "63.1", "70.8", "91.3"]
+    readme = resources.files("hindex_rl.bench").joinpath("published", "README.md").read_text()
+    assert "exactly 81.25 / 42.25 / 63.08 / 70.75 / 91.25" in readme
+    assert "is **not** a spread over the 3 seeds" in readme
 
 
 def test_explicit_flags_win_over_the_protocol() -> None:
@@ -86,125 +90,6 @@ def csv_rows(path) -> list[dict]:
 
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
-
-
-# --- verify: synthetic sweeps with chosen seed scores -------------------------------------------
-
-
-def _fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], statistic_key="eval_success",
-                changes=None, random_weights=()):  # fmt: skip
-    """A sweep folder whose runs score the given per-seed values under the protocol's statistic;
-    ``changes``: run name -> config values set by hand; ``random_weights``: (task, encoder) cells
-    whose runs are labelled random-weight."""
-    from hindex_repr.rundir import RunDir
-
-    p = get_protocol(protocol)
-    seeds_all = list(p.seeds or (0, 1, 2))
-    trials = {}
-    for (task, enc), values in cells.items():
-        for seed, v in zip(seeds_all, values, strict=False):
-            cfg = p.train_config(TrainConfig(), task)
-            cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
-                                         "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
-            name = f"{task}__{enc}__s{seed}"
-            cfg = TrainConfig.from_json({**cfg.to_json(), **(changes or {}).get(name, {})})
-            trials[name] = {"task": task, "encoder": enc, "seed": seed, "status": "done"}
-            with RunDir.start(root / name, "rl", cfg.to_json()) as rd:
-                pretrained = (task, enc) not in random_weights
-                feats = {"extractors": {} if enc == "state" else {"pixels": {"pretrained": pretrained}}}
-                rd.write_config(cfg.to_json(), features=feats)
-                cols = ("iteration", "env_steps", "eval_return", "eval_success", "train_success")
-                log = rd.metrics(cols, resume_iteration=None)
-                zero = {"eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
-                log.log({"iteration": 1, "env_steps": 10, **zero})
-                log.log({"iteration": 2, "env_steps": 20, "eval_return": 1.0, "eval_success": v, "train_success": v})
-                rd.finish({"iteration": 2})
-    (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
-    return root
-
-
-def welch_by_hand(m1, s1, n1, m2, s2, n2) -> float:
-    """The Welch-Satterthwaite t-test written out (not the code under test)."""
-    v1, v2 = s1**2 / n1, s2**2 / n2
-    t = (m1 - m2) / math.sqrt(v1 + v2)
-    df = (v1 + v2) ** 2 / (v1**2 / (n1 - 1) + v2**2 / (n2 - 1))
-    return 2 * stats.t.sf(abs(t), df)
-
-
-def test_verify_agrees_with_the_paper_and_its_p_value_is_welchs(tmp_path, capsys) -> None:
-    # hammer / hindex published 100 +- 0 (3); door / hindex 96 +- 5 (3)
-    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [1.0] * 3}
-    sweep = _fake_sweep(tmp_path / "s", "hindex", cells)
-    assert main(["verify", str(sweep)]) == 0
-    out = capsys.readouterr().out
-    m, s = np.mean([0.92, 1.0, 0.96]), np.std([0.92, 1.0, 0.96], ddof=1)
-    p = welch_by_hand(100 * m, 100 * s, 3, 96.0, 5.0, 3)
-    assert f"| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) | {p:.3f} | agrees |" in out
-    assert "| hammer | hindex | final | 100.0 ± 0.0 (3) |" in out
-    md = build_report(sweep).read_text()
-    assert "## Against the published numbers" in md and "agrees" in md and "changed protocol" not in md
-
-
-def test_verify_says_below_and_exits_1(tmp_path, capsys) -> None:
-    sweep = _fake_sweep(tmp_path / "s", "hindex", {("door", "rrl"): [0.20, 0.25, 0.30]})  # published 92 +- 1
-    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 1
-    out = capsys.readouterr().out
-    p = welch_by_hand(25.0, 5.0, 3, 92.0, 1.0, 3)
-    assert p < 0.05 and f"| {p:.3f} | below |" in out
-
-
-def test_verify_needs_two_seeds_to_tell(tmp_path, capsys) -> None:
-    sweep = _fake_sweep(tmp_path / "s", "rrl", {("door", "rrl34"): [0.975]})
-    assert main(["verify", str(sweep)]) == 1
-    assert "too few seeds to tell" in capsys.readouterr().out
-
-
-def test_verify_never_compares_another_protocol_and_refuses_bad_input(tmp_path, capsys) -> None:
-    sweep = _fake_sweep(tmp_path / "s", "dapg", {("door", "rrl"): [0.9, 0.9]})
-    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 2
-    assert "different protocols are never compared" in capsys.readouterr().err
-    assert main(["verify", str(sweep)]) == 2  # no reference for 'dapg'
-    assert main(["verify", str(tmp_path / "nothing")]) == 2
-    md = build_report(sweep).read_text()
-    assert "different protocol, not compared" in md and "| door | rrl | final |" not in md
-
-
-def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
-    # door / hindex published 96 +- 5 (3) is compared; hammer / hindex ran a smoke setting (1 iteration
-    # of the paper's 100 for hammer, 6 demo steps) and door / rrl random weights: neither has a row
-    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [0.0] * 3, ("door", "rrl"): [0.9] * 3}
-    changes = {f"hammer__hindex__s{i}": {"iterations": 1, "demo_steps": 6} for i in range(3)}
-    changes |= {f"door__hindex__s{i}": {"workers": 2, "encoder_backend": "openvino"} for i in range(3)}
-    sweep = _fake_sweep(tmp_path / "s", "hindex", cells, changes=changes, random_weights={("door", "rrl")})
-    assert main(["verify", str(sweep)]) == 0
-    out = capsys.readouterr().out
-    assert "| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) |" in out  # how it ran is not the protocol
-    assert "| hammer | hindex |" not in out and "| door | rrl |" not in out
-    assert "demo_steps 6 (protocol: None), iterations 1 (protocol: 100)): hammer__hindex__s0, hammer__hindex__s1" in out
-    assert "(RANDOM WEIGHTS): door__rrl__s0, door__rrl__s1, door__rrl__s2" in out
-    md = build_report(sweep).read_text()
-    assert "hammer__hindex__s2" in md  # the report's comparison says it too, and its header
-    assert "3 of 9 runs changed protocol hindex's settings**, so their numbers are not its record: demo_steps 6" in md
-    for i in range(3):
-        (sweep / f"door__hindex__s{i}" / "DONE.json").unlink()  # runs still going: not their final numbers
-    assert main(["verify", str(sweep)]) == 2
-    assert "(e.g. door__hindex__s0: unfinished)" in capsys.readouterr().err
-    smoke = {f"door__hindex__s{i}": {"eval_episodes": 1} for i in range(3)}
-    sweep = _fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
-    assert main(["verify", str(sweep)]) == 2
-    assert "none of the 3 runs with a published cell is the record of protocol 'hindex'" in capsys.readouterr().err
-
-
-def test_cortexbench_compares_the_suite_score(tmp_path, capsys) -> None:
-    # vc1_vitb (our vc1): 48.7 +- 2.4 (3); per-seed Adroit score = mean of pen and relocate
-    sweep = _fake_sweep(tmp_path / "s", "cortexbench",
-                        {("pen", "vc1"): [0.70, 0.74, 0.72], ("relocate", "vc1"): [0.26, 0.24, 0.28]})  # fmt: skip
-    assert main(["verify", str(sweep)]) == 0
-    scores = [(0.70 + 0.26) / 2, (0.74 + 0.24) / 2, (0.72 + 0.28) / 2]
-    p = welch_by_hand(100 * np.mean(scores), 100 * np.std(scores, ddof=1), 3, 48.7, 2.4, 3)
-    assert f"| adroit | vc1 | best | 48.7 ± 2.4 (3) | {100 * np.mean(scores):.1f}" in capsys.readouterr().out
-    assert p > 0.05
-    assert REFERENCE_SETS["cortexbench"].encoders["vc1_vitb"] == "vc1"
 
 
 # --- precision follows the hardware -------------------------------------------------------------

@@ -381,16 +381,21 @@ def cmd_report(args: ReportArgs) -> int:
 
 @dataclass
 class VerifyArgs:
-    """Hold a sweep's numbers against the published ones: a Welch test and a verdict per cell."""
+    """Hold a sweep's numbers against the published ones: an equivalence test per cell and per
+    encoder, with the verdict reproduced / not reproduced / inconclusive (underpowered)."""
 
     sweep: tyro.conf.Positional[Path]
     """Sweep folder."""
     against: Literal["hindex-paper", "cortexbench", "rrl-logs"] | None = None
     """Reference set (default: the one published under the sweep's protocol)."""
+    margin: float = 10.0
+    """Equivalence margin in success points: a cell is reproduced when the 90% CI of (measured -
+    published) lies inside +- this."""
 
 
 def cmd_verify(args: VerifyArgs) -> int:
-    """Exit 0 when every compared cell agrees, 1 when any is below, above or too few seeds, 2 on bad input."""
+    """Exit 1 when any cell or encoder is ``not reproduced``, 0 otherwise (reproduced or inconclusive),
+    2 on bad input."""
 
     from .bench.references import REFERENCE_SETS, against_published
     from .bench.report import check_cells, collect_runs
@@ -412,7 +417,7 @@ def cmd_verify(args: VerifyArgs) -> int:
             f"{args.against} was published under protocol {want!r}, this sweep ran {protocol!r}: different "
             f"protocols are never compared; run `hindex-rl sweep --protocol {want} ...`"
         )
-    cmp = against_published(runs, protocol, args.against)
+    cmp = against_published(runs, protocol, args.against, margin=args.margin)
     if not cmp.rows and cmp.left_out:
         name, why = next(iter(sorted(cmp.left_out.items())))
         raise ConfigError(
@@ -426,11 +431,13 @@ def cmd_verify(args: VerifyArgs) -> int:
             f"nothing to compare: no published cell matches this sweep's protocol {protocol!r} and its "
             f"tasks/encoders; references: {known}"
         )
+    for line in cmp.headline():
+        print(line)
     print("\n".join(cmp.table()))
-    for line in cmp.context:
+    for line in cmp.legend() + cmp.context:
         print(f"  {line}")
     counts = {v: sum(r["verdict"] == v for r in cmp.rows) for v in dict.fromkeys(r["verdict"] for r in cmp.rows)}
-    print(f"{cmp.reference}: " + ", ".join(f"{n} {v}" for v, n in counts.items()))
+    print(f"{cmp.reference} (margin ±{args.margin:g} points): " + ", ".join(f"{n} {v}" for v, n in counts.items()))
     return cmp.exit_code
 
 
@@ -488,7 +495,7 @@ APP = App(
         Verb("eval", EvalArgs, cmd_eval, "evaluate a run's policy (optionally write an mp4)"),
         Verb("sweep", SweepArgs, cmd_sweep, "benchmark encoders x tasks x seeds (local pool or Ray)"),
         Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
-        Verb("verify", VerifyArgs, cmd_verify, "compare a sweep with the published numbers (Welch test per cell)"),
+        Verb("verify", VerifyArgs, cmd_verify, "does a sweep reproduce the published numbers? (equivalence test)"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
         Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
         Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),

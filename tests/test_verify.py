@@ -1,0 +1,261 @@
+"""`hindex-rl verify` and the report's comparison with the published numbers: an equivalence test per
+cell and per encoder, on synthetic sweeps whose verdicts are computed here independently (scipy's
+distributions and the formulas written out), and the checks on what is compared."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from hindex_rl.bench import build_report, get_protocol
+from hindex_rl.bench.references import REFERENCE_SETS, load_references
+from hindex_rl.cli import main
+from hindex_rl.config import TrainConfig
+
+# --- synthetic sweeps ---------------------------------------------------------------------------
+
+
+def logged_rows(cfg: TrainConfig, v: float) -> list[dict]:
+    """The metrics rows a finished run of ``cfg`` logs (``Trainer``'s layout: a BC evaluation at
+    iteration 0 and one row per DAPG iteration with env steps at the full horizon; or, for learner
+    'bc', a row every ``bc_eval_every`` epochs and after the last), scoring 0 except ``v`` last."""
+    r = cfg.resolved()
+    if r.learner == "bc":
+        every = r.bc_eval_every
+        its = ([k for k in range(every, r.bc_epochs, every)] + [r.bc_epochs]) if every else [0]
+        steps = [0] * len(its)
+    else:
+        its = list(range(r.iterations + 1))
+        steps = [i * r.trajectories * r.horizon for i in its]
+    rows = [{"iteration": i, "env_steps": s, "eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
+            for i, s in zip(its, steps, strict=True)]  # fmt: skip
+    rows[-1] |= {"eval_return": 1.0, "eval_success": v, "train_success": v}
+    return rows
+
+
+def fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], changes=None, random_weights=(),
+               features=None):  # fmt: skip
+    """A sweep folder whose runs score the given per-seed values under the protocol's statistic, each a
+    consistent record of its config (metrics and DONE.json as a finished run logs them); ``changes``:
+    run name -> config values set by hand; ``random_weights``: (task, encoder) cells whose runs are
+    labelled random-weight; ``features``: run name -> the pixels fingerprint written."""
+    from hindex_repr.rundir import METRICS, RunDir
+
+    p = get_protocol(protocol)
+    seeds_all = list(p.seeds or (0, 1, 2))
+    trials = {}
+    for (task, enc), values in cells.items():
+        for seed, v in zip(seeds_all, values, strict=False):
+            cfg = p.train_config(TrainConfig(), task)
+            cfg = TrainConfig.from_json({**cfg.to_json(), "task": task, "seed": seed,
+                                         "obs": "state" if enc == "state" else f"encoder:{enc}"})  # fmt: skip
+            name = f"{task}__{enc}__s{seed}"
+            cfg = TrainConfig.from_json({**cfg.to_json(), **(changes or {}).get(name, {})})
+            trials[name] = {"task": task, "encoder": enc, "seed": seed, "status": "done"}
+            with RunDir.start(root / name, "rl", cfg.to_json()) as rd:
+                pretrained = (task, enc) not in random_weights
+                pix = (features or {}).get(name, {"pretrained": pretrained})
+                rd.write_config(cfg.to_json(), features={"extractors": {} if enc == "state" else {"pixels": pix}})
+                rows = logged_rows(cfg, v)
+                with open(root / name / METRICS, "w", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                    w.writeheader()
+                    w.writerows(rows)
+                rd.finish({"iteration": rows[-1]["iteration"], "env_steps": rows[-1]["env_steps"],
+                           "eval_success": v, "bc_only": cfg.learner == "bc"})  # fmt: skip
+    (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
+    return root
+
+
+# --- the verdict, written out -------------------------------------------------------------------
+
+
+def jeffreys_sd(p: float, k: int) -> float:
+    """sd of the Jeffreys posterior of a rate p over k episodes (scipy's Beta, not the code under test)."""
+    return float(stats.beta(p * k + 0.5, k - p * k + 0.5).std())
+
+
+def by_hand(seeds, pub_mean, pub_sd, pub_n, k_ours, k_pub, margin=10.0) -> dict:
+    """Welch CIs of (measured - published) in fractions, each side's sd floored at its binomial noise;
+    the TOST p-value and the two-sided p-value of a difference beyond the margin."""
+    n, m = len(seeds), float(np.mean(seeds))
+    s1 = max(float(np.std(seeds, ddof=1)), jeffreys_sd(m, k_ours))
+    s2 = max(pub_sd, jeffreys_sd(pub_mean, k_pub))
+    v1, v2 = s1**2 / n, s2**2 / pub_n
+    se = math.sqrt(v1 + v2)
+    df = (v1 + v2) ** 2 / (v1**2 / (n - 1) + v2**2 / (pub_n - 1))
+    d, M = m - pub_mean, margin / 100
+    q90, q95 = stats.t.ppf(0.95, df), stats.t.ppf(0.975, df)
+    return {
+        "d": d, "se": se, "df": df, "s1": s1, "s2": s2,
+        "ci90": (d - q90 * se, d + q90 * se), "ci95": (d - q95 * se, d + q95 * se),
+        "p_tost": max(1 - stats.t.cdf((d + M) / se, df), stats.t.cdf((d - M) / se, df)),
+        "p_beyond": min(1.0, 2 * (1 - stats.t.cdf((abs(d) - M) / se, df))),
+    }  # fmt: skip
+
+
+def pts(x: float) -> str:
+    return f"{100 * x:+.1f}"
+
+
+def test_reproduced_cells_match_a_hand_tost_including_0_and_100_without_spread(tmp_path, capsys) -> None:
+    # published: door / hindex 96 +- 5 (3), hammer / hindex 100 +- 0 (3), pour / r3m 0 +- 0 (3), sample sds;
+    # the release evaluates 28 episodes on Adroit, 32 on DexMV; the protocol 25
+    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [1.0] * 3, ("pour", "r3m"): [0.0] * 3}
+    sweep = fake_sweep(tmp_path / "s", "hindex", cells)
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    door = by_hand([0.92, 1.0, 0.96], 0.96, 0.05, 3, 25, 28)
+    hammer = by_hand([1.0] * 3, 1.0, 0.0, 3, 25, 28)
+    pour = by_hand([0.0] * 3, 0.0, 0.0, 3, 25, 32)
+    for h in (door, hammer, pour):
+        assert h["ci90"][0] > -0.10 and h["ci90"][1] < 0.10 and h["p_tost"] < 0.05  # reproduced, by hand
+    assert hammer["s1"] == jeffreys_sd(1.0, 25) > 0  # 100 +- 0: the floor makes it testable
+    for row, h in (("door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3)", door),
+                   ("hammer | hindex | final | 100.0 ± 0.0 (3) | 100.0 ± 0.0 (3)", hammer),
+                   ("pour | r3m | final | 0.0 ± 0.0 (3) | 0.0 ± 0.0 (3)", pour)):  # fmt: skip
+        assert f"| {row} | +0.0 [{pts(h['ci90'][0])}, {pts(h['ci90'][1])}] | reproduced |" in out
+    assert "published mean ± sd (n)" in out and "margin ±10" in out
+    # the headline, per encoder: the mean of the cells' differences with its Welch interval
+    a = [door["s1"] ** 2 / 3, hammer["s1"] ** 2 / 3]
+    b = [door["s2"] ** 2 / 3, hammer["s2"] ** 2 / 3]
+    se = math.sqrt(sum(a) + sum(b)) / 2
+    df = (sum(a) + sum(b)) ** 2 / sum(x**2 / 2 for x in a + b)
+    mean = (door["d"] + hammer["d"]) / 2
+    q = stats.t.ppf(0.95, df)
+    assert f"hindex over 2 cells: reproduced (mean difference {pts(mean)} points, 90% CI [{pts(mean - q * se)}, " \
+           f"{pts(mean + q * se)}]" in out  # fmt: skip
+    md = build_report(sweep).read_text()
+    assert "## Against the published numbers" in md and "**hindex over 2 cells: reproduced" in md
+    assert "| door | hindex | final | 96.0 ± 5.0 (3) |" in md and "TOST" in md
+    with open(sweep / "report" / "against_published.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["verdict"] for r in rows} == {"reproduced"} and {r["spread_type"] for r in rows} == {"sd"}
+
+
+def test_not_reproduced_exits_1_and_holm_adjusts_across_cells(tmp_path, capsys) -> None:
+    sweep = fake_sweep(tmp_path / "far", "hindex", {("door", "rrl"): [0.20, 0.25, 0.30]})  # published 92 +- 1
+    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 1
+    out = capsys.readouterr().out
+    h = by_hand([0.20, 0.25, 0.30], 0.92, 0.01, 3, 25, 28)
+    assert h["ci95"][1] < -0.10 and "| -67.0 [" in out and "| not reproduced |" in out
+    # two cells each beyond the margin at 5% alone (0.025 < p < 0.05), not after Holm: inconclusive, exit 0
+    rrl, mvp = [0.56, 0.60, 0.64], [0.62, 0.66, 0.70]  # door: rrl 92 +- 1, mvp 100 +- 0
+    p1 = by_hand(rrl, 0.92, 0.01, 3, 25, 28)["p_beyond"]
+    p2 = by_hand(mvp, 1.0, 0.0, 3, 25, 28)["p_beyond"]
+    assert 0.025 < p1 < 0.05 and 0.025 < p2 < 0.05
+    holm = sorted([min(1, 2 * min(p1, p2)), max(min(1, 2 * min(p1, p2)), max(p1, p2))])
+    assert holm[0] > 0.05  # Holm by hand: the smaller p times 2, the larger kept at least as large
+    sweep = fake_sweep(tmp_path / "two", "hindex", {("door", "rrl"): rrl, ("door", "mvp"): mvp})
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "| not reproduced |" not in out and out.count("| inconclusive (underpowered)") == 2
+    assert "rrl over 1 cell: inconclusive" in out and "mvp over 1 cell: inconclusive" in out  # Holm across encoders
+    sweep = fake_sweep(tmp_path / "one", "hindex", {("door", "rrl"): rrl})  # alone, no adjustment: beyond it
+    assert main(["verify", str(sweep)]) == 1
+    assert "| not reproduced |" in capsys.readouterr().out
+
+
+def seeds_by_hand(d, s1, s2, n2, margin=10.0) -> int | None:
+    for n in range(2, 201):
+        v1, v2 = s1**2 / n, s2**2 / n2
+        df = (v1 + v2) ** 2 / (v1**2 / (n - 1) + v2**2 / (n2 - 1))
+        if abs(d) + stats.t.ppf(0.95, df) * math.sqrt(v1 + v2) < margin / 100:
+            return n
+    return None
+
+
+def test_inconclusive_says_how_many_seeds_would_decide(tmp_path, capsys) -> None:
+    # pen / hindex published 90 +- 2; ours wide: the 90% CI straddles the margin
+    ours = [0.80, 0.90, 1.0]
+    h = by_hand(ours, 0.90, 0.02, 3, 25, 28)
+    assert h["ci90"][0] < -0.10 and h["p_beyond"] > 0.05
+    need = seeds_by_hand(h["d"], h["s1"], h["s2"], 3)
+    assert need is not None and need > 3
+    # pour / rrl published 38 +- 33: the published 3 seeds alone leave the CI wider than the margin
+    sweep = fake_sweep(tmp_path / "s", "hindex", {("pen", "hindex"): ours, ("pour", "rrl"): [0.3, 0.4, 0.5]})
+    assert main(["verify", str(sweep)]) == 0  # inconclusive is not a failure
+    out = capsys.readouterr().out
+    assert f"inconclusive (underpowered): ~{need} seeds would decide at this spread |" in out
+    wide = by_hand([0.3, 0.4, 0.5], 0.38, 0.33, 3, 25, 32)
+    assert seeds_by_hand(wide["d"], wide["s1"], wide["s2"], 3) is None
+    assert "no seed count of ours decides it: the published 3 seeds' spread alone is too wide" in out
+    # a stated margin changes the question: at +-30 points the wide pen cell is a reproduction
+    assert by_hand(ours, 0.90, 0.02, 3, 25, 28, margin=30)["p_tost"] < 0.05
+    assert main(["verify", str(sweep), "--margin", "30"]) == 0
+    assert "| pen | hindex | final | 90.0 ± 2.0 (3) | 90.0 ± 10.0 (3) | +0.0 [" in (o := capsys.readouterr().out)
+    assert "margin ±30" in o and "| reproduced |" in o
+    assert main(["verify", str(sweep), "--margin", "0"]) == 2
+    assert "margin 0.0 success points: must lie in (0, 100)" in capsys.readouterr().err
+
+
+def test_one_seed_is_inconclusive_not_a_failure(tmp_path, capsys) -> None:
+    sweep = fake_sweep(tmp_path / "s", "rrl", {("door", "rrl34"): [0.975]})
+    assert main(["verify", str(sweep)]) == 0
+    assert "inconclusive (underpowered): 1 seed: no spread" in capsys.readouterr().out
+
+
+def test_cortexbench_se_is_converted_to_an_sd_before_testing(tmp_path, capsys) -> None:
+    rs = REFERENCE_SETS["cortexbench"]
+    assert rs.spread == "se" and "sd 4.16, SE 2.40" in rs.spread_evidence
+    assert REFERENCE_SETS["hindex-paper"].spread == "sd" and REFERENCE_SETS["rrl-logs"].spread == "sd"
+    vitb = next(r for r in load_references("cortexbench") if r.encoder == "vc1")
+    assert vitb.std == pytest.approx(0.024 * math.sqrt(3)) and vitb.published_spread == pytest.approx(0.024)
+    # the model card's example: suite scores 44, 50, 52 have SE 2.40 and sd 4.16
+    assert stats.sem([44, 50, 52]) == pytest.approx(2.40, abs=0.005)
+    assert np.std([44, 50, 52], ddof=1) == pytest.approx(4.16, abs=0.005)
+    pen, rel = [0.70, 0.74, 0.72], [0.26, 0.24, 0.28]
+    sweep = fake_sweep(tmp_path / "s", "cortexbench", {("pen", "vc1"): pen, ("relocate", "vc1"): rel})
+    code = main(["verify", str(sweep)])
+    out = capsys.readouterr().out
+    scores = [(a + b) / 2 for a, b in zip(pen, rel, strict=True)]
+    h = by_hand(scores, 0.487, 0.024 * math.sqrt(3), 3, 50, 50)  # 25 episodes each on pen and relocate
+    lo, hi = h["ci90"]
+    expected = "reproduced" if (lo > -0.1 and hi < 0.1) else "not reproduced" if h["p_beyond"] < 0.05 else "incon"
+    assert f"| adroit | vc1 | best | 48.7 ± 2.4 (3) | {100 * np.mean(scores):.1f} ± " in out
+    assert f"| {pts(h['d'])} [{pts(lo)}, {pts(hi)}] | {expected}" in out
+    assert "published mean ± SE (n)" in out and "converted to a sample sd (SE x sqrt(n))" in out
+    assert code == (1 if expected == "not reproduced" else 0)
+    md = build_report(sweep).read_text()
+    assert "published mean ± SE (n)" in md
+
+
+def test_verify_never_compares_another_protocol_and_refuses_bad_input(tmp_path, capsys) -> None:
+    sweep = fake_sweep(tmp_path / "s", "dapg", {("door", "rrl"): [0.9, 0.9]})
+    assert main(["verify", str(sweep), "--against", "hindex-paper"]) == 2
+    assert "different protocols are never compared" in capsys.readouterr().err
+    assert main(["verify", str(sweep)]) == 2  # no reference for 'dapg'
+    assert main(["verify", str(tmp_path / "nothing")]) == 2
+    md = build_report(sweep).read_text()
+    assert "different protocol, not compared" in md and "| door | rrl | final |" not in md
+
+
+def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
+    # door / hindex published 96 +- 5 (3) is compared; hammer / hindex ran a smoke setting (1 iteration
+    # of the paper's 100 for hammer, 6 demo steps) and door / rrl random weights: neither has a row
+    cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [0.0] * 3, ("door", "rrl"): [0.9] * 3}
+    changes = {f"hammer__hindex__s{i}": {"iterations": 1, "demo_steps": 6} for i in range(3)}
+    changes |= {f"door__hindex__s{i}": {"workers": 2, "encoder_backend": "openvino"} for i in range(3)}
+    sweep = fake_sweep(tmp_path / "s", "hindex", cells, changes=changes, random_weights={("door", "rrl")})
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "| door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3) |" in out  # how it ran is not the protocol
+    assert "| hammer | hindex |" not in out and "| door | rrl |" not in out
+    assert "demo_steps 6 (protocol: None), iterations 1 (protocol: 100)): hammer__hindex__s0, hammer__hindex__s1" in out
+    assert "(RANDOM WEIGHTS): door__rrl__s0, door__rrl__s1, door__rrl__s2" in out
+    md = build_report(sweep).read_text()
+    assert "hammer__hindex__s2" in md  # the report's comparison says it too, and its header
+    assert "3 of 9 runs changed protocol hindex's settings**, so their numbers are not its record: demo_steps 6" in md
+    for i in range(3):
+        (sweep / f"door__hindex__s{i}" / "DONE.json").unlink()  # runs still going: not their final numbers
+    assert main(["verify", str(sweep)]) == 2
+    assert "(e.g. door__hindex__s0: unfinished)" in capsys.readouterr().err
+    smoke = {f"door__hindex__s{i}": {"eval_episodes": 1} for i in range(3)}
+    sweep = fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
+    assert main(["verify", str(sweep)]) == 2
+    assert "none of the 3 runs with a published cell is the record of protocol 'hindex'" in capsys.readouterr().err
