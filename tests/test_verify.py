@@ -32,18 +32,20 @@ def logged_rows(cfg: TrainConfig, v: float) -> list[dict]:
     else:
         its = list(range(r.iterations + 1))
         steps = [i * r.trajectories * r.horizon for i in its]
-    rows = [{"iteration": i, "env_steps": s, "eval_return": 0.0, "eval_success": 0.0, "train_success": 0.0}
-            for i, s in zip(its, steps, strict=True)]  # fmt: skip
-    rows[-1] |= {"eval_return": 1.0, "eval_success": v, "train_success": v}
+    dapg = r.learner != "bc"  # training rollouts exist only in DAPG iterations: BC rows leave the column empty
+    rows = [{"iteration": i, "env_steps": s, "eval_return": 0.0, "eval_success": 0.0,
+             "train_success": 0.0 if dapg and i >= 1 else ""} for i, s in zip(its, steps, strict=True)]  # fmt: skip
+    rows[-1] |= {"eval_return": 1.0, "eval_success": v, "train_success": v if dapg and its[-1] >= 1 else ""}
     return rows
 
 
 def fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], changes=None, random_weights=(),
-               features=None):  # fmt: skip
+               features=None, checkpoint=False):  # fmt: skip
     """A sweep folder whose runs score the given per-seed values under the protocol's statistic, each a
     consistent record of its config (metrics and DONE.json as a finished run logs them); ``changes``:
     run name -> config values set by hand; ``random_weights``: (task, encoder) cells whose runs are
-    labelled random-weight; ``features``: run name -> the pixels fingerprint written."""
+    labelled random-weight; ``features``: run name -> the pixels fingerprint written; ``checkpoint``:
+    also a checkpoint holding the config, as a trainer writes."""
     from hindex_repr.rundir import METRICS, RunDir
 
     p = get_protocol(protocol)
@@ -66,6 +68,11 @@ def fake_sweep(root, protocol: str, cells: dict[tuple[str, str], list[float]], c
                     w = csv.DictWriter(f, fieldnames=list(rows[0]))
                     w.writeheader()
                     w.writerows(rows)
+                if checkpoint:  # what a trainer saves: the state, with the config it ran
+                    import torch
+
+                    rd.save_checkpoint({"x": torch.zeros(1)}, {"iteration": rows[-1]["iteration"],
+                                                               "config": cfg.to_json()})  # fmt: skip
                 rd.finish({"iteration": rows[-1]["iteration"], "env_steps": rows[-1]["env_steps"],
                            "eval_success": v, "bc_only": cfg.learner == "bc"})  # fmt: skip
     (root / "sweep.json").write_text(json.dumps({"protocol": protocol, "trials": trials}))
@@ -259,3 +266,173 @@ def test_verify_compares_only_the_protocols_record(tmp_path, capsys) -> None:
     sweep = fake_sweep(tmp_path / "smoke", "hindex", {("door", "hindex"): [1.0] * 3}, changes=smoke)
     assert main(["verify", str(sweep)]) == 2
     assert "none of the 3 runs with a published cell is the record of protocol 'hindex'" in capsys.readouterr().err
+
+
+# --- what is compared: values, logs, identities, weights (issue 36 §2) ---------------------------
+
+
+@pytest.mark.parametrize("bad", [-3.0, float("nan"), 1.5])
+def test_success_outside_0_1_or_nan_is_bad_input(tmp_path, capsys, bad) -> None:
+    sweep = fake_sweep(tmp_path / "s", "hindex", {("door", "hindex"): [0.92, bad, 0.96]})
+    assert main(["verify", str(sweep)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "run door__hindex__s1 logs eval_success" in err
+    assert f"{bad!r} at iteration" in err and "a success rate is a fraction in [0, 1]" in err
+    from hindex_repr.errors import DataError
+
+    with pytest.raises(DataError, match="run door__hindex__s1 logs eval_success"):
+        build_report(sweep)
+    assert main(["report", str(sweep)]) == 2
+
+
+def test_a_run_of_record_proves_its_settings_from_its_logs(tmp_path, capsys) -> None:
+    # three door / hindex runs that ran 1 DAPG iteration, their config.json edited to claim the protocol's
+    from hindex_repr.rundir import CONFIG
+
+    changes = {f"door__hindex__s{i}": {"iterations": 1} for i in range(3)}
+    sweep = fake_sweep(tmp_path / "s", "hindex", {("door", "hindex"): [0.96] * 3}, changes=changes)
+    want = get_protocol("hindex").train_config(TrainConfig(), "door")
+    for i in range(3):
+        path = sweep / f"door__hindex__s{i}" / CONFIG
+        doc = json.loads(path.read_text())
+        doc["config"]["iterations"] = want.to_json()["iterations"]
+        path.write_text(json.dumps(doc))
+    r = want.resolved()
+    assert main(["verify", str(sweep)]) == 2
+    err = capsys.readouterr().err
+    assert f"(e.g. door__hindex__s0: its logs contradict its config: iterations 1 logged (config: iterations " \
+           f"{r.iterations}))" in err  # fmt: skip
+    # the env steps a run logged must fit its iterations x trajectories x horizon, and DONE.json must agree
+    from hindex_repr.rundir import METRICS
+
+    sweep = fake_sweep(tmp_path / "t", "hindex", {("door", "hindex"): [0.96] * 3})
+    lines = (sweep / "door__hindex__s0" / METRICS).read_text().splitlines()
+    last = lines[-1].split(",")
+    (sweep / "door__hindex__s0" / METRICS).write_text("\n".join([*lines[:-1], ",".join([last[0], "40", *last[2:]])]))
+    done = sweep / "door__hindex__s1" / "DONE.json"
+    done.write_text(json.dumps({**json.loads(done.read_text()), "env_steps": 40}))
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    lo, hi = r.iterations * r.trajectories, r.iterations * r.trajectories * r.horizon
+    assert f"env steps 40 logged (config: {r.iterations} iterations x {r.trajectories} trajectories of 1 to " \
+           f"{r.horizon} steps = {lo} to {hi})" in out  # fmt: skip
+    assert f"DONE.json env steps 40 but metrics.csv's last row {hi}): door__hindex__s1" in out
+    assert "| 96.0 ± 5.0 (3) | 96.0 ± – (1) |" in out  # seed 2 alone is compared
+
+
+def test_a_copied_trial_folder_is_not_one_more_seed(tmp_path, capsys) -> None:
+    import shutil
+
+    from hindex_repr.rundir import CONFIG
+
+    sweep = fake_sweep(tmp_path / "s", "hindex", {("door", "hindex"): [0.92, 1.0, 0.96]}, checkpoint=True)
+    shutil.rmtree(sweep / "door__hindex__s2")
+    shutil.copytree(sweep / "door__hindex__s1", sweep / "door__hindex__s2")  # seed 1's run under seed 2's name
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "left out door__hindex__s2: its name and config.json disagree (seed 2 vs 1)" in out
+    assert "| 96.0 ± 5.0 (3) | 96.0 ± 5.7 (2) |" in out  # seeds 0 and 1, not 0 1 1
+    build_report(sweep)
+    with open(sweep / "report" / "success_table.csv", newline="") as f:
+        row = next(csv.DictReader(f))
+    assert (row["seeds"], row["n_seeds"]) == ("0 1", "2")
+    # its config.json edited to the name's seed: the checkpoint's logged config still says seed 1
+    path = sweep / "door__hindex__s2" / CONFIG
+    doc = json.loads(path.read_text())
+    doc["config"]["seed"] = 2
+    path.write_text(json.dumps(doc))
+    assert main(["verify", str(sweep)]) == 0
+    assert "its name and the checkpoint's logged config (checkpoint.json) disagree (seed 2 vs 1)" in (
+        capsys.readouterr().out
+    )
+
+
+def test_weights_from_a_file_are_user_weights_unless_the_digest_is_the_official_one(tmp_path, capsys,
+                                                                                   monkeypatch) -> None:  # fmt: skip
+    import dataclasses
+    import hashlib
+
+    import torch
+    import torchvision
+
+    import hindex_repr.registry as registry
+    from hindex_rl.features import make_features, weights_label
+
+    torch.manual_seed(0)
+    net = torchvision.models.resnet50(weights=None)  # a random ResNet-50 saved as a checkpoint
+    torch.save(net.state_dict(), tmp_path / "r50.pth")
+    sha = hashlib.sha256((tmp_path / "r50.pth").read_bytes()).hexdigest()
+    fp = make_features("encoder:rrl", "door", weights=str(tmp_path / "r50.pth")).fingerprint()
+    pix = fp["extractors"]["pixels"]
+    assert pix["pretrained"] is True  # what the loader believes; the digest says otherwise
+    assert pix["weights_file"] == {"path": str(tmp_path / "r50.pth"), "sha256": sha, "official": False,
+                                   "official_sha256": None}  # fmt: skip
+    assert weights_label(fp) == "user weights"
+    # the same file, were it the registry's official checkpoint (its published 8-hex prefix), is official
+    entry = registry.get_entry("rrl")
+    src = dataclasses.replace(entry.cfg.sources[0], sha256=sha[:8])
+    patched = dataclasses.replace(entry, cfg=dataclasses.replace(entry.cfg, sources=(src,)))
+    monkeypatch.setattr(registry, "get_entry", lambda name: patched if name == "rrl" else entry)
+    fp = make_features("encoder:rrl", "door", weights=str(tmp_path / "r50.pth")).fingerprint()
+    assert fp["extractors"]["pixels"]["weights_file"]["official"] is True and weights_label(fp) == "pretrained"
+    monkeypatch.undo()
+    # a sweep whose rrl ran from such a file: labelled in the report, never compared
+    user = {"pretrained": True, "weights_file": pix["weights_file"]}
+    feats = {f"door__rrl__s{i}": user for i in range(3)}
+    sweep = fake_sweep(tmp_path / "s", "hindex", {("door", "rrl"): [0.92] * 3, ("door", "hindex"): [0.96] * 3},
+                       features=feats)  # fmt: skip
+    assert main(["verify", str(sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "| door | rrl |" not in out and "(user weights): door__rrl__s0, door__rrl__s1, door__rrl__s2" in out
+    md = build_report(sweep).read_text()
+    assert f"**User weights: rrl (`r50.pth`, sha256 {sha[:12]}…).**" in md
+
+
+def test_tasks_with_no_positive_return_are_left_out_of_the_normalised_score(tmp_path) -> None:
+    from hindex_rl.bench import collect_runs
+    from hindex_rl.bench.report import normalized_scores
+
+    # door: returns 0.04% apart, all negative (no run opened it); pen: positive, the paper's ratio
+    finals = {("door", "state"): [-4.8704, -4.8704], ("door", "rrl"): [-4.8722, -4.8722],
+              ("pen", "state"): [100.0, 80.0], ("pen", "rrl"): [40.0, 20.0]}  # fmt: skip
+    for (task, enc), rets in finals.items():
+        for seed, ret in enumerate(rets):
+            _run(tmp_path, task, enc, seed, ret)
+    runs, _ = collect_runs(tmp_path)
+    norm, notes = normalized_scores(runs)
+    assert dict(norm["rrl"]) == {"pen": [0.4, 0.2]} and dict(norm["state"]) == {"pen": [1.0, 0.8]}
+    assert len(notes) == 1 and notes[0].startswith("door: every final return is <= 0 (best -4.87, worst -4.872)")
+    md = build_report(tmp_path).read_text()
+    assert "door: every final return is <= 0" in md and "| rrl | 0.300 | 1 |" in md and "| state | 0.900 | 1 |" in md
+    # only non-positive tasks: a figure that says so, no bars
+    only = tmp_path / "only"
+    for seed in (0, 1):
+        _run(only, "door", "state", seed, -4.87)
+    md = build_report(only).read_text()
+    assert "door: every final return is <= 0" in md and (only / "report" / "normalized_scores.png").is_file()
+
+
+def _run(root, task, enc, seed, ret) -> None:
+    from hindex_repr.rundir import METRICS, RunDir
+
+    cfg = TrainConfig(task=task, obs="state" if enc == "state" else f"encoder:{enc}", seed=seed, iterations=1,
+                      trajectories=1, horizon=10).to_json()  # fmt: skip
+    with RunDir.start(root / f"{task}__{enc}__s{seed}", "rl", cfg) as rd:
+        rd.write_config(cfg, features={"extractors": {} if enc == "state" else {"pixels": {"pretrained": True}}})
+        (root / f"{task}__{enc}__s{seed}" / METRICS).write_text(
+            f"iteration,env_steps,eval_return,eval_success,train_success\n0,0,0.0,0.0,\n1,10,{ret!r},0.5,0.5\n"
+        )
+        rd.finish({"iteration": 1, "env_steps": 10})
+
+
+def test_a_protocol_run_without_its_statistic_says_why(tmp_path, capsys) -> None:
+    # rrl's statistic is the success of a DAPG iteration's training rollouts: --iterations 0 logs none
+    changes = {f"door__rrl34__s{s}": {"iterations": 0} for s in (10, 11, 12)}
+    sweep = fake_sweep(tmp_path / "s", "rrl", {("door", "rrl34"): [0.9] * 3}, changes=changes)
+    md = build_report(sweep).read_text()
+    assert "nan" not in md
+    assert "| – (no training rollouts logged (iterations 0)) |" in md
+    assert "door/rrl34: no training rollouts logged (iterations 0) in 3 of 3 runs, so the protocol's statistic" in md
+    assert not (sweep / "report" / "aggregates.png").exists()
+    assert main(["verify", str(sweep)]) == 2
+    assert "iterations 0 (protocol: 300)" in capsys.readouterr().err

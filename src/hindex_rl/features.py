@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -31,7 +32,7 @@ from torch import nn
 
 from hindex_repr.adapters import EmaBatchNorm2d, ema_bn_paused, ema_bn_settings
 from hindex_repr.encoder import Encoder
-from hindex_repr.errors import ConfigError, DataError
+from hindex_repr.errors import ConfigError, DataError, HindexError
 from hindex_repr.io import atomic_write_json
 from hindex_repr.load import load_encoder
 from hindex_repr.tensors import read_safetensors, save_safetensors_atomic, tensors_digest
@@ -204,6 +205,9 @@ class EncoderFeatures(FeaturesExtractor):
             "ema_bn_layers": len(self.ema_layers()),
             "dtype": str(self.dtype).replace("torch.", ""),
             "backend": {k: v for k, v in self.backend.items() if k in ("backend", "precision", "reason")},
+            # a --weights FILE's digest and whether it is the official checkpoint (absent otherwise, so
+            # the fingerprints, and the feature-cache keys made from them, of other runs are unchanged)
+            **({"weights_file": enc.weights_file} if getattr(enc, "weights_file", None) else {}),
         }
 
 
@@ -332,6 +336,8 @@ def make_features(
         momentum=momentum,
         ema_scope=ema_scope,
     )
+    if weights not in (None, "official", "random"):
+        enc.weights_file = weights_file_record(obs_encoder(obs), weights)
     cams = tuple(cameras) or spec.cameras
     keys = [camera_key(i, c) for i, c in enumerate(cams)]
     return CombinedFeatures({"pixels": EncoderFeatures(enc, keys=keys), "proprio": ProprioFeatures(spec.proprio_dim)})
@@ -392,13 +398,38 @@ class FrameHistory:
         return self.fuse(feats[:, self.pix][idx], feats)
 
 
+def weights_file_record(encoder: str, path: str | os.PathLike[str]) -> dict[str, Any]:
+    """What a run records of a ``--weights FILE``: its path, its sha256, and whether that digest is
+    one of the registry's official checkpoints for ``encoder`` (``EncoderCfg.sources``' sha256, a
+    full digest or the published prefix), with the digest it matched. Only such a file makes the
+    run the encoder's official record; any other file is *user weights*."""
+    from hindex_repr.io import digest_matches, file_digest
+    from hindex_repr.registry import get_entry
+
+    sha = file_digest(path)
+    try:
+        sources = get_entry(encoder).cfg.sources
+    except HindexError:  # timm or a factory: the registry knows no official file
+        sources = ()
+    match = next((s.sha256 for s in sources if s.sha256 and digest_matches(sha, s.sha256)), None)
+    return {"path": str(path), "sha256": sha, "official": match is not None, "official_sha256": match}
+
+
+USER_WEIGHTS = "user weights"
+"""The label of an encoder run from a ``--weights FILE`` that is not its official checkpoint."""
+
+
 def weights_label(features: Mapping[str, Any]) -> str:
     """What a run's encoder weights are, from its features fingerprint (``config.json``'s
     ``features``; the one record every label reads): 'none' (state), 'pretrained', 'RANDOM
-    WEIGHTS', or 'user encoder, pretraining not declared' (a factory without ``pretrained``)."""
+    WEIGHTS', 'user weights' (a ``--weights FILE`` whose sha256 is not the registry's official
+    checkpoint's, ``weights_file_record``), or 'user encoder, pretraining not declared' (a factory
+    without ``pretrained``)."""
     pix = (features.get("extractors") or {}).get("pixels")
     if not pix:
         return "none"
+    if isinstance(pix.get("weights_file"), Mapping) and not pix["weights_file"].get("official"):
+        return USER_WEIGHTS
     if pix.get("pretraining_declared") is False or pix.get("pretrained") is None:
         return "user encoder, pretraining not declared"
     return "pretrained" if pix["pretrained"] else "RANDOM WEIGHTS"

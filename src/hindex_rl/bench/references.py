@@ -360,11 +360,18 @@ def departures(config: dict[str, Any], protocol: str) -> dict[str, tuple[Any, An
 
 
 def why_not_of_record(run: RunRecord, protocol: str) -> str | None:
-    """None when ``run`` is ``protocol``'s record (compared with published numbers), else why not."""
+    """None when ``run`` is ``protocol``'s record (compared with published numbers), else why not:
+    unfinished, not pretrained (random or user weights), a setting off the protocol's, logs that
+    contradict its config (``logged_contradictions``), or no value of the protocol's statistic."""
+    from ..protocols import get_protocol
+    from .runs import logged_contradictions
+
     if not run.done:
         return "unfinished"
     if run.random_weights:
         return "RANDOM WEIGHTS"
+    if run.weights.startswith("user weights"):
+        return run.weights
     try:
         diff = departures(run.config, protocol)
     except HindexError as exc:  # e.g. a task or encoder this installation does not have
@@ -372,6 +379,12 @@ def why_not_of_record(run: RunRecord, protocol: str) -> str | None:
     if diff:
         shown = ", ".join(f"{k} {_short(a)} (protocol: {_short(b)})" for k, (a, b) in sorted(diff.items()))
         return f"settings differ from protocol {protocol}: {shown}"
+    logged = logged_contradictions(run)
+    if logged:
+        return f"its logs contradict its config: {'; '.join(logged)}"
+    no_stat = run.why_no_stat(get_protocol(protocol).statistic)
+    if no_stat:
+        return no_stat
     return None
 
 

@@ -21,6 +21,7 @@ import csv
 import json
 import platform
 from collections import Counter, defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from hindex_repr.hardware import machine_line
 from hindex_repr.io import atomic_write_bytes, read_json
 from hindex_repr.rundir import BACKGROUNDS, CONFIG, read_eval
 
+from ..features import USER_WEIGHTS
 from ..protocols import STATISTICS
 from .runs import LAST_K, SWEEP_FILE, RunRecord, check_cells, collect_runs
 
@@ -84,7 +86,8 @@ def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
             rs = groups.get((t, e))
             if not rs:
                 continue
-            s = [r.score for r in rs]
+            scored = [r for r in rs if r.why_no_stat(r.statistic) is None]
+            s = [r.score for r in scored]
             mean = {k: float(np.mean([r.stat(k) for r in rs])) for k in ("final", "last3", "best")}
             rows.append(
                 {
@@ -92,10 +95,11 @@ def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
                     "encoder": e,
                     "statistic": rs[0].statistic,
                     "n_seeds": len(s),
-                    "seeds": " ".join(str(r.seed) for r in rs),
-                    "success_mean": float(np.mean(s)),
+                    "seeds": " ".join(str(r.seed) for r in scored),
+                    "success_mean": float(np.mean(s)) if s else None,
                     "success_std": float(np.std(s, ddof=1)) if len(s) > 1 else None,
-                    "iqm": float(trim_mean(s, 0.25)),
+                    "iqm": float(trim_mean(s, 0.25)) if s else None,
+                    "no_statistic": "; ".join(dict.fromkeys(w for r in rs if (w := r.why_no_stat(r.statistic)))),
                     "final_mean": mean["final"],
                     "last3_mean": mean["last3"],
                     "best_mean": mean["best"],
@@ -107,27 +111,28 @@ def success_table(runs: list[RunRecord]) -> list[dict[str, Any]]:
 
 def normalized_scores(runs: list[RunRecord]) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
     """encoder -> task -> per-seed final return / the best final return of any run in the task
-    (the paper's normalisation), and the tasks where that was not possible.
+    (the paper's normalisation), and notes on the tasks left out.
 
-    A ratio to the best return only means something when the best is positive; in a task whose
-    best final return is <= 0 (e.g. the door's hinge penalty when no run opens it) the scores
-    are min-max normalised instead, (R - min) / (max - min), and the task is named in the notes.
+    A ratio to the best return means something only when the best is positive. In a task whose
+    every final return is <= 0 (e.g. the door's hinge penalty when no run opens it) every anchor the
+    sweep holds, the best run and the state reference alike, is <= 0, and the package ships no
+    published returns to anchor on; a min-max rescaling would blow differences of noise (-4.8704 vs
+    -4.8722) up to the whole 0-1 range. Such a task is left out of the normalised score and named.
     """
     finals: dict[str, list[float]] = defaultdict(list)
     for r in runs:
         finals[r.task].append(r.final_return)
     out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    minmax = []
-    for t, values in finals.items():
-        if max(values) <= 0:
-            minmax.append(t)
+    left_out = {t: max(v) for t, v in finals.items() if not max(v) > 0}
     for r in runs:
-        best, worst = max(finals[r.task]), min(finals[r.task])
-        if r.task not in minmax:
-            out[r.encoder][r.task].append(r.final_return / best)
-        else:
-            out[r.encoder][r.task].append((r.final_return - worst) / (best - worst) if best > worst else 1.0)
-    notes = [f"{t}: best final return <= 0, scores min-max normalised instead of divided by the best" for t in minmax]
+        if r.task not in left_out:
+            out[r.encoder][r.task].append(r.final_return / max(finals[r.task]))
+    notes = [
+        f"{t}: every final return is <= 0 (best {best:.4g}, worst {min(finals[t]):.4g}): no run, the state "
+        "reference included, gives a positive anchor for the paper's ratio and a min-max rescaling would magnify "
+        "noise, so the task is left out of the normalised score"
+        for t, best in left_out.items()
+    ]
     return out, notes
 
 
@@ -239,10 +244,19 @@ def plot_learning_curves(runs: list[RunRecord], path: Path, note: str = "") -> P
 
 
 def plot_normalized_scores(
-    norm: dict[str, dict[str, list[float]]], path: Path, note: str = ""
+    norm: dict[str, dict[str, list[float]]], path: Path, note: str = "", left_out: Sequence[str] = ()
 ) -> tuple[Path, list[dict]]:
+    """The paper's Figure 1 from ``normalized_scores``; ``left_out``: the tasks it could not score
+    (named in the title)."""
 
     rows = []
+    if not norm:  # every task left out (normalized_scores says why): a figure that says so, not empty axes
+        fig, ax = new_figure(figsize=(5.0, 2.2))
+        ax.axis("off")
+        ax.text(0.5, 0.5, f"no normalised score: no task has a positive best final return\n(see REPORT.md){note}",
+                ha="center", va="center", fontsize=9)  # fmt: skip
+        atomic_savefig(fig, path, dpi=110)
+        return path, rows
     for e, per_task in norm.items():
         task_means = [float(np.nanmean(v)) for v in per_task.values()]
         rows.append({"encoder": e, "normalized_score": float(np.nanmean(task_means)), "n_tasks": len(task_means)})
@@ -258,7 +272,8 @@ def plot_normalized_scores(
     ax.set(
         xlabel="encoder",
         ylabel="normalised score",
-        title=f"final return / best in task,\nmean over tasks (dots: tasks){note}",
+        title=f"final return / best in task,\nmean over tasks (dots: tasks){note}"
+        + (f"\nleft out, every final return <= 0: {', '.join(left_out)}" if left_out else ""),
         ylim=(lowest - 0.05, 1.05),
     )
     ax.title.set_fontsize(9)
@@ -428,6 +443,10 @@ def _write_csv(path: Path, rows: list[dict]) -> Path:
     return atomic_write_bytes(path, buf.getvalue().encode())
 
 
+def _num(v: float | None) -> str:
+    return "–" if v is None else f"{v:.2f}"
+
+
 def success_markdown(rows: list[dict]) -> str:
     """The success table as markdown: the protocol's statistic, mean +- std (seeds) per task and
     encoder (best per task in bold; one seed shows no spread), then the unbiased statistics."""
@@ -436,12 +455,16 @@ def success_markdown(rows: list[dict]) -> str:
     cell = {(r["task"], r["encoder"]): r for r in rows}
     lines = ["| task | " + " | ".join(encoders) + " |", "|---|" + "---|" * len(encoders)]
     for t in tasks:
-        best = max((cell[(t, e)]["success_mean"] for e in encoders if (t, e) in cell), default=None)
+        means = [cell[(t, e)]["success_mean"] for e in encoders if (t, e) in cell]
+        best = max((m for m in means if m is not None), default=None)
         cells = []
         for e in encoders:
             r = cell.get((t, e))
             if r is None:
                 cells.append("–")
+                continue
+            if r["success_mean"] is None:
+                cells.append(f"– ({r['no_statistic']})")
                 continue
             if r["success_std"] is None:
                 text = f"{r['success_mean']:.2f} (1 seed: no spread)"
@@ -463,7 +486,7 @@ def success_markdown(rows: list[dict]) -> str:
     lines += ["", "| task | encoder | seeds | IQM over seeds | final | last-3 mean | best during training |"]
     lines += ["|---|---|---|---|---|---|---|"]
     lines += [
-        f"| {r['task']} | {r['encoder']} | {r['seeds']} | {r['iqm']:.2f} | {r['final_mean']:.2f} | "
+        f"| {r['task']} | {r['encoder']} | {r['seeds'] or '–'} | {_num(r['iqm'])} | {r['final_mean']:.2f} | "
         f"{r['last3_mean']:.2f} | {r['best_mean']:.2f}{' ⚑' if r['selection_flag'] else ''} |"
         for r in rows
     ]
@@ -502,9 +525,19 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     curves = plot_learning_curves(runs, out / "learning_curves.png", note)
     norm, norm_notes = normalized_scores(runs)
     notes += norm_notes
-    norm_png, norm_rows = plot_normalized_scores(norm, out / "normalized_scores.png", note)
+    unnormalised = [t for t in dict.fromkeys(r.task for r in runs) if not any(t in pt for pt in norm.values())]
+    norm_png, norm_rows = plot_normalized_scores(norm, out / "normalized_scores.png", note, unnormalised)
     _write_csv(out / "normalized_scores.csv", norm_rows)
-    mats, _, agg_notes = score_matrices(runs)
+    unscored: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
+    for r in runs:
+        if r.why_no_stat(r.statistic):
+            unscored[(r.task, r.encoder)].append(r)
+    for (t, e), rs in unscored.items():
+        n = sum(r.task == t and r.encoder == e for r in runs)
+        notes.append(f"{t}/{e}: {rs[0].why_no_stat(rs[0].statistic)} in {len(rs)} of {n} runs, so the protocol's "
+                     f"statistic ({STATISTICS.get(rs[0].statistic, rs[0].statistic)}) has no value there: those runs "
+                     "show none in the success table and stay out of the aggregate statistics")  # fmt: skip
+    mats, _, agg_notes = score_matrices([r for r in runs if not r.why_no_stat(r.statistic)])
     stats = aggregate_statistics(mats)
     _write_csv(out / "aggregates.csv", stats)
     agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png", note)
@@ -518,6 +551,13 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     if random_encoders:
         md += [f"**{', '.join(random_encoders)} ran with random weights (not pretrained).** Their rows "
                "measure the pipeline, not the representation.", ""]  # fmt: skip
+    user = {r.encoder: r.weights_file for r in runs if r.weights == USER_WEIGHTS}
+    if user:
+        shown = "; ".join(f"{e} (`{Path(str(w.get('path'))).name}`, sha256 {str(w.get('sha256'))[:12]}…)"
+                          for e, w in user.items())  # fmt: skip
+        md += [f"**User weights: {shown}.** A `--weights FILE` whose sha256 is not the registry's official "
+               "checkpoint for the encoder: its rows measure that file, not the encoder's published weights, and "
+               "are never compared with the published numbers.", ""]  # fmt: skip
     if undeclared:
         md += [f"{', '.join(undeclared)}: user encoder, pretraining not declared (its factory sets no "
                "`pretrained` attribute; see docs/sweeps.md).", ""]  # fmt: skip

@@ -3,14 +3,19 @@ that a table cell only averages runs made with the same settings."""
 
 from __future__ import annotations
 
+import contextlib
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from hindex_repr.cli_app import one_line
-from hindex_repr.errors import ConfigError, RunDirError
-from hindex_repr.rundir import CONFIG, METRICS, config_changes, read_metrics, validate_run_dir
+from hindex_repr.errors import ConfigError, DataError, HindexError, RunDirError
+from hindex_repr.io import read_json
+from hindex_repr.rundir import CHECKPOINT_STATE, CONFIG, METRICS, config_changes, read_metrics, validate_run_dir
 
 from ..config import TrainConfig, obs_encoder
 from ..protocols import get_protocol
@@ -49,6 +54,12 @@ class RunRecord:
     """The CPU (model, ISA, threads) the run recorded in config.json."""
     simulation: dict = field(default_factory=dict)
     """The run's simulation fingerprint (``hindex_rl.simcheck``; empty for runs made before it)."""
+    iterations: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The ``iteration`` of each logged evaluation row (DAPG iterations, or BC epochs)."""
+    done_info: dict = field(default_factory=dict)
+    """The run's ``DONE.json`` (empty while unfinished)."""
+    weights_file: dict = field(default_factory=dict)
+    """A ``--weights FILE`` run's record of the file (path, sha256, official), from config.json."""
 
     @property
     def random_weights(self) -> bool:
@@ -65,6 +76,14 @@ class RunRecord:
         if name == "train_rollouts":
             return float(self.train_success[-1]) if len(self.train_success) else float("nan")
         raise ValueError(f"unknown statistic {name!r}")
+
+    def why_no_stat(self, name: str) -> str | None:
+        """None when the run logged statistic ``name``, else why it has none (e.g. training-rollout
+        success from a run with no DAPG iteration)."""
+        if name == "train_rollouts" and not len(self.train_success):
+            its = self.config.get("iterations")
+            return f"no training rollouts logged ({'iterations 0' if its == 0 else 'no DAPG iteration'})"
+        return None
 
     @property
     def score(self) -> float:
@@ -97,6 +116,12 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
         if not rows:
             notes.append(f"left out {folder.name}: no evaluations logged yet")
             continue
+        check_success_values(folder, rows)
+        contradiction = identity_contradiction(folder, summary.config)
+        if contradiction:
+            notes.append(f"left out {folder.name}: {contradiction}")
+            continue
+        pix = ((summary.document.get("features") or {}).get("extractors") or {}).get("pixels") or {}
         c = TrainConfig.upgrade_json(summary.config, bc_only=(summary.done or {}).get("bc_only"))
         bc = c.get("learner") == "bc"
         protocol = c.get("protocol") or ("bc" if bc else "dapg")
@@ -121,11 +146,114 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
                 statistic=statistic,
                 machine=str(summary.document.get("library", {}).get("machine", "not recorded")),
                 simulation=summary.document.get("simulation") or {},
+                iterations=np.array([int(r["iteration"]) for r in rows]),
+                done_info=dict(summary.done or {}),
+                weights_file=dict(pix.get("weights_file") or {}),
             )
         )
         if summary.done is None:
             notes.append(f"{folder.name} is unfinished (iteration {summary.last_iteration}); its latest rows are used")
     return runs, notes
+
+
+SUCCESS_COLUMNS = ("eval_success", "train_success")
+"""Logged success rates: fractions in [0, 1] (``check_success_values``)."""
+
+
+def check_success_values(folder: Path, rows: list[dict[str, float]]) -> None:
+    """Raise ``DataError`` naming the run, column, value and row when a logged success rate is NaN or
+    outside [0, 1]: a run that logged one is corrupt or edited, and no table may average it."""
+    for r in rows:
+        for col in SUCCESS_COLUMNS:
+            v = r.get(col)
+            if v is not None and not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise DataError(
+                    f"run {folder.name} logs {col} {v!r} at iteration {int(r.get('iteration', -1))} "
+                    f"({folder / METRICS}); a success rate is a fraction in [0, 1]: re-run the trial (hindex-rl "
+                    "sweep --overwrite) or move the folder out of the sweep"
+                )
+
+
+TRIAL_NAME = re.compile(r"^(?P<task>.+?)__(?P<encoder>.+)__s(?P<seed>-?\d+)$")
+"""A sweep trial's folder name, ``{task}__{encoder slug}__s{seed}``."""
+
+
+def identity_contradiction(folder: Path, config: dict[str, Any]) -> str | None:
+    """None when the task, encoder and seed a run folder claims agree, else what disagrees: its name
+    (``{task}__{encoder}__s{seed}``, where it has that form), its ``config.json`` and the config its
+    checkpoint logged (``checkpoint.json``). A trial folder copied in under another seed's name is
+    caught here, instead of being counted as one more seed."""
+    from .sweep import slug
+
+    claims = []
+    m = TRIAL_NAME.match(folder.name)
+    if m:
+        claims.append(("its name", m["task"], m["encoder"], int(m["seed"])))
+
+    def of(cfg: dict[str, Any]) -> tuple[str, str, int]:
+        enc = obs_encoder(cfg.get("obs", "state")) or "state"
+        with contextlib.suppress(HindexError):  # a name this installation cannot parse: compared as written
+            enc = slug(enc)
+        return str(cfg.get("task")), enc, int(cfg.get("seed", -1))
+
+    claims.append(("config.json", *of(config)))
+    state_path = folder / CHECKPOINT_STATE
+    if state_path.is_file():
+        try:
+            logged = (read_json(state_path, what="checkpoint state") or {}).get("config")
+        except DataError:
+            logged = None
+        if isinstance(logged, dict):
+            claims.append((f"the checkpoint's logged config ({CHECKPOINT_STATE})", *of(logged)))
+    first = claims[0]
+    for other in claims[1:]:
+        diff = [f"{k} {a} vs {b}" for k, a, b in zip(("task", "encoder", "seed"), first[1:], other[1:], strict=True)
+                if a != b]  # fmt: skip
+        if diff:
+            return (f"{first[0]} and {other[0]} disagree ({', '.join(diff)}): a trial copied or renamed "
+                    "from another is not one more seed; re-run it under its own name (sweep --overwrite)")  # fmt: skip
+    return None
+
+
+def _span(values: list[int]) -> str:
+    if len(values) <= 4:
+        return ", ".join(map(str, values))
+    return f"{values[0]}, {values[1]}, ..., {values[-1]} ({len(values)} rows)"
+
+
+def logged_contradictions(run: RunRecord) -> list[str]:
+    """What a finished run's logs (``metrics.csv``, ``DONE.json``) say it ran, wherever that differs
+    from its own resolved config: the iterations (or BC epochs) logged, the evaluations, the env steps.
+    A run of record proves its settings from these, not from its config alone (which can be edited).
+    Empty when they agree (or the config cannot be resolved here: ``departures`` says so)."""
+    try:
+        cfg = TrainConfig.from_json(run.config).resolved()
+    except (HindexError, KeyError, TypeError, ValueError):
+        return []
+    its = [int(i) for i in run.iterations]
+    steps = [int(x) for x in run.steps]
+    out = []
+    if cfg.learner == "bc":
+        every = cfg.bc_eval_every
+        want = [*range(every, cfg.bc_epochs, every), cfg.bc_epochs] if every else [0]
+        if its != want:
+            out.append(f"evaluations logged after epochs {_span(its)} (config: {cfg.bc_epochs} epochs"
+                       f"{f', one every {every}' if every else ''}: {_span(want)})")  # fmt: skip
+        if any(steps):
+            out.append(f"env steps {max(steps)} logged by behaviour cloning (config: learner bc samples none)")
+    else:
+        dapg = [i for i in its if i >= 1]
+        if dapg != list(range(1, cfg.iterations + 1)):
+            got = f"iterations {_span(dapg)}" if dapg else "no DAPG iteration"
+            out.append(f"{got} logged (config: iterations {cfg.iterations})")
+        lo, hi = cfg.iterations * cfg.trajectories, cfg.iterations * cfg.trajectories * cfg.horizon
+        if steps and not lo <= steps[-1] <= hi:
+            out.append(f"env steps {steps[-1]} logged (config: {cfg.iterations} iterations x {cfg.trajectories} "
+                       f"trajectories of 1 to {cfg.horizon} steps = {lo} to {hi})")  # fmt: skip
+    done = run.done_info
+    if done and steps and done.get("env_steps") is not None and int(done["env_steps"]) != steps[-1]:
+        out.append(f"DONE.json env steps {done['env_steps']} but metrics.csv's last row {steps[-1]}")
+    return out
 
 
 def check_cells(runs: list[RunRecord]) -> None:
