@@ -283,6 +283,12 @@ def test_success_outside_0_1_or_nan_is_bad_input(tmp_path, capsys, bad) -> None:
     with pytest.raises(DataError, match="run door__hindex__s1 logs eval_success"):
         build_report(sweep)
     assert main(["report", str(sweep)]) == 2
+    # a run that evaluates no episodes logs NaN by construction: left out and named, not bad input
+    if bad != bad:
+        sweep = fake_sweep(tmp_path / "none", "hindex", {("door", "hindex"): [0.92, 1.0, bad]},
+                           changes={"door__hindex__s2": {"eval_episodes": 0}})  # fmt: skip
+        assert main(["report", str(sweep)]) == 0
+        assert "left out door__hindex__s2: it evaluates no episodes (eval_episodes 0)" in capsys.readouterr().out
 
 
 def test_a_run_of_record_proves_its_settings_from_its_logs(tmp_path, capsys) -> None:

@@ -116,6 +116,9 @@ def collect_runs(root: str | Path, trials: set[str] | None = None) -> tuple[list
         if not rows:
             notes.append(f"left out {folder.name}: no evaluations logged yet")
             continue
+        if summary.config.get("eval_episodes") == 0:  # its eval_success is NaN by construction, not corrupt
+            notes.append(f"left out {folder.name}: it evaluates no episodes (eval_episodes 0), so it has no success")
+            continue
         check_success_values(folder, rows)
         contradiction = identity_contradiction(folder, summary.config)
         if contradiction:
