@@ -143,6 +143,10 @@ def test_reproduced_cells_match_a_hand_tost_including_0_and_100_without_spread(t
     with open(sweep / "report" / "against_published.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert {r["verdict"] for r in rows} == {"reproduced"} and {r["spread_type"] for r in rows} == {"sd"}
+    with open(sweep / "report" / "against_published_suites.csv", newline="") as f:
+        suite = next(csv.DictReader(f))
+    assert suite["encoder"] == "hindex" and suite["verdict"] == "reproduced"
+    assert float(suite["mean_ci90_lo"]) == pytest.approx(100 * (mean - q * se) / 100)
 
 
 def test_not_reproduced_exits_1_and_holm_adjusts_across_cells(tmp_path, capsys) -> None:

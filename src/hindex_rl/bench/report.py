@@ -544,6 +544,14 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     published = against_published(runs, sweep.get("protocol") or runs[0].config.get("protocol"))
     if published.rows:
         _write_csv(out / "against_published.csv", published.rows)
+    if published.suites:
+        suites = []
+        for e, s_ in published.suites.items():
+            row: dict[str, Any] = {"encoder": e}
+            for k, v in s_.items():
+                row |= {f"{k}_lo": v[0], f"{k}_hi": v[1]} if isinstance(v, tuple) else {k: v}
+            suites.append(row)
+        _write_csv(out / "against_published_suites.csv", suites)
 
     lib = sweep.get("library") or json.loads((runs[0].path / CONFIG).read_text()).get("library", {})
     title = "# Benchmark report" + (" — RANDOM-WEIGHT ENCODERS, NOT A RESULT" if random_encoders else "")
