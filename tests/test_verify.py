@@ -201,6 +201,8 @@ def test_inconclusive_says_how_many_seeds_would_decide(tmp_path, capsys) -> None
     assert main(["verify", str(sweep), "--margin", "30"]) == 0
     assert "| pen | hindex | final | 90.0 ± 2.0 (3) | 90.0 ± 10.0 (3) | +0.0 [" in (o := capsys.readouterr().out)
     assert "margin ±30" in o and "| reproduced |" in o
+    assert main(["report", str(sweep), "--margin", "30"]) == 0
+    assert "margin ±30" in (sweep / "report" / "REPORT.md").read_text()
     assert main(["verify", str(sweep), "--margin", "0"]) == 2
     assert "margin 0.0 success points: must lie in (0, 100)" in capsys.readouterr().err
 

@@ -353,12 +353,12 @@ def cmd_sweep(args: SweepArgs) -> int:
     return 0 if status.count("done") == len(status) else 1
 
 
-def _report(sweep: Path, out: Path | None) -> Path:
+def _report(sweep: Path, out: Path | None, margin: float = 10.0) -> Path:
     """Build the report and print every run folder it left out (and why) on the console."""
     from .bench import build_report
 
     notes: list[str] = []
-    path = build_report(sweep, out, notes_out=notes)
+    path = build_report(sweep, out, notes_out=notes, margin=margin)
     for n in notes:
         print(f"  {n}")
     return path
@@ -372,10 +372,13 @@ class ReportArgs:
     """Sweep folder (or any folder of RL run folders)."""
     out: Path | None = None
     """Where to write the report (default: SWEEP/report)."""
+    margin: float = 10.0
+    """Equivalence margin in success points of the comparison with the published numbers (as
+    ``hindex-rl verify --margin``)."""
 
 
 def cmd_report(args: ReportArgs) -> int:
-    print(f"wrote {_report(args.sweep, args.out)}")
+    print(f"wrote {_report(args.sweep, args.out, args.margin)}")
     return 0
 
 

@@ -493,12 +493,19 @@ def success_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_out: list[str] | None = None) -> Path:
+def build_report(
+    sweep_dir: str | Path,
+    out: str | Path | None = None,
+    *,
+    notes_out: list[str] | None = None,
+    margin: float = 10.0,
+) -> Path:
     """Write the report of every run folder under ``sweep_dir``; returns ``REPORT.md``'s path.
 
     With a ``sweep.json``, only the trials of its grid are read. Runs of one cell made with
     different settings are refused (``check_cells``). ``notes_out`` receives the notes (run folders
-    left out and why) so a CLI can print them."""
+    left out and why) so a CLI can print them. ``margin``: the equivalence margin, in success
+    points, of the comparison with the published numbers (``references.against_published``)."""
 
     from .references import against_published, changed_settings
 
@@ -541,7 +548,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
     stats = aggregate_statistics(mats)
     _write_csv(out / "aggregates.csv", stats)
     agg_pngs = plot_aggregates(stats, mats, out / "aggregates.png", out / "performance_profiles.png", note)
-    published = against_published(runs, sweep.get("protocol") or runs[0].config.get("protocol"))
+    published = against_published(runs, sweep.get("protocol") or runs[0].config.get("protocol"), margin=margin)
     if published.rows:
         _write_csv(out / "against_published.csv", published.rows)
     if published.suites:
