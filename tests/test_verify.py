@@ -236,6 +236,19 @@ def test_cortexbench_se_is_converted_to_an_sd_before_testing(tmp_path, capsys) -
     assert code == (1 if expected == "not reproduced" else 0)
     md = build_report(sweep).read_text()
     assert "published mean ± SE (n)" in md
+    # docs/sweeps.md: the published side alone leaves a 90% half-width above 10 points (t(0.95, 2) x the
+    # floored sd / sqrt 3), so an exact reproduction is inconclusive at +-10 and reproduced at +-15
+    floor = jeffreys_sd(0.487, 50)
+    assert floor > 0.024 * math.sqrt(3)
+    assert stats.t.ppf(0.95, 2) * floor / math.sqrt(3) == pytest.approx(0.117, abs=5e-4)
+    pen, rel = [0.70, 0.74, 0.72], [0.26, 0.24, 0.26]  # suite scores 48, 49, 49: +-0.0 from the card
+    sweep = fake_sweep(tmp_path / "exact", "cortexbench", {("pen", "vc1"): pen, ("relocate", "vc1"): rel})
+    scores = [(a + b) / 2 for a, b in zip(pen, rel, strict=True)]
+    assert by_hand(scores, 0.487, 0.024 * math.sqrt(3), 3, 50, 50)["p_tost"] > 0.05
+    assert by_hand(scores, 0.487, 0.024 * math.sqrt(3), 3, 50, 50, margin=15)["p_tost"] < 0.05
+    assert main(["verify", str(sweep)]) == 0
+    assert "| inconclusive (underpowered): no seed count" in capsys.readouterr().out
+    assert main(["verify", str(sweep), "--margin", "15"]) == 0 and "| reproduced |" in capsys.readouterr().out
 
 
 def test_verify_never_compares_another_protocol_and_refuses_bad_input(tmp_path, capsys) -> None:
