@@ -239,3 +239,95 @@ def test_a_pixel_trial_reports_every_phase(shared_data, rendering, tmp_path) -> 
     for phase in ("rendering demos", "encoding demo frames", "behaviour cloning", "evaluating", "DAPG: 1/1"):
         assert phase in text, text
     assert "iteration 1: sampled 2/2 episodes" in text
+
+
+# --- references per mujoco version, and checks that could not run -------------------------------
+
+
+@pytest.mark.parametrize("task", ["door", "hammer", "pen", "relocate"])
+def test_the_installed_mujoco_replays_its_own_shipped_reference(shared_data, task) -> None:
+    """Every mujoco the package admits has recorded states for every task (pen moved 5.0e-05 from
+    4.1.0 to 4.2.0, door 1.13 from 4.0.1 to 4.1.0): on the installed one the replay is identical."""
+    from importlib import metadata
+
+    installed = metadata.version("mujoco")
+    shipped = simcheck.Reference.versions(task)
+    assert installed in shipped, (
+        f"no {task} reference recorded with mujoco {installed} (shipped: {shipped}); record it with "
+        f"`hindex-rl simcheck --task {task} --record src/hindex_rl/data/sim-reference`, or pin a shipped mujoco"
+    )
+    fp = simcheck.fingerprint(task)
+    assert fp["reference"]["own_version"] and fp["reference"]["recorded_on"]["mujoco"] == installed
+    assert fp["replay"]["verdict"] == "identical", simcheck.describe(fp)
+
+
+def test_every_reference_has_the_same_mujoco_versions() -> None:
+    keys = sorted(p.name.removesuffix(".safetensors") for p in simcheck.reference_dir().glob("*.safetensors")
+                  if "@" not in p.name)  # fmt: skip
+    versions = {k: sorted(simcheck.Reference.versions(k)) for k in keys}
+    assert len(keys) >= 13 and len({tuple(v) for v in versions.values()}) == 1, versions
+    scene = simcheck.Reference.load("pour__demos")
+    assert scene is not None and scene.meta["scene"] == "demos"  # a plain-string scene name reads back
+
+
+def test_a_mujoco_without_its_own_reference_says_which_one_it_was_checked_against(
+    shared_data, tmp_path, monkeypatch
+) -> None:
+    import shutil
+
+    import torch
+
+    from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
+
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=())
+    real = simcheck.simulation_versions
+    monkeypatch.setattr(simcheck, "simulation_versions", lambda *a: {**real(*a), "mujoco": "9.9.9"})
+    fp = simcheck.fingerprint("door", references=ref)
+    assert fp["verdict"] == "identical" and fp["reference"]["own_version"] is False
+    assert "none shipped for mujoco 9.9.9" in simcheck.describe(fp)
+    # 9.9.9's own states (here: moved), beside the primary: that version is checked against them
+    tensors, meta = read_safetensors(ref / "door.safetensors")
+    meta["recorded_on"] = json.dumps({**json.loads(meta["recorded_on"]), "mujoco": "9.9.9"})
+    save_safetensors_atomic(ref / "door@mujoco-9.9.9.safetensors",
+                            {**tensors, "states": tensors["states"] + 1e-3}, meta)  # fmt: skip
+    fp = simcheck.fingerprint("door", references=ref)
+    assert fp["reference"]["own_version"] and fp["reference"]["primary"]["max_abs_diff"] == pytest.approx(1e-3)
+    assert fp["verdict"] == "drifted" and fp["replay"]["max_abs_diff"] == pytest.approx(1e-3)
+    # recording on another mujoco adds that version's states and never replaces the primary
+    shutil.copy(ref / "door.safetensors", tmp_path / "primary.safetensors")
+    monkeypatch.setattr(simcheck, "simulation_versions", lambda *a: {**real(*a), "mujoco": "9.9.8"})
+    (written,) = simcheck.record("door", ref, qualities=())
+    assert written.name == "door@mujoco-9.9.8.safetensors"
+    assert (ref / "door.safetensors").read_bytes() == (tmp_path / "primary.safetensors").read_bytes()
+    assert torch.equal(read_safetensors(written)[0]["actions"], tensors["actions"])
+    assert simcheck.Reference.versions("door", ref)[1:] == ["9.9.8", "9.9.9"]
+
+
+def test_a_camera_without_a_reference_image_is_unchecked_and_strict_sim_names_it(
+    shared_data, rendering, tmp_path, caplog
+) -> None:
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=("fast",))  # no full-quality image
+    fp = simcheck.fingerprint("door", {"quality": "full"}, pixels=True, references=ref)
+    assert fp["replay"]["verdict"] == "identical"
+    assert fp["render"]["top"]["verdict"] == "unchecked" and fp["verdict"] == "unchecked"
+    assert "top frame (no reference image door__top__full.png) unchecked" in simcheck.describe(fp)
+    with pytest.raises(SimulationDriftError, match=r"top frame .*unchecked.*Refusing to start \(--strict-sim\)"):
+        simcheck.enforce(fp, strict=True)
+    with caplog.at_level("INFO", logger="hindex_rl.simcheck"):
+        simcheck.enforce(fp, strict=False)  # runs, and says what went unchecked
+    assert any("unchecked" in r.getMessage() for r in caplog.records)
+    # a task without any reference: unchecked too, never identical
+    empty = simcheck.fingerprint("door", references=tmp_path / "none")
+    assert empty["verdict"] == "unchecked" and simcheck.unchecked(empty)
+
+
+def test_simcheck_exits_1_on_an_unchecked_camera(shared_data, rendering, tmp_path, monkeypatch, capsys) -> None:
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=("fast",))
+    monkeypatch.setattr(simcheck, "reference_dir", lambda: ref)
+    assert main(["simcheck", "--task", "door", "--quality", "full"]) == 1
+    out = capsys.readouterr().out
+    assert "top: unchecked (no reference image door__top__full.png)" in out
+    assert main(["simcheck", "--task", "door", "--quality", "fast"]) == 0

@@ -453,7 +453,8 @@ class SimcheckArgs:
 
 
 def cmd_simcheck(args: SimcheckArgs) -> int:
-    """Exit 0 when the setup is identical or close to the reference, 1 when it drifted."""
+    """Exit 0 when every check is identical or close to the reference, 1 when one drifted or could
+    not run (no reference for it: ``unchecked``)."""
     from . import simcheck
     from .tasks import get_task
 
@@ -473,9 +474,9 @@ def cmd_simcheck(args: SimcheckArgs) -> int:
             diff = f"mean |diff| {r['mean_abs_diff']:.3f}/255, max {r['max_abs_diff']}"
             print(f"  {cam} ({fp['quality']}): {r['verdict']} ({diff})")
         elif isinstance(r, dict):
-            print(f"  {cam}: {r['verdict']}")
+            print(f"  {cam}: {r['verdict']}" + (f" ({r['hint']})" if r.get("hint") else ""))
     print(f"  setup id {fp['setup']} (a sweep table mixing setup ids is flagged)")
-    return 1 if fp["verdict"] == "drifted" else 0
+    return 1 if fp["verdict"] in ("drifted", "unchecked") else 0
 
 
 APP = App(

@@ -9,13 +9,20 @@ step 200). So every run records, before training, a **simulation fingerprint**:
   the GL backend, its ``GL_RENDERER`` and the render quality actually used;
 - **replay**: a reference episode shipped with the library (``hindex_rl/data/sim-reference``:
   a reset seed and ``STEPS`` actions, with the state observations they gave on the recording
-  setup) is replayed and the largest |replayed - stored| is taken;
+  setup) is replayed and the largest |replayed - stored| is taken. mujoco releases move some
+  replays well past rounding (4.1.0 -> 4.2.0: pen 5.0e-05, place_inside 4.1e-04; 4.0.1: door
+  1.13), so each admitted mujoco has its own recorded states (``KEY@mujoco-X.Y.Z.safetensors``
+  beside the primary ``KEY.safetensors``), and the installed version's is used when shipped;
+  another version is checked against the primary and says so;
 - **render** (pixel runs): the first frame of that episode from each camera at the run's quality,
   rendered at ``RENDER_SIZE`` and area-downsampled to ``REFERENCE_SIZE``, against the shipped PNG.
 
 Each part gets a verdict, ``identical`` (bit for bit), ``close`` (within the tolerances below,
-calibrated on the setups named in docs/sweeps.md) or ``drifted``; the run's verdict is the worst.
-A drifted run warns with one line naming what moved; ``--strict-sim`` refuses to start instead.
+calibrated on the setups named in docs/sweeps.md), ``unchecked`` (no shipped reference to check it
+against: a task without one, a camera without a reference image) or ``drifted``; the run's
+verdict is the worst (in that order). A drifted run warns with one line naming what moved;
+``--strict-sim`` refuses to start instead, and refuses an unchecked one too, naming what has no
+reference (a check that did not run never passes as ``identical``).
 Sweep reports list the distinct fingerprints of their trials and flag a table that mixes them.
 
 ``hindex-rl simcheck --task door`` prints a fingerprint; ``--record DIR`` writes references.
@@ -52,7 +59,9 @@ REPLAY_CLOSE = 1e-6
 """Largest |replayed - stored| state value still ``close`` (above: ``drifted``)."""
 RENDER_CLOSE = 2.0
 """Largest mean |difference| per pixel and channel (0..255) still ``close``."""
-VERDICTS = ("identical", "close", "drifted")
+VERDICTS = ("identical", "close", "unchecked", "drifted")
+"""Part and run verdicts, best first; a run's verdict is its worst part's."""
+META_JSON = ("seed", "steps", "recorded_on", "scene")
 
 
 def reference_dir() -> Path:
@@ -87,23 +96,64 @@ class Reference:
     states: np.ndarray
     meta: dict[str, Any]
     folder: Path
+    stem: str = ""
+    """File stem of the states (``KEY`` or ``KEY@mujoco-X.Y.Z``)."""
+
+    @property
+    def mujoco(self) -> str | None:
+        """The mujoco version the states were recorded with."""
+        return (self.meta.get("recorded_on") or {}).get("mujoco")
 
     @classmethod
-    def load(cls, key: str, folder: Path | None = None) -> Reference | None:
-        folder = folder or reference_dir()
-        path = folder / f"{key}.safetensors"
-        if not path.is_file():
-            return None
+    def read(cls, key: str, path: Path) -> Reference:
         tensors, raw = read_safetensors(path)
-        meta = {k: json.loads(v) if k in ("seed", "steps", "recorded_on", "scene") else v for k, v in raw.items()}
-        return cls(key, tensors["actions"].double().numpy(), tensors["states"].double().numpy(), meta, folder)
+        meta = {k: _meta_value(v) if k in META_JSON else v for k, v in raw.items()}
+        return cls(key, tensors["actions"].double().numpy(), tensors["states"].double().numpy(), meta, path.parent,
+                   path.name.removesuffix(".safetensors"))  # fmt: skip
+
+    @classmethod
+    def load(cls, key: str, folder: Path | None = None, *, mujoco: str | None = None) -> Reference | None:
+        """``key``'s reference recorded with ``mujoco`` where one is shipped, else the primary one
+        (``KEY.safetensors``); None when there is none."""
+        folder = folder or reference_dir()
+        own = folder / f"{key}@mujoco-{mujoco}.safetensors"
+        if mujoco and own.is_file():
+            return cls.read(key, own)
+        path = folder / f"{key}.safetensors"
+        return cls.read(key, path) if path.is_file() else None
+
+    @staticmethod
+    def versions(key: str, folder: Path | None = None) -> list[str]:
+        """The mujoco versions ``key`` has recorded states for (the primary's first)."""
+        folder = folder or reference_dir()
+        primary = Reference.load(key, folder)
+        if primary is None:
+            return []
+        out = [primary.mujoco or "?"]
+        for p in sorted(folder.glob(f"{key}@mujoco-*.safetensors")):
+            v = p.name.removesuffix(".safetensors").split("@mujoco-", 1)[1]
+            if v not in out:
+                out.append(v)
+        return out
 
     def frame(self, camera: str, quality: str) -> np.ndarray | None:
-        """The stored first frame of ``camera`` at ``quality`` (uint8 HxWx3), or None."""
+        """The stored first frame of ``camera`` at ``quality`` (uint8 HxWx3), or None: this
+        version's own image where it differs from the primary's, else the primary's."""
         from PIL import Image
 
-        path = self.folder / f"{self.key}__{camera}__{quality}.png"
-        return np.asarray(Image.open(path).convert("RGB")) if path.is_file() else None
+        for stem in dict.fromkeys((self.stem, self.key)):
+            path = self.folder / f"{stem}__{camera}__{quality}.png"
+            if path.is_file():
+                return np.asarray(Image.open(path).convert("RGB"))
+        return None
+
+
+def _meta_value(v: str) -> Any:
+    """A metadata value as recorded: JSON-encoded, or a plain string (a DexMV scene name)."""
+    try:
+        return json.loads(v)
+    except ValueError:
+        return v
 
 
 def simulation_versions(spec: TaskSpec, env_kwargs: dict) -> dict[str, Any]:
@@ -126,7 +176,7 @@ def _verdict(diff: float, close: float) -> str:
 
 
 def _worst(verdicts: list[str]) -> str:
-    return max(verdicts, key=VERDICTS.index) if verdicts else "identical"
+    return max(verdicts, key=VERDICTS.index) if verdicts else "unchecked"
 
 
 def downsample(frame: np.ndarray, size: int = REFERENCE_SIZE) -> np.ndarray:
@@ -154,6 +204,19 @@ def _check_kwargs(env_kwargs: dict) -> dict:
     return {k: v for k, v in env_kwargs.items() if k not in drop}
 
 
+def _reference_record(ref: Reference, key: str, installed: str | None, folder: Path | None) -> dict[str, Any]:
+    """What the fingerprint says about the reference it checked against."""
+    versions = Reference.versions(key, folder)
+    rec: dict[str, Any] = {"key": key, "recorded_on": ref.meta.get("recorded_on"), "mujoco_versions": versions,
+                           "own_version": ref.mujoco == installed}  # fmt: skip
+    if ref.stem != key:  # this version's own states: how far the primary's are from them
+        primary = Reference.load(key, folder)
+        if primary is not None and primary.states.shape == ref.states.shape:
+            rec["primary"] = {"mujoco": primary.mujoco,
+                              "max_abs_diff": float(np.max(np.abs(primary.states - ref.states)))}  # fmt: skip
+    return rec
+
+
 def fingerprint(
     task: str | TaskSpec,
     env_kwargs: dict | None = None,
@@ -172,17 +235,18 @@ def fingerprint(
     kwargs = _check_kwargs(dict(env_kwargs or {}))
     build = env_factory or (lambda obs, **kw: make(spec, obs, **kw))
     key = reference_key(spec, kwargs)
-    ref = Reference.load(key, references)
+    versions = simulation_versions(spec, kwargs)
+    ref = Reference.load(key, references, mujoco=versions.get("mujoco"))
     quality = resolve_quality(kwargs.pop("quality", "auto"))
     out: dict[str, Any] = {
-        "versions": simulation_versions(spec, kwargs),
+        "versions": versions,
         "gl": gl.gl_record(),
         "quality": quality,
-        "reference": None if ref is None else {"key": key, "recorded_on": ref.meta.get("recorded_on")},
+        "reference": None if ref is None else _reference_record(ref, key, versions.get("mujoco"), references),
     }
     parts: list[str] = []
     if ref is None:
-        out["replay"] = {"verdict": "no reference", "hint": f"no {key}.safetensors among the shipped references"}
+        out["replay"] = {"verdict": "unchecked", "hint": f"no {key}.safetensors among the shipped references"}
     else:
         env = build("state", **{k: v for k, v in kwargs.items() if k not in ("cameras", "background")})
         try:
@@ -191,13 +255,18 @@ def fingerprint(
             env.close()
         diff = float(np.max(np.abs(states - ref.states))) if states.shape == ref.states.shape else float("inf")
         out["replay"] = {"steps": len(ref.actions), "max_abs_diff": diff, "verdict": _verdict(diff, REPLAY_CLOSE)}
-        parts.append(out["replay"]["verdict"])
+    parts.append(out["replay"]["verdict"])
     if pixels:
         out["render"] = {}
         cams = tuple(kwargs.get("cameras") or spec.cameras)
-        unseen = kwargs.get("background") is not None or kwargs.get("arena", 0)
-        if ref is not None and not unseen:
-            env = build("pixels", **{**kwargs, "cameras": cams, "quality": quality,
+        if kwargs.get("background") is not None or kwargs.get("arena", 0):
+            # an unseen scene has no reference frame: the renderer is checked on the reference scene
+            out["render_scene"] = "the reference scene (an unseen background / arena has no reference frame)"
+        scene_kw = {k: v for k, v in kwargs.items() if k not in ("background", "arena")}
+        if ref is None:
+            out["render"] = {cam: {"verdict": "unchecked", "hint": f"no {key} reference"} for cam in cams}
+        else:
+            env = build("pixels", **{**scene_kw, "cameras": cams, "quality": quality,
                                      "width": RENDER_SIZE, "height": RENDER_SIZE})  # fmt: skip
             try:
                 frames = first_frames(env, int(ref.meta.get("seed", SEED)))
@@ -206,19 +275,29 @@ def fingerprint(
             for cam, frame in frames.items():
                 stored = ref.frame(cam, quality)
                 if stored is None:
-                    out["render"][cam] = {"verdict": "no reference"}
+                    out["render"][cam] = {"verdict": "unchecked",
+                                          "hint": f"no reference image {key}__{cam}__{quality}.png"}  # fmt: skip
                     continue
                 d = np.abs(frame.astype(np.int16) - stored.astype(np.int16))
                 mean = float(d.mean())
                 out["render"][cam] = {"mean_abs_diff": mean, "max_abs_diff": int(d.max()),
                                       "verdict": _verdict(mean if d.any() else 0.0, RENDER_CLOSE)}  # fmt: skip
-                parts.append(out["render"][cam]["verdict"])
-        else:
-            why = "an unseen scene (background / arena) has no reference frame" if unseen else "no reference"
-            out["render"] = {"verdict": "no reference", "hint": why}
-    out["verdict"] = _worst(parts) if parts else "no reference"
+        parts += [r["verdict"] for r in out["render"].values()]
+    out["verdict"] = _worst(parts)
     out["setup"] = setup_id(out)
     out["render_setup"] = render_setup_id(out)
+    return out
+
+
+def unchecked(fp: dict[str, Any]) -> list[str]:
+    """What ``fp`` could not check, each with why (empty when every check ran)."""
+    out = []
+    rep = fp.get("replay") or {}
+    if rep.get("verdict") == "unchecked":
+        out.append(f"replay ({rep.get('hint', 'no reference')})")
+    for cam, r in (fp.get("render") or {}).items():
+        if isinstance(r, dict) and r.get("verdict") == "unchecked":
+            out.append(f"{cam} frame ({r.get('hint', 'no reference image')})")
     return out
 
 
@@ -246,7 +325,7 @@ def render_setup_id(fp: dict[str, Any]) -> str | None:
 
 
 def describe(fp: dict[str, Any]) -> str:
-    """One line naming what moved (or that nothing did)."""
+    """One line naming what moved or went unchecked (or that nothing did)."""
     moved = []
     rep = fp.get("replay") or {}
     if rep.get("verdict") in ("close", "drifted"):
@@ -254,16 +333,32 @@ def describe(fp: dict[str, Any]) -> str:
     for cam, r in (fp.get("render") or {}).items():
         if isinstance(r, dict) and r.get("verdict") in ("close", "drifted"):
             moved.append(f"{cam} frame {r['verdict']} (mean |diff| {r['mean_abs_diff']:.2f}/255)")
-    ref = (fp.get("reference") or {}).get("recorded_on") or {}
+    moved += [f"{what} unchecked" for what in unchecked(fp)]
+    reference = fp.get("reference") or {}
+    ref = reference.get("recorded_on") or {}
     against = f" against the reference recorded with mujoco {ref.get('mujoco')} / {ref.get('gl_renderer')}"
+    installed = (fp.get("versions") or {}).get("mujoco")
+    if ref and reference.get("own_version") is False and installed:
+        shipped = ", ".join(reference.get("mujoco_versions") or [])
+        against += f" (none shipped for mujoco {installed}; references: mujoco {shipped})"
     versions = ", ".join(f"{k} {v}" for k, v in (fp.get("versions") or {}).items() if v)
     head = f"simulation {fp['verdict']}{against if ref else ''} ({versions}; GL {fp['gl'].get('renderer')})"
     return head + (": " + "; ".join(moved) if moved else "")
 
 
 def enforce(fp: dict[str, Any], *, strict: bool, where: str = "") -> None:
-    """Warn with one line when the simulation drifted; raise instead when ``strict``."""
-    if fp.get("verdict") != "drifted":
+    """Warn with one line when the simulation drifted; raise instead when ``strict``, which also
+    refuses a fingerprint with unchecked parts (naming them)."""
+    verdict = fp.get("verdict")
+    if verdict == "unchecked" or (strict and unchecked(fp)):
+        if strict:
+            raise SimulationDriftError(
+                f"{where}{describe(fp)}. Refusing to start (--strict-sim): a check without a reference cannot pass; "
+                "record one (hindex-rl simcheck --task TASK --record DIR, on the setup to trust), choose cameras "
+                "that have one, or drop --strict-sim"
+            )
+        log.info("%s%s", where, describe(fp))
+    if verdict != "drifted":
         return
     line = f"{where}{describe(fp)}"
     if strict:
@@ -275,30 +370,44 @@ def enforce(fp: dict[str, Any], *, strict: bool, where: str = "") -> None:
 
 
 def record(task: str | TaskSpec, out: Path, *, scene: str | None = None, qualities=("fast", "full")) -> list[Path]:
-    """Write ``task``'s reference (episode and frames) into ``out``; returns the files written."""
+    """Write ``task``'s reference (episode and frames) into ``out``; returns the files written.
+
+    Into a folder that already holds ``task``'s primary reference recorded with another mujoco,
+    this version's states go beside it (``KEY@mujoco-X.Y.Z.safetensors``, same actions), with
+    frames of its own only where they differ from the primary's; the primary is never replaced."""
     import torch
+
+    from hindex_repr.rundir import check_writable
 
     from .envs import gl, make
 
+    check_writable(out, flag="--record")
     spec = get_task(task)
     kwargs = spec.scene_kwargs(scene) if scene else {}
     key = reference_key(spec, kwargs)
-    actions = reference_actions(spec)
+    versions = simulation_versions(spec, kwargs)
+    primary = Reference.load(key, out)
+    extra = primary is not None and primary.mujoco != versions.get("mujoco")
+    stem = f"{key}@mujoco-{versions.get('mujoco')}" if extra else key
+    actions = primary.actions if extra else reference_actions(spec)
     env = make(spec, "state", **kwargs)
     try:
         states = replay_states(env, actions)
     finally:
         env.close()
     meta = {"task": spec.name, "seed": SEED, "steps": STEPS, "scene": kwargs.get("scene"),
-            "recorded_on": {**simulation_versions(spec, kwargs), "gl_backend": gl.backend_in_use(),
+            "recorded_on": {**versions, "gl_backend": gl.backend_in_use(),
                             "gl_renderer": gl.renderer_string(), "machine": machine_line()}}  # fmt: skip
     tensors = {"actions": torch.from_numpy(actions), "states": torch.from_numpy(states)}
-    written = [save_safetensors_atomic(out / f"{key}.safetensors", tensors, meta)]
+    written = [save_safetensors_atomic(out / f"{stem}.safetensors", tensors, meta)]
     for quality in qualities:
         env = make(spec, "pixels", **kwargs, quality=quality, width=RENDER_SIZE, height=RENDER_SIZE)
         try:
             frames = first_frames(env)
         finally:
             env.close()
-        written += [atomic_save_image(f, out / f"{key}__{cam}__{quality}.png") for cam, f in frames.items()]
+        for cam, f in frames.items():
+            same = extra and (p := primary.frame(cam, quality)) is not None and np.array_equal(p, f)
+            if not same:
+                written.append(atomic_save_image(f, out / f"{stem}__{cam}__{quality}.png"))
     return written
