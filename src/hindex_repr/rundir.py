@@ -351,23 +351,27 @@ def load_checkpoint(path: str | os.PathLike[str], kind: str) -> tuple[dict[str, 
     return tensors, json.loads(meta["state"])
 
 
-def check_writable(path: str | os.PathLike[str]) -> None:
-    """Raise ``RunDirError`` unless ``path`` (or its nearest existing parent) is writable.
+def check_writable(path: str | os.PathLike[str], *, flag: str = "--out") -> None:
+    """Raise ``RunDirError`` unless ``path`` (or its nearest existing parent) is a writable folder.
 
-    Commands call it before any expensive work, so an unwritable ``--out`` fails in seconds.
+    Commands call it before any expensive work, so an unwritable ``--out`` fails in seconds;
+    ``flag`` names the option the path came from in the error.
     """
     import tempfile
 
     path = Path(path)
     probe = path
-    while not probe.exists():
+    while not probe.exists() and not probe.is_symlink():
         probe = probe.parent
+    if not probe.is_dir():
+        what = "is a file" if probe == path else f"has a file on its path ({probe})"
+        raise RunDirError(f"cannot write {path}: it {what}, where a folder is expected; choose another {flag}")
     try:  # a real write: file modes alone do not tell (root, read-only mounts, /proc)
-        with tempfile.TemporaryFile(dir=probe if probe.is_dir() else probe.parent):
+        with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as exc:
         why = exc.strerror
-        raise RunDirError(f"cannot write {path}: {probe} is not writable ({why}); choose another --out") from None
+        raise RunDirError(f"cannot write {path}: {probe} is not writable ({why}); choose another {flag}") from None
 
 
 # --- reading ------------------------------------------------------------------------------------
