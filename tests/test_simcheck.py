@@ -4,6 +4,7 @@ is, the cost estimate, and progress inside trials."""
 from __future__ import annotations
 
 import ctypes.util
+import dataclasses
 import json
 import os
 import subprocess
@@ -331,3 +332,87 @@ def test_simcheck_exits_1_on_an_unchecked_camera(shared_data, rendering, tmp_pat
     out = capsys.readouterr().out
     assert "top: unchecked (no reference image door__top__full.png)" in out
     assert main(["simcheck", "--task", "door", "--quality", "fast"]) == 0
+
+
+# --- estimates that hold --------------------------------------------------------------------------
+
+
+def _probe(**kw):
+    from hindex_rl.bench.estimate import Probe
+
+    base = {"start_s": 1.0, "step_s": 0.001, "demo_frame_s": 1.0, "update_s_per_sample": 0.0,
+            "bc_s_per_sample": 0.0, "rss_mb": 100.0, "feature_dim": 2048, "frame_bytes": 3 * 64 * 64,
+            "probe_s": 1.0}  # fmt: skip
+    return Probe(**{**base, **kw})
+
+
+def test_an_adroit_demo_is_costed_at_its_own_length_not_the_horizon(tmp_path, monkeypatch) -> None:
+    from hindex_rl.bench.estimate import demo_length, estimate
+    from hindex_rl.demos import save_demos
+    from hindex_rl.demos.sets import Demo, DemoSet
+
+    monkeypatch.setenv("HINDEX_DATA_DIR", str(tmp_path / "nothing-here"))
+    smoke = TrainConfig(task="door", obs="encoder:rrl", demos="expert", num_demos=5, horizon=100, learner="bc")
+    assert demo_length(smoke) == 200  # the expert's rollouts are 200 steps whatever --horizon says
+    assert estimate(smoke.resolved(), _probe()).phases["demos"] == pytest.approx(5 * 200 * 1.0)
+    assert demo_length(dataclasses.replace(smoke, demo_steps=30)) == 30
+    pour = TrainConfig(task="pour", obs="encoder:rrl", demos="expert", demo_construction="release", horizon=7)
+    assert demo_length(pour) == 100  # DexMV's release demos: the task's demo_length
+    # a demo file on disk: its own lengths
+    demo = [Demo(init_state={}, observations=np.zeros((n, 39)), actions=np.zeros((n, 28)), rewards=np.zeros(n))
+            for n in (30, 50)]  # fmt: skip
+    path = save_demos(DemoSet(task="door", source="file", demos=demo, path=None, sha256="", extra={}),
+                      tmp_path / "mine.npz")  # fmt: skip
+    assert demo_length(dataclasses.replace(smoke, demos=str(path), num_demos=2)) == 40
+
+
+def test_an_implausible_budget_is_refused_before_launch_in_one_line(shared_data, tmp_path, capsys) -> None:
+    argv = ["sweep", "--dry-run", "--encoders", "state", "--tasks", "door", "--seeds", "0", "--protocol", "dapg",
+            "--iterations", "3", "--trajectories", "4", "--workers", "1", "--horizon", "1000000000",
+            "--out", str(tmp_path / "s")]  # fmt: skip
+    assert main(argv) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith(("error", "warning"))]
+    assert any(ln.startswith("error: ") and "of memory, this machine has" in ln and "--horizon" in ln for ln in err)
+    assert any(ln.startswith("warning: ") and "years" in ln for ln in err), err
+
+
+def test_budget_checks_name_disk_memory_and_long_sweeps(tmp_path) -> None:
+    from hindex_rl.bench.estimate import Estimate, check_budget
+
+    def est(wall_s=10.0, mem=100.0, disk=1.0):
+        return Estimate(wall_s=wall_s, peak_mem_mb=mem, disk_mb=disk, phases={})
+
+    assert check_budget({"a": est(), "b": est()}, tmp_path, 2) == ([], [])
+    refuse, _ = check_budget({"a": est(disk=1.49 * 2**40 / 2**20 * 1e3)}, tmp_path / "new" / "out")
+    assert len(refuse) == 1 and "predicted to write" in refuse[0] and "TB" in refuse[0] and "free under" in refuse[0]
+    refuse, _ = check_budget({"a": est(mem=1e12)}, tmp_path)
+    assert len(refuse) == 1 and "of memory" in refuse[0]
+    refuse, warn = check_budget({"door__state__s0": est(wall_s=2915 * 3600)}, tmp_path)
+    assert refuse == [] and len(warn) == 1 and "121 days" in warn[0] and "door__state__s0" in warn[0]
+
+
+@pytest.mark.parametrize(
+    ("seconds", "text"),
+    [(45, "45 s"), (750, "12.5 min"), (5 * 3600 + 18 * 60, "5.3 h"), (2915 * 3600, "121 days"),
+     (454231 * 3600, "52 years"), (float("inf"), "?")],
+)
+def test_long_durations_read_as_a_person_would(seconds, text) -> None:
+    from hindex_rl.bench.estimate import _dur
+    from hindex_rl.progress import human_duration
+
+    assert human_duration(seconds) == _dur(seconds) == text
+
+
+def test_the_sweep_eta_scales_each_layout_by_its_own_finished_trials() -> None:
+    from hindex_rl.bench.estimate import Estimate
+    from hindex_rl.bench.sweep import _eta
+
+    def est(w):
+        return Estimate(wall_s=w, peak_mem_mb=1.0, disk_mb=1.0, phases={})
+
+    trials = {"door__state__s0": {"status": "done", "wall_s": 60.0}, "door__state__s1": {"status": "pending"},
+              "door__rrl__s0": {"status": "pending"}}  # fmt: skip
+    estimates = {"door__state__s0": est(6.0), "door__state__s1": est(6.0), "door__rrl__s0": est(300.0)}
+    layouts = {"door__state__s0": "state", "door__state__s1": "state", "door__rrl__s0": "rrl"}
+    # state trials ran 10x their prediction: the state one left is 60 s; the rrl one keeps its 300 s
+    assert _eta(trials, estimates, 60.0, 1, 2, 1, layouts) == "6.0 min"

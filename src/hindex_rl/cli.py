@@ -322,17 +322,20 @@ def cmd_sweep(args: SweepArgs) -> int:
         trials = enumerate_trials(args.config)
         estimates = {}
         if args.config.estimate:
-            from .bench.estimate import estimate_trials, format_table
+            from .bench.estimate import check_budget, estimate_trials, format_table
 
             estimates = estimate_trials(trials)
             print("\n".join(format_table(trials, estimates, args.config.parallel)), file=sys.stderr)
+            refuse, warn = check_budget(estimates, args.out, args.config.parallel)
+            for line in [*(f"warning: {w}" for w in warn), *(f"error: {r}; a sweep would refuse it" for r in refuse)]:
+                print(line, file=sys.stderr)
         plan = [
             {"name": t.name, "config": t.config.resolved().to_json()}
             | ({"estimate": estimates[t.name].to_json()} if t.name in estimates else {})
             for t in trials
         ]
         print(json.dumps(plan, indent=2))
-        return 0
+        return 2 if estimates and refuse else 0
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", datefmt="%H:%M:%S"))
     logger = logging.getLogger("hindex_rl")

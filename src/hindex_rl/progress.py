@@ -12,15 +12,32 @@ Use it as a context manager (the heartbeat stops on exit).
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
 from collections.abc import Callable
 
 
-def _duration(s: float) -> str:
+def human_duration(s: float) -> str:
+    """A duration as a person reads it: ``45 s``, ``12.5 min``, ``5.3 h``, ``121 days``, ``52 years``
+    (``?`` when unknown); every printed time (ETAs, the cost estimate) goes through it."""
+    if not math.isfinite(s):
+        return "?"
     s = max(0.0, s)
-    return f"{s:.0f} s" if s < 90 else f"{s / 60:.1f} min" if s < 5400 else f"{s / 3600:.1f} h"
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    if s < 48 * 3600:
+        return f"{s / 3600:.1f} h"
+    days = s / 86400
+    if days < 365:
+        return f"{days:,.0f} days"
+    return f"{days / 365.25:,.0f} years"
+
+
+_duration = human_duration
 
 
 class PhaseLog:

@@ -173,6 +173,26 @@ def demo_cache_key(cfg: TrainConfig) -> tuple:
     return (*(str(d.get(k)) for k in keys), seed)
 
 
+def demo_length(cfg: TrainConfig) -> int:
+    """Steps of each demo ``cfg``'s trial trains on, as the trainer will read them, capped by
+    ``demo_steps``: the demo file's mean length where it is already on disk (human demos, a
+    given file, expert demos generated earlier), else the length its construction gives (a
+    DexMV task's ``demo_length``, an expert rollout's task horizon: 200 steps on door, whatever
+    ``--horizon`` says, which only bounds the RL and evaluation episodes)."""
+    from ..demos.dataset import demo_file_lengths
+    from ..tasks import get_task
+
+    spec = get_task(cfg.task)
+    lengths = demo_file_lengths(spec, cfg.demos, construction=cfg.demo_construction, seed=cfg.seed,
+                                count=cfg.num_demos, **cfg.demo_env_kwargs())  # fmt: skip
+    if lengths:
+        n = float(np.mean(lengths[: cfg.num_demos]))
+    else:
+        n = getattr(spec.sim, "demo_length", None) if cfg.demo_construction == "release" else None
+        n = n or spec.horizon
+    return max(1, round(min(n, cfg.demo_steps or n)))
+
+
 def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False) -> Estimate:
     """``cfg``'s (resolved) cost from its layout's probe and its budget; ``demos_cached``: an
     earlier trial (or run) has its demo features in the cache, so none are rendered."""
@@ -180,9 +200,7 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False) -> Estim
 
     spec = get_task(cfg.task)
     horizon = cfg.horizon or spec.horizon
-    demo_len = getattr(spec.sim, "demo_length", None) or horizon
-    demo_len = min(demo_len, cfg.demo_steps or demo_len)
-    demo_samples = cfg.num_demos * demo_len
+    demo_samples = cfg.num_demos * demo_length(cfg)
     dapg = cfg.learner == "dapg"
     iterations = cfg.iterations if dapg else 0
     evals = 1 + iterations if dapg else 1 + (cfg.bc_epochs // cfg.bc_eval_every if cfg.bc_eval_every else 0)
@@ -234,16 +252,68 @@ def format_table(trials: list, estimates: dict[str, Estimate], parallel: int = 1
     lines = [f"{'trial':<34} {'wall':>9} {'peak mem':>10} {'disk':>9}"]
     for t in trials:
         e = estimates[t.name]
-        lines.append(f"{t.name:<34} {_dur(e.wall_s):>9} {e.peak_mem_mb:>7.0f} MB {e.disk_mb:>6.1f} MB")
+        lines.append(f"{t.name:<34} {_dur(e.wall_s):>9} {_mb(e.peak_mem_mb):>10} {_mb(e.disk_mb, 1):>9}")
     total = sum(e.wall_s for e in estimates.values())
     mem = max((e.peak_mem_mb for e in estimates.values()), default=0.0) * min(parallel, len(estimates) or 1)
     disk = sum(e.disk_mb for e in estimates.values())
     lines.append(f"{'total' + (f' ({parallel} at once)' if parallel > 1 else ''):<34} "
-                 f"{_dur(total / max(parallel, 1)):>9} {mem:>7.0f} MB {disk:>6.1f} MB")  # fmt: skip
+                 f"{_dur(total / max(parallel, 1)):>9} {_mb(mem):>10} {_mb(disk, 1):>9}")  # fmt: skip
     return lines
 
 
 def _dur(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
+    from ..progress import human_duration
+
+    return human_duration(s)
+
+
+LONG_WALL_S = 7 * 86400
+"""A sweep predicted to take longer than this (at its parallelism) is named in a warning."""
+
+
+def _mb(mb: float, digits: int = 0) -> str:
+    """A size in MB as a person reads it: ``850 MB``, ``3.8 GB``, ``1.49 TB``."""
+    if mb >= 2**20:
+        return f"{mb / 2**20:,.2f} TB"
+    return f"{mb / 2**10:,.1f} GB" if mb >= 2**10 else f"{mb:,.{digits}f} MB"
+
+
+def check_budget(estimates: dict[str, Estimate], out, parallel: int = 1) -> tuple[list[str], list[str]]:
+    """(refusals, warnings) for a sweep's predictions before launch: disk beyond what is free
+    under ``out`` and a trial's (or ``parallel`` trials') memory beyond this machine's are
+    refused (they cannot finish); a wall time beyond ``LONG_WALL_S`` is warned about."""
+    import shutil
+    from pathlib import Path
+
+    refuse, warn = [], []
+    if not estimates:
+        return refuse, warn
+    fix = "lower --horizon, --iterations, --trajectories or --num-demos"
+    disk = sum(e.disk_mb for e in estimates.values())
+    probe = Path(out)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free / 2**20
+    if disk > free:
+        refuse.append(f"the sweep is predicted to write {_mb(disk)} but {_mb(free)} is free under {probe}; {fix}, "
+                      "or choose another --out")  # fmt: skip
+    try:
+        import psutil
+
+        ram = psutil.virtual_memory().total / 2**20
+    except ImportError:
+        import os
+
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**20
+    name, worst = max(((n, e.peak_mem_mb) for n, e in estimates.items()), key=lambda kv: kv[1])
+    at_once = worst * min(parallel, len(estimates))
+    if at_once > ram:
+        who = f"{name}" + (f" x {min(parallel, len(estimates))} at once" if parallel > 1 else "")
+        refuse.append(f"{who} is predicted to need {_mb(at_once)} of memory, this machine has {_mb(ram)}; {fix}"
+                      + (", or lower --parallel" if parallel > 1 else ""))  # fmt: skip
+    wall = sum(e.wall_s for e in estimates.values()) / max(parallel, 1)
+    if wall > LONG_WALL_S or not math.isfinite(wall):
+        name, longest = max(((n, e.wall_s) for n, e in estimates.items()), key=lambda kv: kv[1])
+        warn.append(f"the sweep is predicted to take {_dur(wall)} (longest trial {name}: {_dur(longest)}); check "
+                    f"the budget ({fix}) or spread it over more machines (--backend ray)")  # fmt: skip
+    return refuse, warn

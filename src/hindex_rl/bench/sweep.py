@@ -320,22 +320,45 @@ def check_simulation(trials: list[Trial], *, strict: bool) -> dict[str, dict]:
     return seen
 
 
+def enforce_budget(estimates: dict, out: Path, parallel: int) -> None:
+    """Refuse (``ConfigError``) a sweep whose predicted disk or memory cannot fit this machine;
+    warn with one line about one predicted to run for more than a week."""
+    from .estimate import check_budget
+
+    refuse, warn = check_budget(estimates, out, parallel)
+    for line in warn:
+        log.warning("%s", line)
+    if refuse:
+        raise ConfigError("; ".join(refuse) + " (predicted before launch; nothing ran)")
+
+
 def _log_probe(trial: Trial, probe) -> None:
     log.info("probed %s's layout in %.1f s: %.1f ms per env step, %.1f ms per demo frame",
              trial.name, probe.probe_s, 1e3 * probe.step_s, 1e3 * probe.demo_frame_s)  # fmt: skip
 
 
-def _eta(trials: dict, estimates: dict, spent: float, worked: int, left: int, parallel: int) -> str:
-    """The sweep's remaining time: the unfinished trials' predictions, scaled by how finished
-    trials compared with theirs; without predictions, the mean of finished trials."""
+def _eta(trials: dict, estimates: dict, spent: float, worked: int, left: int, parallel: int,
+         layouts: dict | None = None) -> str:
+    """The sweep's one ETA: each unfinished trial's prediction, scaled by how the finished trials
+    of its layout (``layouts``: name -> ``estimate.layout_key``) compared with theirs (a state
+    trial's pace says nothing about a pixel trial's); without predictions, the mean of finished
+    trials."""
     from .estimate import _dur
 
+    layouts = layouts or {}
     pending = [n for n, t in trials.items() if t.get("status") == "pending"]
     if estimates and all(n in estimates for n in pending):
         done = [n for n, t in trials.items() if t.get("status") == "done" and t.get("wall_s") and not t.get("skipped")]
-        pairs = [(trials[n]["wall_s"], estimates[n].wall_s) for n in done if n in estimates]
-        scale = sum(a for a, _ in pairs) / sum(p for _, p in pairs) if pairs else 1.0
-        return _dur(scale * sum(estimates[n].wall_s for n in pending) / max(parallel, 1))
+        pairs: dict[Any, list[tuple[float, float]]] = {}
+        for n in done:
+            if n in estimates:
+                pairs.setdefault(layouts.get(n), []).append((trials[n]["wall_s"], estimates[n].wall_s))
+
+        def scale(name: str) -> float:
+            got = pairs.get(layouts.get(name))
+            return sum(a for a, _ in got) / sum(p for _, p in got) if got and sum(p for _, p in got) > 0 else 1.0
+
+        return _dur(sum(scale(n) * estimates[n].wall_s for n in pending) / max(parallel, 1))
     return _dur(spent / max(worked, 1) * left)
 
 
@@ -408,6 +431,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
             estimates = estimate_trials(to_run, on_probe=_log_probe)
             for line in format_table(to_run, estimates, cfg.parallel):
                 log.info("%s", line)
+            enforce_budget(estimates, out, cfg.parallel)
         previous = {}
         if (out / SWEEP_FILE).is_file():
             try:
@@ -452,7 +476,12 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
             }
             for t in trials
         ]
-        bar = tqdm(total=len(jobs), desc="sweep", unit="trial", disable=not progress)
+        # the bar shows no ETA of its own: the sweep's one ETA (per-layout predictions) is its postfix
+        bar = tqdm(total=len(jobs), desc="sweep", unit="trial", disable=not progress,
+                   bar_format="{desc}: {n_fmt}/{total_fmt} trials |{bar}| {elapsed} elapsed{postfix}")  # fmt: skip
+        from .estimate import layout_key
+
+        layouts = {t.name: layout_key(t.config.resolved()) for t in to_run}
         started = time.perf_counter()
         finished = 0
         worked = 0
@@ -473,7 +502,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                 log.info("[%d/%d] %s already done (%s)", finished, len(jobs), result["name"], extra)
                 return
             spent = time.perf_counter() - started
-            eta = _eta(doc["trials"], estimates, spent, worked, len(jobs) - finished, cfg.parallel)
+            eta = _eta(doc["trials"], estimates, spent, worked, len(jobs) - finished, cfg.parallel, layouts)
+            bar.set_postfix_str(f"ETA {eta}", refresh=True)
             log.info("[%d/%d] %s %s %s (ETA %s)", finished, len(jobs), result["status"], result["name"], extra, eta)
 
         def on_start(job: dict[str, Any]) -> None:

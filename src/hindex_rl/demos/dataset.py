@@ -18,7 +18,7 @@ from hindex_repr.errors import DataError
 from hindex_repr.io import file_digest, hindex_home, is_offline
 
 from ..tasks.spec import TaskSpec, get_task
-from .experts import expert_demos_file, release_demos_file
+from .experts import expert_demos_file, expert_demos_path, release_demos_file, release_demos_path
 from .restricted_pickle import load_demo_pickle
 from .sets import Demo, DemoSet, DemosNotFoundError, data_dirs, find_file
 
@@ -77,6 +77,38 @@ def load(
         source = "file"
     demos, extra = _read(path, spec)
     return DemoSet(task=name, source=str(source), demos=demos, path=path, sha256=file_digest(path), extra=extra)
+
+
+def demo_file_lengths(
+    task: str | TaskSpec,
+    source: str | os.PathLike[str] = "expert",
+    *,
+    construction: str = "filtered",
+    seed: int = 0,
+    count: int | None = None,
+    scene: str = "demos",
+) -> list[int] | None:
+    """The step counts of the demos ``load`` would read with these arguments, when that file is
+    already on disk (nothing is generated or downloaded); None when it is not, or cannot be read."""
+    import zipfile
+
+    spec = get_task(task)
+    if source == "expert" and construction == "release":
+        path: Path | None = release_demos_path(spec, seed, count or spec.defaults.num_demos, scene)
+    elif source in ("human", "expert"):
+        names = list(spec.demos.files.get(str(source), ()))
+        path = find_file(names, None) if names else None
+        if path is None and source == "expert":
+            path = expert_demos_path(spec)
+    else:
+        path = Path(source)
+    if path is None or not path.is_file() or not zipfile.is_zipfile(path):
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return [len(z[f"act_{i}"]) for i in range(int(z["num_demos"]))]
+    except (KeyError, ValueError, OSError):
+        return None
 
 
 def _read(path: Path, spec: TaskSpec) -> tuple[list[Demo], dict[str, np.ndarray]]:

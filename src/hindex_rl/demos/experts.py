@@ -209,13 +209,23 @@ def generated_once(dst: Path, message: str, make: Callable[[], DemoSet]) -> Path
     return dst
 
 
+def release_demos_path(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
+    """Where ``release_demos_file`` keeps the release construction's demos (generated or not)."""
+    suffix = "" if scene == "demos" else f"_{scene}"
+    return hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
+
+
+def expert_demos_path(spec: TaskSpec) -> Path:
+    """Where ``expert_demos_file`` keeps the generated successful expert demos (generated or not)."""
+    return hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
+
+
 def release_demos_file(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
     """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
     demo construction (see ``load``), generated once."""
     policy = ExpertPolicy.for_task(spec)  # raises DemosNotFoundError naming where it looked
     length = int(getattr(spec.sim, "demo_length", spec.horizon))
-    suffix = "" if scene == "demos" else f"_{scene}"
-    dst = hindex_home() / "data" / f"{spec.name}_expert_release_s{seed}_n{count}{suffix}.npz"
+    dst = release_demos_path(spec, seed, count, scene)
 
     def make() -> DemoSet:
         return generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
@@ -244,5 +254,5 @@ def expert_demos_file(spec: TaskSpec) -> Path | None:
             )
         return ds
 
-    dst = hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
+    dst = expert_demos_path(spec)
     return generated_once(dst, f"generating {n} {spec.name} expert demos into {dst} (once)", make)
