@@ -176,6 +176,70 @@ def test_a_corrupt_feature_cache_entry_is_rebuilt(tmp_path) -> None:
     assert len(calls) == 2 and np.array_equal(feats[0], again[0])
 
 
+def test_a_feature_cache_entry_with_other_row_counts_is_rebuilt(tmp_path) -> None:
+    """An entry holding fewer episodes or rows than the demos (another run's, a hand-copied one) is
+    never used short: it is rebuilt with a warning."""
+    from hindex_rl.features import CombinedFeatures, StateFeatures, cached_features
+
+    ext = CombinedFeatures({"state": StateFeatures(3)})
+    calls = []
+
+    def produce(lengths):
+        def make():
+            calls.append(lengths)
+            return [{"state": np.ones((n, 3))} for n in lengths], [np.zeros((n, 2)) for n in lengths]
+
+        return make
+
+    cached_features(ext, {"k": 1}, tmp_path, produce([1, 1]), lengths=[1, 1])  # an entry of 2 rows
+    with pytest.warns(UserWarning, match=r"holds 2 episodes of 2 rows, expected 5 demos of 10 steps; rebuilding"):
+        feats, acts = cached_features(ext, {"k": 1}, tmp_path, produce([2] * 5), lengths=[2] * 5)
+    assert [len(f) for f in feats] == [2] * 5 and [len(a) for a in acts] == [2] * 5
+    again, _ = cached_features(ext, {"k": 1}, tmp_path, produce([9]), lengths=[2] * 5)  # the rebuilt entry
+    assert len(calls) == 2 and [len(f) for f in again] == [2] * 5
+
+
+def test_a_bogus_mujoco_gl_is_one_line(tmp_path) -> None:
+    from hindex_repr.errors import RenderBackendError
+    from hindex_rl.envs import gl
+
+    with pytest.raises(RenderBackendError, match=r"MUJOCO_GL='bogus' is not a MuJoCo GL backend.*osmesa"):
+        gl.check_backend_name("bogus")
+    for ok in ("egl", "osmesa", "glfw", "", "0"):
+        gl.check_backend_name(ok)
+    proc = cli("hindex-rl", "simcheck", "--task", "door", env={"MUJOCO_GL": "bogus"})
+    one_clear_line(proc, "MUJOCO_GL='bogus'", "export MUJOCO_GL=osmesa")
+
+
+def test_simcheck_record_into_an_unwritable_folder_is_one_line(tmp_path, capsys) -> None:
+    from hindex_rl.cli import main
+
+    ro = Path("/proc/hindex-cannot-write") if os.geteuid() == 0 else tmp_path / "ro"
+    if ro.parent == tmp_path:
+        ro.mkdir(mode=0o500)
+    assert main(["simcheck", "--task", "door", "--record", str(ro / "refs")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not writable" in err[0] and "choose another --record" in err[0], err
+
+
+def test_demos_generate_builds_the_release_construction(shared_data, tmp_path) -> None:
+    """``demos generate --construction release`` writes the very demos a release-construction run
+    trains on (unfiltered, the task's demo length, the run's seed)."""
+    from hindex_rl import demos
+    from hindex_rl.cli import main
+    from hindex_rl.demos.experts import release_demos_file
+    from hindex_rl.tasks import get_task
+
+    out = tmp_path / "door_release.npz"
+    assert main(["demos", "generate", "--task", "door", "--construction", "release", "--episodes", "2",
+                 "--seed", "3", "--out", str(out)]) == 0  # fmt: skip
+    mine = demos.load("door", out)
+    theirs = demos.load("door", release_demos_file(get_task("door"), 3, 2))
+    assert len(mine) == 2 and all(len(d) == get_task("door").horizon for d in mine.demos)
+    for a, b in zip(mine.demos, theirs.demos, strict=True):
+        assert np.array_equal(a.actions, b.actions) and np.array_equal(a.observations, b.observations)
+
+
 def test_adapters_are_byte_identical_across_processes(tmp_path) -> None:
     code = (
         "import sys, torch; from hindex_repr import load_encoder; from hindex_repr.adapters import save_adapter\n"

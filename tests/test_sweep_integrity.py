@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -83,7 +84,7 @@ def test_a_skipped_rerun_keeps_the_trials_wall_time(shared_data, tmp_path) -> No
     assert again["skipped"] is True and again["wall_s"] == first
 
 
-def test_one_seed_has_no_interval_and_stays_out_of_the_aggregates(shared_data, tmp_path) -> None:
+def test_one_seed_has_no_interval_and_stays_out_of_the_aggregates(shared_data, tmp_path, capsys) -> None:
     lo, hi = bootstrap_ci(np.array([[0.5, 0.7]]))
     assert np.isnan(lo).all() and np.isnan(hi).all()
     out = tmp_path / "s"
@@ -91,6 +92,41 @@ def test_one_seed_has_no_interval_and_stays_out_of_the_aggregates(shared_data, t
     md = build_report(out).read_text()
     assert "(1 seed: no spread)" in md and "one seed per task: no interval" in md
     assert "## Aggregate statistics" not in md
+    # the report into a folder nobody can write: one line with the fix, before any figure
+    capsys.readouterr()
+    assert main(["report", str(out), "--out", str(_unwritable(tmp_path) / "report")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write") and "not writable" in err[0], err
+    assert "choose another --out" in err[0]
+
+
+def _unwritable(tmp_path: Path) -> Path:
+    """A folder this process cannot write (root ignores file modes; /proc refuses everyone)."""
+    if os.geteuid() == 0:
+        return Path("/proc/hindex-cannot-write")
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    return ro
+
+
+def test_sweep_out_naming_a_file_and_a_read_only_home_are_one_line(shared_data, tmp_path, monkeypatch, capsys) -> None:
+    afile = tmp_path / "notes.txt"
+    afile.write_text("mine")
+    argv = ["sweep", "--encoders", "state", "--tasks", "door", "--seeds", "0", "--protocol", "bc", "--no-estimate"]
+    assert main([*argv, "--out", str(afile)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: cannot write {afile}: it is a file, where a folder is expected; choose another --out"]
+    assert afile.read_text() == "mine"
+    # a read-only $HINDEX_HOME: one line before any trial, not a crash in every trial
+    monkeypatch.setenv("HINDEX_HOME", str(_unwritable(tmp_path) / "home"))
+    assert main([*argv, "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not writable" in err[0] and "$HINDEX_HOME" in err[0], err
+    assert not (tmp_path / "s" / "door__state__s0").exists()
+    # and a single run says the same
+    assert main(["train", "--task", "door", "--obs", "state", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not writable" in err[0] and "$HINDEX_HOME" in err[0], err
 
 
 def test_a_user_factory_without_pretrained_is_not_called_random(shared_data, rendering, tmp_path) -> None:

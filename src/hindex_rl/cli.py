@@ -255,7 +255,8 @@ def cmd_demos_render(args: DemosRenderArgs) -> int:
 
 @dataclass
 class DemosGenerateArgs:
-    """Expert-policy rollouts that meet the success rule, saved as a demo file."""
+    """Expert-policy rollouts saved as a demo file: those that meet the success rule, or the
+    release's DexMV construction (``--construction release``)."""
 
     task: TaskName
     """Task."""
@@ -269,16 +270,33 @@ class DemosGenerateArgs:
     """Seeds the first reset and the action noise."""
     keep_failures: bool = False
     """Keep episodes that fail the success rule too."""
+    construction: Literal["filtered", "release"] = "filtered"
+    """'filtered': noisy rollouts that meet the success rule, the task's horizon long (the paper's
+    Adroit demos). 'release': how the H-InDex release built its DexMV demos and training uses them
+    (``--demo-construction release``): the first EPISODES noisy rollouts, unfiltered, the task's
+    demo length, actions unclipped, in the demo scene, seeded by --seed (a run's seed: train
+    with the same seed to get these demos)."""
+    scene: str = "demos"
+    """DexMV scene the demos are collected in (release construction)."""
 
 
 def cmd_demos_generate(args: DemosGenerateArgs) -> int:
 
     from . import demos
+    from .demos.experts import release_demos
 
     check_writable(args.out.parent)
-    ds = demos.generate(args.task, args.episodes, noise=args.noise, seed=args.seed, keep_failures=args.keep_failures)
+    if args.construction == "release":
+        if not args.noise or args.keep_failures:
+            raise ConfigError("--construction release draws noisy rollouts and keeps every one; drop --no-noise and "
+                              "--keep-failures")  # fmt: skip
+        ds = release_demos(args.task, args.seed, args.episodes, args.scene)
+    else:
+        ds = demos.generate(args.task, args.episodes, noise=args.noise, seed=args.seed,
+                            keep_failures=args.keep_failures)  # fmt: skip
     out = demos.save_demos(ds, args.out)
-    print(f"wrote {out}: {len(ds)} episodes kept of {int(ds.extra['attempts'])} attempts")
+    print(f"wrote {out}: {len(ds)} episodes kept of {int(ds.extra['attempts'])} attempts"
+          + (f" ({args.construction} construction, {len(ds.demos[0])} steps each)" if ds.demos else ""))  # fmt: skip
     return 0 if len(ds) == args.episodes else 1
 
 
@@ -494,7 +512,8 @@ APP = App(
         Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
         Verb("verify", VerifyArgs, cmd_verify, "compare a sweep with the published numbers (Welch test per cell)"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
-        Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
+        Verb("demos generate", DemosGenerateArgs, cmd_demos_generate,
+             "expert rollouts as a demo file (success-filtered, or the release construction)"),
         Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),
         Verb("simcheck", SimcheckArgs, cmd_simcheck, "is this simulator and renderer the reference one? (drift check)"),
     ],

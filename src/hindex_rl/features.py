@@ -402,6 +402,7 @@ def cached_features(
     *,
     update_stats: bool = False,
     on_episode: Callable[[int, int], None] | None = None,
+    lengths: Sequence[int] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Demo (features, actions) per episode, computed once per key, cached as safetensors + JSON.
 
@@ -412,7 +413,9 @@ def cached_features(
 
     ``update_stats=True`` (the release's EMA timing) lets EMA-BN update while encoding the demos;
     the result then depends on the statistics' history, so it is neither read from nor written
-    to the cache. ``on_episode(done, total)`` after each episode is encoded.
+    to the cache. ``on_episode(done, total)`` after each episode is encoded. ``lengths``: the
+    steps of each demo; an entry whose episodes or rows do not match them (a cache written by an
+    interrupted or buggy run) is rebuilt with a warning, never used short.
     """
 
     def encode(observations) -> list[np.ndarray]:
@@ -430,13 +433,21 @@ def cached_features(
         observations, actions = produce()
         return encode(observations), [np.asarray(a, np.float32) for a in actions]
     if path.is_file():
+        import warnings
+
         try:
             tensors, _ = read_safetensors(path)
             n = len(tensors) // 2
-            return [tensors[f"feat{i}"].numpy() for i in range(n)], [tensors[f"act{i}"].numpy() for i in range(n)]
+            feats = [tensors[f"feat{i}"].numpy() for i in range(n)]
+            acts = [tensors[f"act{i}"].numpy() for i in range(n)]
+            rows = [len(f) for f in feats]
+            if rows != [len(a) for a in acts] or (lengths is not None and rows != list(lengths)):
+                want = f"{len(lengths)} demos of {sum(lengths)} steps" if lengths is not None else "one row per action"
+                warnings.warn(f"demo-feature cache entry {path} holds {n} episodes of {sum(rows)} rows, expected "
+                              f"{want}; rebuilding it", stacklevel=2)  # fmt: skip
+            else:
+                return feats, acts
         except (DataError, KeyError) as exc:
-            import warnings
-
             warnings.warn(f"demo-feature cache entry {path} is corrupt ({exc}); rebuilding it", stacklevel=2)
     observations, actions = produce()
     with extractor.paused():

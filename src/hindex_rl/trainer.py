@@ -91,8 +91,8 @@ class Trainer:
 
     def _build(self) -> None:
         cfg = self.cfg
-        if cfg.obs != "state":  # demo features are cached there: fail before any rendering
-            check_writable(hindex_home() / "features")
+        # generated demos (and a pixel run's demo features) are cached there: fail before any work
+        check_writable(hindex_home() / ("features" if cfg.obs != "state" else "data"), flag="$HINDEX_HOME")
         self.env_kwargs = cfg.env_kwargs()
         # before anything costly: a drifted simulator warns (or, --strict-sim, refuses) here
         self.simulation = simcheck.fingerprint(self.spec, self.env_kwargs, pixels=cfg.obs != "state")
@@ -215,7 +215,7 @@ class Trainer:
         release = cfg.ema_updates == "release"
         feats, acts = cached_features(
             self.features, key, hindex_home() / "features", produce, update_stats=release,
-            on_episode=lambda done, _: self._done(done),
+            on_episode=lambda done, _: self._done(done), lengths=[len(d) for d in chosen],
         )  # fmt: skip
         feats = [self.sampler.history.episode(f) for f in feats]  # per episode: windows never cross demos
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))

@@ -30,7 +30,7 @@ from hindex_repr.errors import RunDirError
 from hindex_repr.figures import atomic_savefig, new_figure
 from hindex_repr.hardware import machine_line
 from hindex_repr.io import atomic_write_bytes, read_json
-from hindex_repr.rundir import BACKGROUNDS, CONFIG, read_eval
+from hindex_repr.rundir import BACKGROUNDS, CONFIG, check_writable, read_eval
 
 from ..protocols import STATISTICS
 from .runs import LAST_K, SWEEP_FILE, RunRecord, check_cells, collect_runs
@@ -472,6 +472,7 @@ def build_report(sweep_dir: str | Path, out: str | Path | None = None, *, notes_
 
     sweep_dir = Path(sweep_dir)
     out = Path(out) if out is not None else sweep_dir / "report"
+    check_writable(out, flag="--out")  # one line in seconds, not an OSError after the figures
     sweep = read_json(sweep_dir / SWEEP_FILE, what="sweep file") if (sweep_dir / SWEEP_FILE).is_file() else {}
     trials = set(sweep["trials"]) if sweep.get("trials") else None
     runs, notes = collect_runs(sweep_dir, trials)

@@ -24,7 +24,7 @@ import tyro
 from hindex_repr.cli_app import one_line
 from hindex_repr.errors import ConfigError, HindexError, RunDirError, UnknownEncoderError
 from hindex_repr.external import is_external
-from hindex_repr.io import atomic_write_json, read_json
+from hindex_repr.io import atomic_write_json, hindex_home, read_json
 from hindex_repr.load import check_encoder_name as check
 from hindex_repr.load import has_task_weights, load_encoder
 from hindex_repr.names import parse_encoder_name
@@ -384,6 +384,9 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
     if (out / CONFIG).is_file():
         raise RunDirError(f"{out} is a run folder (it holds {CONFIG}), not a sweep folder; choose another --out")
     check_writable(out)
+    # weights, generated demos and the demo-feature cache are written there: one line now, not a
+    # crash per trial
+    check_writable(hindex_home(), flag="$HINDEX_HOME")
     out.mkdir(parents=True, exist_ok=True)
     lock = folder_lock(out / ".sweep.lock", f"sweep folder {out}", "choose another --out")
     try:

@@ -199,6 +199,10 @@ def generated_once(dst: Path, message: str, make: Callable[[], DemoSet]) -> Path
 
     from filelock import FileLock
 
+    from hindex_repr.rundir import check_writable
+
+    if not dst.is_file():
+        check_writable(dst.parent, flag="$HINDEX_HOME")
     dst.parent.mkdir(parents=True, exist_ok=True)
     lock_path = Path(str(dst) + ".lock")
     with FileLock(str(lock_path)):
@@ -220,6 +224,19 @@ def expert_demos_path(spec: TaskSpec) -> Path:
     return hindex_home() / "data" / f"{spec.name}_expert_demos.npz"
 
 
+def release_demos(
+    spec: TaskSpec | str, seed: int, count: int, scene: str = "demos", *, policy: ExpertPolicy | None = None,
+    progress: bool = True,
+) -> DemoSet:
+    """The release's demo construction: the first ``count`` noisy expert rollouts, unfiltered, the
+    task's ``demo_length`` steps long (its horizon where it has none), seeded by ``seed`` (a run's
+    seed), actions stored unclipped, collected in the DexMV ``scene``."""
+    spec = get_task(spec)
+    length = int(getattr(spec.sim, "demo_length", spec.horizon))
+    return generate(spec, count, policy=policy or ExpertPolicy.for_task(spec), seed=seed, keep_failures=True,
+                    length=length, clip=False, env_kwargs=spec.scene_kwargs(scene), progress=progress)  # fmt: skip
+
+
 def release_demos_file(spec: TaskSpec, seed: int, count: int, scene: str = "demos") -> Path:
     """``$HINDEX_HOME/data/<task>_expert_release_s<seed>_n<count>[_<scene>].npz``: the release's
     demo construction (see ``load``), generated once."""
@@ -228,8 +245,7 @@ def release_demos_file(spec: TaskSpec, seed: int, count: int, scene: str = "demo
     dst = release_demos_path(spec, seed, count, scene)
 
     def make() -> DemoSet:
-        return generate(spec, count, policy=policy, seed=seed, keep_failures=True, length=length, clip=False,
-                        env_kwargs=spec.scene_kwargs(scene), progress=False)  # fmt: skip
+        return release_demos(spec, seed, count, scene, policy=policy, progress=False)
 
     message = f"collecting {count} {spec.name} expert demos (seed {seed}, {length} steps) into {dst}"
     return generated_once(dst, message, make)

@@ -22,10 +22,30 @@ def _has_gpu() -> bool:
     return Path("/dev/nvidia0").exists() or Path("/dev/dri/renderD128").exists()
 
 
+_VALID_GL = {"Linux": ("egl", "osmesa", "glfw", "glx"), "Windows": ("glfw", "wgl"), "Darwin": ("glfw", "cgl")}
+"""The ``MUJOCO_GL`` backends mujoco accepts on each platform (besides on/off switches)."""
+_GL_SWITCHES = ("enable", "enabled", "on", "true", "1", "disable", "disabled", "off", "false", "0")
+
+
+def check_backend_name(value: str) -> None:
+    """Raise ``RenderBackendError`` (one line) unless mujoco accepts ``MUJOCO_GL=value`` here;
+    mujoco itself would raise a bare RuntimeError from deep inside its import."""
+    import platform
+
+    valid = _VALID_GL.get(platform.system(), ("glfw",))
+    if value and value not in valid and value not in _GL_SWITCHES:
+        raise RenderBackendError(
+            f"MUJOCO_GL={value!r} is not a MuJoCo GL backend; expected one of {', '.join(valid)} (egl: a GPU or "
+            "Mesa's EGL, osmesa: CPU-only machines); unset MUJOCO_GL to let hindex choose, or e.g. "
+            "export MUJOCO_GL=osmesa"
+        )
+
+
 def choose_backend() -> str:
     """The backend to use: ``$MUJOCO_GL`` if set, else EGL with a GPU, else OSMesa (or EGL
     when only EGL is installed)."""
     explicit = os.environ.get("MUJOCO_GL", "").strip().lower()
+    check_backend_name(explicit)
     if explicit:
         return explicit
     if _has_gpu() and ctypes.util.find_library("EGL"):
