@@ -14,6 +14,13 @@ import torch  # noqa: E402
 from .upstream_layouts import WRITERS  # noqa: E402
 
 
+@pytest.hookimpl(tryfirst=True)  # before -m selects: a `slow` test is in the integration tier
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker("slow") is not None and item.get_closest_marker("integration") is None:
+            item.add_marker(pytest.mark.integration)
+
+
 @pytest.fixture(autouse=True)
 def isolated_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """Every test gets an empty cache root and no network, unless it opts back in."""

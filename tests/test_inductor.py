@@ -34,7 +34,7 @@ def _graphs() -> int:
     "name",
     [
         pytest.param("timm:resnet18", id="resnet18"),  # 20 BN layers: the same code, a quarter of the compile
-        pytest.param("rrl", id="rrl", marks=pytest.mark.slow),  # the paper's ResNet-50, 53 layers
+        pytest.param("rrl", id="rrl", marks=pytest.mark.integration),  # the paper's ResNet-50, 53 layers
     ],
 )
 def test_ema_bn_runs_exactly_on_inductor(name) -> None:
