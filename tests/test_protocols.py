@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 
 from hindex_repr.errors import ConfigError
 from hindex_rl.bench import SweepConfig, build_report, get_protocol, load_references, run_sweep
+from hindex_rl.cli import main
 from hindex_rl.config import TrainConfig
 from hindex_rl.tasks import get_task
 

@@ -4,6 +4,7 @@ is, the cost estimate, and progress inside trials."""
 from __future__ import annotations
 
 import ctypes.util
+import dataclasses
 import json
 import os
 import subprocess
@@ -239,3 +240,179 @@ def test_a_pixel_trial_reports_every_phase(shared_data, rendering, tmp_path) -> 
     for phase in ("rendering demos", "encoding demo frames", "behaviour cloning", "evaluating", "DAPG: 1/1"):
         assert phase in text, text
     assert "iteration 1: sampled 2/2 episodes" in text
+
+
+# --- references per mujoco version, and checks that could not run -------------------------------
+
+
+@pytest.mark.parametrize("task", ["door", "hammer", "pen", "relocate"])
+def test_the_installed_mujoco_replays_its_own_shipped_reference(shared_data, task) -> None:
+    """Every mujoco the package admits has recorded states for every task (pen moved 5.0e-05 from
+    4.1.0 to 4.2.0, door 1.13 from 4.0.1 to 4.1.0): on the installed one the replay is identical."""
+    from importlib import metadata
+
+    installed = metadata.version("mujoco")
+    shipped = simcheck.Reference.versions(task)
+    assert installed in shipped, (
+        f"no {task} reference recorded with mujoco {installed} (shipped: {shipped}); record it with "
+        f"`hindex-rl simcheck --task {task} --record src/hindex_rl/data/sim-reference`, or pin a shipped mujoco"
+    )
+    fp = simcheck.fingerprint(task)
+    assert fp["reference"]["own_version"] and fp["reference"]["recorded_on"]["mujoco"] == installed
+    assert fp["replay"]["verdict"] == "identical", simcheck.describe(fp)
+
+
+def test_every_reference_has_the_same_mujoco_versions() -> None:
+    keys = sorted(p.name.removesuffix(".safetensors") for p in simcheck.reference_dir().glob("*.safetensors")
+                  if "@" not in p.name)  # fmt: skip
+    versions = {k: sorted(simcheck.Reference.versions(k)) for k in keys}
+    assert len(keys) >= 13 and len({tuple(v) for v in versions.values()}) == 1, versions
+    scene = simcheck.Reference.load("pour__demos")
+    assert scene is not None and scene.meta["scene"] == "demos"  # a plain-string scene name reads back
+
+
+def test_a_mujoco_without_its_own_reference_says_which_one_it_was_checked_against(
+    shared_data, tmp_path, monkeypatch
+) -> None:
+    import shutil
+
+    import torch
+
+    from hindex_repr.tensors import read_safetensors, save_safetensors_atomic
+
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=())
+    real = simcheck.simulation_versions
+    monkeypatch.setattr(simcheck, "simulation_versions", lambda *a: {**real(*a), "mujoco": "9.9.9"})
+    fp = simcheck.fingerprint("door", references=ref)
+    assert fp["verdict"] == "identical" and fp["reference"]["own_version"] is False
+    assert "none shipped for mujoco 9.9.9" in simcheck.describe(fp)
+    # 9.9.9's own states (here: moved), beside the primary: that version is checked against them
+    tensors, meta = read_safetensors(ref / "door.safetensors")
+    meta["recorded_on"] = json.dumps({**json.loads(meta["recorded_on"]), "mujoco": "9.9.9"})
+    save_safetensors_atomic(ref / "door@mujoco-9.9.9.safetensors",
+                            {**tensors, "states": tensors["states"] + 1e-3}, meta)  # fmt: skip
+    fp = simcheck.fingerprint("door", references=ref)
+    assert fp["reference"]["own_version"] and fp["reference"]["primary"]["max_abs_diff"] == pytest.approx(1e-3)
+    assert fp["verdict"] == "drifted" and fp["replay"]["max_abs_diff"] == pytest.approx(1e-3)
+    # recording on another mujoco adds that version's states and never replaces the primary
+    shutil.copy(ref / "door.safetensors", tmp_path / "primary.safetensors")
+    monkeypatch.setattr(simcheck, "simulation_versions", lambda *a: {**real(*a), "mujoco": "9.9.8"})
+    (written,) = simcheck.record("door", ref, qualities=())
+    assert written.name == "door@mujoco-9.9.8.safetensors"
+    assert (ref / "door.safetensors").read_bytes() == (tmp_path / "primary.safetensors").read_bytes()
+    assert torch.equal(read_safetensors(written)[0]["actions"], tensors["actions"])
+    assert simcheck.Reference.versions("door", ref)[1:] == ["9.9.8", "9.9.9"]
+
+
+def test_a_camera_without_a_reference_image_is_unchecked_and_strict_sim_names_it(
+    shared_data, rendering, tmp_path, caplog
+) -> None:
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=("fast",))  # no full-quality image
+    fp = simcheck.fingerprint("door", {"quality": "full"}, pixels=True, references=ref)
+    assert fp["replay"]["verdict"] == "identical"
+    assert fp["render"]["top"]["verdict"] == "unchecked" and fp["verdict"] == "unchecked"
+    assert "top frame (no reference image door__top__full.png) unchecked" in simcheck.describe(fp)
+    with pytest.raises(SimulationDriftError, match=r"top frame .*unchecked.*Refusing to start \(--strict-sim\)"):
+        simcheck.enforce(fp, strict=True)
+    with caplog.at_level("INFO", logger="hindex_rl.simcheck"):
+        simcheck.enforce(fp, strict=False)  # runs, and says what went unchecked
+    assert any("unchecked" in r.getMessage() for r in caplog.records)
+    # a task without any reference: unchecked too, never identical
+    empty = simcheck.fingerprint("door", references=tmp_path / "none")
+    assert empty["verdict"] == "unchecked" and simcheck.unchecked(empty)
+
+
+def test_simcheck_exits_1_on_an_unchecked_camera(shared_data, rendering, tmp_path, monkeypatch, capsys) -> None:
+    ref = tmp_path / "ref"
+    simcheck.record("door", ref, qualities=("fast",))
+    monkeypatch.setattr(simcheck, "reference_dir", lambda: ref)
+    assert main(["simcheck", "--task", "door", "--quality", "full"]) == 1
+    out = capsys.readouterr().out
+    assert "top: unchecked (no reference image door__top__full.png)" in out
+    assert main(["simcheck", "--task", "door", "--quality", "fast"]) == 0
+
+
+# --- estimates that hold --------------------------------------------------------------------------
+
+
+def _probe(**kw):
+    from hindex_rl.bench.estimate import Probe
+
+    base = {"start_s": 1.0, "step_s": 0.001, "demo_frame_s": 1.0, "update_s_per_sample": 0.0,
+            "bc_s_per_sample": 0.0, "rss_mb": 100.0, "feature_dim": 2048, "frame_bytes": 3 * 64 * 64,
+            "probe_s": 1.0}  # fmt: skip
+    return Probe(**{**base, **kw})
+
+
+def test_an_adroit_demo_is_costed_at_its_own_length_not_the_horizon(tmp_path, monkeypatch) -> None:
+    from hindex_rl.bench.estimate import demo_length, estimate
+    from hindex_rl.demos import save_demos
+    from hindex_rl.demos.sets import Demo, DemoSet
+
+    monkeypatch.setenv("HINDEX_DATA_DIR", str(tmp_path / "nothing-here"))
+    smoke = TrainConfig(task="door", obs="encoder:rrl", demos="expert", num_demos=5, horizon=100, learner="bc")
+    assert demo_length(smoke) == 200  # the expert's rollouts are 200 steps whatever --horizon says
+    assert estimate(smoke.resolved(), _probe()).phases["demos"] == pytest.approx(5 * 200 * 1.0)
+    assert demo_length(dataclasses.replace(smoke, demo_steps=30)) == 30
+    pour = TrainConfig(task="pour", obs="encoder:rrl", demos="expert", demo_construction="release", horizon=7)
+    assert demo_length(pour) == 100  # DexMV's release demos: the task's demo_length
+    # a demo file on disk: its own lengths
+    demo = [Demo(init_state={}, observations=np.zeros((n, 39)), actions=np.zeros((n, 28)), rewards=np.zeros(n))
+            for n in (30, 50)]  # fmt: skip
+    path = save_demos(DemoSet(task="door", source="file", demos=demo, path=None, sha256="", extra={}),
+                      tmp_path / "mine.npz")  # fmt: skip
+    assert demo_length(dataclasses.replace(smoke, demos=str(path), num_demos=2)) == 40
+
+
+def test_an_implausible_budget_is_refused_before_launch_in_one_line(shared_data, tmp_path, capsys) -> None:
+    argv = ["sweep", "--dry-run", "--encoders", "state", "--tasks", "door", "--seeds", "0", "--protocol", "dapg",
+            "--iterations", "3", "--trajectories", "4", "--workers", "1", "--horizon", "1000000000",
+            "--out", str(tmp_path / "s")]  # fmt: skip
+    assert main(argv) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith(("error", "warning"))]
+    assert any(ln.startswith("error: ") and "of memory, this machine has" in ln and "--horizon" in ln for ln in err)
+    assert any(ln.startswith("warning: ") and "years" in ln for ln in err), err
+
+
+def test_budget_checks_name_disk_memory_and_long_sweeps(tmp_path) -> None:
+    from hindex_rl.bench.estimate import Estimate, check_budget
+
+    def est(wall_s=10.0, mem=100.0, disk=1.0):
+        return Estimate(wall_s=wall_s, peak_mem_mb=mem, disk_mb=disk, phases={})
+
+    assert check_budget({"a": est(), "b": est()}, tmp_path, 2) == ([], [])
+    refuse, _ = check_budget({"a": est(disk=1.49 * 2**40 / 2**20 * 1e3)}, tmp_path / "new" / "out")
+    assert len(refuse) == 1 and "predicted to write" in refuse[0] and "TB" in refuse[0] and "free under" in refuse[0]
+    refuse, _ = check_budget({"a": est(mem=1e12)}, tmp_path)
+    assert len(refuse) == 1 and "of memory" in refuse[0]
+    refuse, warn = check_budget({"door__state__s0": est(wall_s=2915 * 3600)}, tmp_path)
+    assert refuse == [] and len(warn) == 1 and "121 days" in warn[0] and "door__state__s0" in warn[0]
+
+
+@pytest.mark.parametrize(
+    ("seconds", "text"),
+    [(45, "45 s"), (750, "12.5 min"), (5 * 3600 + 18 * 60, "5.3 h"), (2915 * 3600, "121 days"),
+     (454231 * 3600, "52 years"), (float("inf"), "?")],
+)
+def test_long_durations_read_as_a_person_would(seconds, text) -> None:
+    from hindex_rl.bench.estimate import _dur
+    from hindex_rl.progress import human_duration
+
+    assert human_duration(seconds) == _dur(seconds) == text
+
+
+def test_the_sweep_eta_scales_each_layout_by_its_own_finished_trials() -> None:
+    from hindex_rl.bench.estimate import Estimate
+    from hindex_rl.bench.sweep import _eta
+
+    def est(w):
+        return Estimate(wall_s=w, peak_mem_mb=1.0, disk_mb=1.0, phases={})
+
+    trials = {"door__state__s0": {"status": "done", "wall_s": 60.0}, "door__state__s1": {"status": "pending"},
+              "door__rrl__s0": {"status": "pending"}}  # fmt: skip
+    estimates = {"door__state__s0": est(6.0), "door__state__s1": est(6.0), "door__rrl__s0": est(300.0)}
+    layouts = {"door__state__s0": "state", "door__state__s1": "state", "door__rrl__s0": "rrl"}
+    # state trials ran 10x their prediction: the state one left is 60 s; the rrl one keeps its 300 s
+    assert _eta(trials, estimates, 60.0, 1, 2, 1, layouts) == "6.0 min"

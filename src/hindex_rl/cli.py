@@ -255,7 +255,8 @@ def cmd_demos_render(args: DemosRenderArgs) -> int:
 
 @dataclass
 class DemosGenerateArgs:
-    """Expert-policy rollouts that meet the success rule, saved as a demo file."""
+    """Expert-policy rollouts saved as a demo file: those that meet the success rule, or the
+    release's DexMV construction (``--construction release``)."""
 
     task: TaskName
     """Task."""
@@ -269,16 +270,33 @@ class DemosGenerateArgs:
     """Seeds the first reset and the action noise."""
     keep_failures: bool = False
     """Keep episodes that fail the success rule too."""
+    construction: Literal["filtered", "release"] = "filtered"
+    """'filtered': noisy rollouts that meet the success rule, the task's horizon long (the paper's
+    Adroit demos). 'release': how the H-InDex release built its DexMV demos and training uses them
+    (``--demo-construction release``): the first EPISODES noisy rollouts, unfiltered, the task's
+    demo length, actions unclipped, in the demo scene, seeded by --seed (a run's seed: train
+    with the same seed to get these demos)."""
+    scene: str = "demos"
+    """DexMV scene the demos are collected in (release construction)."""
 
 
 def cmd_demos_generate(args: DemosGenerateArgs) -> int:
 
     from . import demos
+    from .demos.experts import release_demos
 
     check_writable(args.out.parent)
-    ds = demos.generate(args.task, args.episodes, noise=args.noise, seed=args.seed, keep_failures=args.keep_failures)
+    if args.construction == "release":
+        if not args.noise or args.keep_failures:
+            raise ConfigError("--construction release draws noisy rollouts and keeps every one; drop --no-noise and "
+                              "--keep-failures")  # fmt: skip
+        ds = release_demos(args.task, args.seed, args.episodes, args.scene)
+    else:
+        ds = demos.generate(args.task, args.episodes, noise=args.noise, seed=args.seed,
+                            keep_failures=args.keep_failures)  # fmt: skip
     out = demos.save_demos(ds, args.out)
-    print(f"wrote {out}: {len(ds)} episodes kept of {int(ds.extra['attempts'])} attempts")
+    print(f"wrote {out}: {len(ds)} episodes kept of {int(ds.extra['attempts'])} attempts"
+          + (f" ({args.construction} construction, {len(ds.demos[0])} steps each)" if ds.demos else ""))  # fmt: skip
     return 0 if len(ds) == args.episodes else 1
 
 
@@ -361,11 +379,14 @@ def cmd_sweep(args: SweepArgs) -> int:
         trials = enumerate_trials(config, weights.weights | dict.fromkeys(weights.skipped, config.train.weights))
         estimates = {}
         if config.estimate:
-            from .bench.estimate import estimate_trials, format_table
+            from .bench.estimate import check_budget, estimate_trials, format_table
 
             runnable = [t for t in trials if t.encoder not in weights.skipped]
             estimates = estimate_trials(runnable)
             print("\n".join(format_table(runnable, estimates, config.parallel)), file=sys.stderr)
+            refuse, warn = check_budget(estimates, args.out, config.parallel)
+            for line in [*(f"warning: {w}" for w in warn), *(f"error: {r}; a sweep would refuse it" for r in refuse)]:
+                print(line, file=sys.stderr)
         protocol = get_protocol(config.protocol)
         print(f"protocol {protocol.name}: {protocol.summary}", file=sys.stderr)
         print(f"statistic: {protocol.statistic} ({STATISTICS[protocol.statistic]})", file=sys.stderr)
@@ -386,7 +407,7 @@ def cmd_sweep(args: SweepArgs) -> int:
             for t in trials
         ]
         print(json.dumps(plan, indent=2))
-        return 0
+        return 2 if estimates and refuse else 0
     handler = logging.StreamHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(message)s", datefmt="%H:%M:%S"))
     logger = logging.getLogger("hindex_rl")
@@ -517,7 +538,8 @@ class SimcheckArgs:
 
 
 def cmd_simcheck(args: SimcheckArgs) -> int:
-    """Exit 0 when the setup is identical or close to the reference, 1 when it drifted."""
+    """Exit 0 when every check is identical or close to the reference, 1 when one drifted or could
+    not run (no reference for it: ``unchecked``)."""
     from . import simcheck
     from .tasks import get_task
 
@@ -537,9 +559,9 @@ def cmd_simcheck(args: SimcheckArgs) -> int:
             diff = f"mean |diff| {r['mean_abs_diff']:.3f}/255, max {r['max_abs_diff']}"
             print(f"  {cam} ({fp['quality']}): {r['verdict']} ({diff})")
         elif isinstance(r, dict):
-            print(f"  {cam}: {r['verdict']}")
+            print(f"  {cam}: {r['verdict']}" + (f" ({r['hint']})" if r.get("hint") else ""))
     print(f"  setup id {fp['setup']} (a sweep table mixing setup ids is flagged)")
-    return 1 if fp["verdict"] == "drifted" else 0
+    return 1 if fp["verdict"] in ("drifted", "unchecked") else 0
 
 
 APP = App(
@@ -554,7 +576,8 @@ APP = App(
         Verb("report", ReportArgs, cmd_report, "figures, success table and IQM of a sweep's run folders"),
         Verb("verify", VerifyArgs, cmd_verify, "does a sweep reproduce the published numbers? (equivalence test)"),
         Verb("demos render", DemosRenderArgs, cmd_demos_render, "replay demos and render them to a video dataset"),
-        Verb("demos generate", DemosGenerateArgs, cmd_demos_generate, "expert rollouts that meet the success rule"),
+        Verb("demos generate", DemosGenerateArgs, cmd_demos_generate,
+             "expert rollouts as a demo file (success-filtered, or the release construction)"),
         Verb("assets dexmv", AssetsDexMVArgs, cmd_assets_dexmv, "fetch and migrate the DexMV assets (dexmv-sim)"),
         Verb("simcheck", SimcheckArgs, cmd_simcheck, "is this simulator and renderer the reference one? (drift check)"),
     ],

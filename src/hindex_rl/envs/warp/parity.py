@@ -182,10 +182,7 @@ def with_warp(fp: dict[str, Any], task: str, env_kwargs: dict[str, Any], *, pixe
         out["render"] = cams
         out["quality"] = "raytrace"
         verdicts += [c["verdict"] for c in cams.values() if isinstance(c, dict)]
-    order = ("identical", "close", "no reference", "unchecked", "drifted")
-    out["verdict"] = max((v for v in verdicts if v in order), key=order.index, default="no reference")
-    from ... import simcheck
-
+    out["verdict"] = simcheck.worst([v for v in verdicts if v])
     out["setup"] = simcheck.setup_id(out)
     out["render_setup"] = simcheck.render_setup_id(out)
     return out
