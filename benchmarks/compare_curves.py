@@ -6,7 +6,7 @@ one, into ``benchmarks/results/<stem>.{csv,md}``. Runs of the same seed and conf
 unchanged agree to float rounding for the first iterations and then part (the rollouts are
 chaotic); a systematic change shows from the first iteration.
 
-    python benchmarks/compare_curves.py --stem dapg_state_ab --iterations 10 \\
+    python benchmarks/compare_curves.py --stem dapg_state_ab_10it --iterations 10 \\
         old=runs/old/metrics.csv new=runs/new/metrics.csv
 """
 

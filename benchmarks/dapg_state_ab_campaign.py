@@ -1,0 +1,526 @@
+"""State DAPG door, whole learning curves: the code before the stage-3 speed work against main.
+
+Issue 37's controlled A/B. Two pinned code snapshots (``git archive`` of ``src/`` at each commit,
+unpacked under the runs folder, so the campaign does not move when a branch does) run the same
+training on the same machine, one run at a time, interleaved ``old s0, main s0, old s1, ...``
+so that a campaign stopped anywhere is still a balanced comparison. Each run: door from the 25
+hand_dapg human demos, the v0 reward, the library's defaults (``dapg_state.py``'s settings),
+``--workers`` rollout workers (1: one process, no worker pool), one torch/OpenMP thread, until
+the first evaluation at >= ``--stop-at`` (90%) or ``--iterations`` (150). Run folders live outside
+the repository (``--runs``); a run that is partial resumes from its checkpoint, a finished one is
+skipped. After each run its ``metrics.csv`` is copied to ``benchmarks/results/dapg_state_ab/``
+(committed: the report is rebuilt from those files alone) and the report is rewritten:
+
+- iterations to 90% per run (a run that ended at ``--iterations`` without it is censored, "> N"),
+  and Mann-Whitney U between the codes over the finished runs (censored ones ranked above every
+  observed value, tied with each other; runs still going are listed, not tested);
+- eval success at iterations 40 / 80 / 120 per code, mean with a 95% bootstrap CI, and the
+  difference main - old with its CI. A run stopped at 90% before such an iteration carries its
+  last value forward (it is counted and said);
+- ``dapg_state_ab_curves.png``: each code's mean eval success with its 95% bootstrap band, and
+  every run's curve.
+
+    nohup setsid nice -n 19 python benchmarks/dapg_state_ab_campaign.py run --runs /work/ab37-runs \\
+        >> /work/ab37-runs/campaign.log 2>&1 &           # start or resume the campaign
+    python benchmarks/dapg_state_ab_campaign.py report   # table + figure from the committed logs
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+from common import RESULTS, write_results  # noqa: E402
+
+LOGS = RESULTS / "dapg_state_ab"
+"""The committed per-run logs (``<code>_s<seed>_metrics.csv`` and ``<code>_s<seed>_run.json``);
+``$HINDEX_BENCH_RESULTS`` moves them with the results (a smoke campaign elsewhere)."""
+CODES = {"old": "c010395", "main": "506e9fb"}
+"""The pinned commits: old = the parent of 8d4d6df, which landed the state rollout workers (per-step
+vector env, double-backward Fisher product, threads as torch sets them); main = main when the
+campaign started (rollout workers, batched Adroit step, closed-form Fisher, one-thread value fit,
+flushed denormals, evaluation beside the value fit)."""
+CHECKPOINTS = (40, 80, 120)
+"""The iterations whose eval success the report compares."""
+SINGLE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What every run of the campaign shares (recorded in ``campaign.json``; a resume must match)."""
+
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    iterations: int = 150
+    stop_at: float = 0.9
+    workers: int = 1
+    task: str = "door"
+    reward: str = "v0"
+    demos: str = "human"
+
+
+# --- one run (runs in a child process whose PYTHONPATH is one code snapshot's src/) ----------
+
+
+def run_one(out: Path, seed: int, s: Settings) -> None:
+    """Train one seed with the hindex_rl on the path, stopping after the first eval >= stop_at."""
+    import torch
+
+    from hindex_rl.config import TrainConfig
+    from hindex_rl.trainer import Trainer
+
+    torch.set_num_threads(1)
+
+    class StopAtSuccess(Trainer):
+        """Ends the loop after the checkpoint of the first iteration at >= stop_at (the loop runs
+        while ``iteration < cfg.iterations``): the run then finishes as one of that many iterations."""
+
+        def rl_iteration(self):
+            row = super().rl_iteration()
+            self._reached = row["eval_success"] >= s.stop_at
+            return row
+
+        def save(self):
+            path = super().save()
+            if getattr(self, "_reached", False):
+                self.cfg = dataclasses.replace(self.cfg, iterations=self.iteration)
+            return path
+
+    cfg = TrainConfig(
+        task=s.task, obs="state", seed=seed, demos=s.demos, workers=s.workers, iterations=s.iterations, reward=s.reward
+    )
+    mode = "resume" if (out / "checkpoint.safetensors").is_file() else ("overwrite" if out.exists() else "new")
+    trainer = StopAtSuccess(cfg, out, mode=mode, progress=False)
+    trainer.run()
+
+
+# --- the campaign ------------------------------------------------------------------------------
+
+
+def snapshot(runs: Path, commit: str) -> Path:
+    """``src/`` of ``commit``, unpacked once under ``runs/code/<commit>/`` (its path to import)."""
+    dest = runs / "code" / commit
+    if not (dest / "src" / "hindex_rl" / "trainer.py").is_file():
+        tmp = dest.with_name(commit + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", commit, "src"], check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
+        shutil.rmtree(dest, ignore_errors=True)
+        tmp.rename(dest)
+    return dest / "src"
+
+
+def full_commit(commit: str) -> str:
+    out = subprocess.run(["git", "-C", str(REPO), "rev-parse", commit], check=True, capture_output=True, text=True)
+    return out.stdout.strip()
+
+
+def read_rows(path: Path) -> list[dict[str, float]]:
+    """A metrics.csv as rows of floats (empty cells dropped); no library import needed."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
+
+
+def run_state(rows: list[dict[str, float]], s: Settings) -> str:
+    """``done`` (reached stop_at, or ran all iterations), ``partial`` or ``missing``."""
+    if not rows:
+        return "missing"
+    if any(r["eval_success"] >= s.stop_at for r in rows) or rows[-1]["iteration"] >= s.iterations:
+        return "done"
+    return "partial"
+
+
+def order(s: Settings) -> list[tuple[str, int]]:
+    """old s0, main s0, old s1, main s1, ...: any prefix is balanced to within one run."""
+    return [(code, seed) for seed in s.seeds for code in CODES]
+
+
+def sync(runs: Path, s: Settings) -> None:
+    """Copy every run's metrics.csv (finished or not) and its machine record into LOGS."""
+    LOGS.mkdir(parents=True, exist_ok=True)
+    for code, seed in order(s):
+        folder = runs / f"{code}_s{seed}"
+        if (folder / "metrics.csv").is_file():
+            rows = read_rows(folder / "metrics.csv")
+            shutil.copy(folder / "metrics.csv", LOGS / f"{code}_s{seed}_metrics.csv")
+            info = json.loads((folder / "ab_run.json").read_text()) if (folder / "ab_run.json").is_file() else {}
+            info |= {"state": run_state(rows, s), "last_iteration": int(rows[-1]["iteration"]) if rows else None}
+            (LOGS / f"{code}_s{seed}_run.json").write_text(json.dumps(info, indent=1) + "\n")
+
+
+def campaign(runs: Path, s: Settings, force: bool) -> None:
+    runs.mkdir(parents=True, exist_ok=True)
+    record = {"settings": dataclasses.asdict(s), "commits": {c: full_commit(v) for c, v in CODES.items()}}
+    stored = runs / "campaign.json"
+    if stored.is_file() and not force:
+        before = json.loads(stored.read_text())
+        if before != json.loads(json.dumps(record)):
+            sys.exit(f"{stored} holds another campaign ({before}); give --force to go on with these settings")
+    stored.write_text(json.dumps(record, indent=1) + "\n")
+    (LOGS).mkdir(parents=True, exist_ok=True)
+    (LOGS / "campaign.json").write_text(json.dumps(record, indent=1) + "\n")
+    for code, seed in order(s):
+        folder = runs / f"{code}_s{seed}"
+        state = run_state(read_rows(folder / "metrics.csv"), s)
+        if state != "done":
+            committed = read_rows(LOGS / f"{code}_s{seed}_metrics.csv")
+            if not folder.exists() and run_state(committed, s) == "done":
+                state = "done"  # finished on an earlier machine: its committed log is the record
+        if state == "done":
+            print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: done, skipped", flush=True)
+            continue
+        src = snapshot(runs, record["commits"][code])
+        env = {**os.environ, **SINGLE_THREAD, "PYTHONPATH": str(src)}
+        env.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
+        env["HINDEX_HOME"] = str(runs / "home" / code)  # each code its own caches
+        print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: {state}, running ({src})", flush=True)
+        t0 = time.time()
+        cmd = [sys.executable, str(Path(__file__).resolve()), "one", "--out", str(folder), "--seed", str(seed)]
+        cmd += ["--code", code]
+        cmd += settings_args(s)
+        rc = subprocess.run(cmd, env=env).returncode
+        rows = read_rows(folder / "metrics.csv")
+        print(
+            f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: rc {rc}, {run_state(rows, s)}, last iteration "
+            f"{int(rows[-1]['iteration']) if rows else None}, {(time.time() - t0) / 60:.1f} min",
+            flush=True,
+        )
+        sync(runs, s)
+        report(s)
+        if rc != 0:
+            sys.exit(f"{code} s{seed} failed (rc {rc}): fix it and run the campaign again (it resumes)")
+    print(f"[{time.strftime('%H:%M:%S')}] campaign complete", flush=True)
+
+
+def settings_args(s: Settings) -> list[str]:
+    return [
+        "--seeds", *map(str, s.seeds), "--iterations", str(s.iterations), "--stop-at", str(s.stop_at),
+        "--workers", str(s.workers),
+    ]  # fmt: skip
+
+
+def record_machine(out: Path, code: str) -> None:
+    """``ab_run.json`` in the run folder: which code (the snapshot imported), CPU, mujoco, torch."""
+    from importlib import metadata
+
+    import torch
+
+    import hindex_rl
+    from hindex_repr.hardware import machine_line
+
+    out.mkdir(parents=True, exist_ok=True)
+    info = {
+        "code": code,
+        "commit": full_commit(CODES[code]),
+        "hindex_rl": str(Path(hindex_rl.__file__).parent),
+        "machine": machine_line(1),
+        "mujoco": metadata.version("mujoco"),
+        "torch": torch.__version__,
+        "env": {k: os.environ.get(k) for k in SINGLE_THREAD},
+    }
+    (out / "ab_run.json").write_text(json.dumps(info, indent=1) + "\n")
+
+
+# --- the analysis (from the committed logs alone) ------------------------------------------------
+
+
+@dataclasses.dataclass
+class Run:
+    code: str
+    seed: int
+    rows: list[dict[str, float]]
+    info: dict
+
+    @property
+    def last(self) -> int:
+        return int(self.rows[-1]["iteration"])
+
+    def first_at(self, level: float) -> int | None:
+        return next((int(r["iteration"]) for r in self.rows if r["eval_success"] >= level), None)
+
+    def success_at(self, it: int) -> tuple[float | None, bool]:
+        """Eval success at iteration ``it`` (``None`` where the run has not got there) and whether
+        the value is carried forward from a run stopped at 90% before ``it``."""
+        by_it = {int(r["iteration"]): r["eval_success"] for r in self.rows}
+        if it in by_it:
+            return by_it[it], False
+        if self.info.get("state") == "done" and it > self.last:
+            return by_it[self.last], True
+        return None, False
+
+
+def load_runs(s: Settings) -> list[Run]:
+    runs = []
+    for code, seed in order(s):
+        rows = read_rows(LOGS / f"{code}_s{seed}_metrics.csv")
+        if rows:
+            info_path = LOGS / f"{code}_s{seed}_run.json"
+            info = json.loads(info_path.read_text()) if info_path.is_file() else {}
+            info["state"] = run_state(rows, s)
+            runs.append(Run(code, seed, rows, info))
+    return runs
+
+
+def bootstrap_ci(values, n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile bootstrap CI of the mean (the resampling fixed by ``seed``)."""
+    import numpy as np
+
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return (float("nan"), float("nan"))
+    means = np.random.default_rng(seed).choice(v, size=(n, v.size), replace=True).mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def bootstrap_diff_ci(a, b, n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% bootstrap CI of mean(b) - mean(a), each group resampled on its own."""
+    import numpy as np
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return (float("nan"), float("nan"))
+    rng = np.random.default_rng(seed)
+    d = rng.choice(b, (n, b.size)).mean(axis=1) - rng.choice(a, (n, a.size)).mean(axis=1)
+    return float(np.percentile(d, 2.5)), float(np.percentile(d, 97.5))
+
+
+def iterations_to(run: Run, s: Settings) -> float | None:
+    """Iterations to stop_at for a finished run; a censored one ranks above every observed value
+    (``iterations + 1``); ``None`` for a run still going."""
+    first = run.first_at(s.stop_at)
+    if first is not None:
+        return float(first)
+    return float(s.iterations + 1) if run.info["state"] == "done" else None
+
+
+def mann_whitney(a: list[float], b: list[float]) -> tuple[float, float] | None:
+    """U of ``a`` against ``b`` and the two-sided p (exact by permutation where ties or small
+    samples need it, else scipy's default)."""
+    from scipy import stats
+
+    if len(a) < 1 or len(b) < 1 or len(a) + len(b) < 3:
+        return None
+    res = stats.mannwhitneyu(a, b, alternative="two-sided", method=stats.PermutationMethod(n_resamples=20_000))
+    return float(res.statistic), float(res.pvalue)
+
+
+def curves(runs: list[Run], s: Settings):
+    """Per code: iterations and (mean, low, high, n) of eval success over the runs that have a value
+    there (a run stopped at 90% carries its last value forward)."""
+    import numpy as np
+
+    out = {}
+    for code in CODES:
+        mine = [r for r in runs if r.code == code]
+        if not mine:
+            continue
+        top = max((s.iterations if r.info["state"] == "done" else r.last) for r in mine)
+        its, mean, lo, hi = [], [], [], []
+        for it in range(top + 1):
+            vals = [v for r in mine if (v := r.success_at(it)[0]) is not None]
+            if not vals:
+                continue
+            its.append(it)
+            mean.append(float(np.mean(vals)))
+            a, b = bootstrap_ci(vals, n=2000)
+            lo.append(a if a == a else mean[-1])
+            hi.append(b if b == b else mean[-1])
+        out[code] = (its, mean, lo, hi)
+    return out
+
+
+def plot(runs: list[Run], s: Settings, path: Path) -> Path:
+    from hindex_repr.figures import atomic_savefig, new_figure
+
+    fig, ax = new_figure(1, 1, figsize=(10, 4.5))
+    colours = {"old": "C0", "main": "C3"}
+    for r in runs:
+        ax.plot([x["iteration"] for x in r.rows], [100 * x["eval_success"] for x in r.rows], color=colours[r.code],
+                lw=0.7, alpha=0.35)  # fmt: skip
+    for code, (its, mean, lo, hi) in curves(runs, s).items():
+        n = len([r for r in runs if r.code == code])
+        ax.plot(its, [100 * m for m in mean], color=colours[code], lw=2, label=f"{code} ({CODES[code]}), mean of {n}")
+        ax.fill_between(its, [100 * v for v in lo], [100 * v for v in hi], color=colours[code], alpha=0.18,
+                        label=f"{code}: 95% bootstrap CI of the mean")  # fmt: skip
+    ax.axhline(100 * s.stop_at, color="grey", lw=0.8, ls=":")
+    for it in CHECKPOINTS:
+        ax.axvline(it, color="grey", lw=0.5, ls="--", alpha=0.5)
+    ax.set(xlabel="DAPG iteration (100 trajectories x 200 steps each)", ylabel="eval success (%, 25 episodes)",
+           ylim=(-2, 102), xlim=(0, s.iterations),
+           title="State DAPG door (25 human demos, v0 reward): old code vs main, thin lines = runs")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    return atomic_savefig(fig, path, dpi=110)
+
+
+def _fmt_ci(mean: float, ci: tuple[float, float], n: int) -> str:
+    if n == 0:
+        return "—"
+    if ci[0] != ci[0]:
+        return f"{mean:.2f} (n={n}, no CI)"
+    return f"{mean:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (n={n})"
+
+
+def report(s: Settings) -> Path:
+    """``dapg_state_ab.{md,csv}`` and ``dapg_state_ab_curves.png`` from the committed logs."""
+    import numpy as np
+
+    runs = load_runs(s)
+    rows = []
+    for r in runs:
+        first = r.first_at(s.stop_at)
+        wall = [b["wall_s"] - a["wall_s"] for a, b in zip(r.rows, r.rows[1:], strict=False)]
+        row = {
+            "code": r.code,
+            "commit": CODES[r.code],
+            "seed": r.seed,
+            "state": r.info["state"] if r.info["state"] == "partial" else ("reached 90%" if first is not None
+                                                                           else f"censored at {s.iterations}"),
+            "iterations_run": r.last,
+            "first_iteration_>=90%": first if first is not None else f"> {r.last}",
+            "best_success": max(x["eval_success"] for x in r.rows),
+            **{f"success_at_{it}": ("" if (v := r.success_at(it))[0] is None else
+                                    f"{v[0]:.2f}" + (" (carried)" if v[1] else "")) for it in CHECKPOINTS},
+            "median_s_per_iteration": float(np.median(wall)) if wall else "",
+            "machine": r.info.get("machine", "not recorded"),
+            "mujoco": r.info.get("mujoco", "not recorded"),
+        }  # fmt: skip
+        rows.append(row)
+    if not rows:
+        rows = [{"code": "no run has logged yet"}]
+    stats_lines = statistics_lines(runs, s)
+    machines = sorted({r.info.get("machine", "not recorded") for r in runs})
+    mujocos = sorted({r.info.get("mujoco", "not recorded") for r in runs})
+    done = {c: sum(r.code == c and r.info["state"] == "done" for r in runs) for c in CODES}
+    partial = [f"{r.code} s{r.seed} (at iteration {r.last})" for r in runs if r.info["state"] == "partial"]
+    missing = [f"{c} s{sd}" for c, sd in order(s) if not any(r.code == c and r.seed == sd for r in runs)]
+    notes = [
+        f"Codes: old = {CODES['old']} (the parent of 8d4d6df, which landed the state rollout workers: per-step "
+        f"vector env, double-backward Fisher product); main = {CODES['main']} (main when the campaign started: "
+        "state rollout workers, batched Adroit step, closed-form Fisher product, one-thread value fit, flushed "
+        "denormals, evaluation beside the value fit). Each runs from a `git archive` of its `src/` (PYTHONPATH), "
+        "in the same venv.",
+        f"Runs on: {'; '.join(machines) or 'none yet'}; mujoco {', '.join(mujocos) or '—'}. Each run alone on "
+        "the machine's 2 cores at nice 19 (other engineers' jobs shared them, for both codes alike), one process, "
+        "OMP/MKL/torch threads 1.",
+        f"Settings: door, 25 hand_dapg human demos, v0 reward, the library's defaults (100 trajectories x 200 "
+        f"steps per iteration, CG from 0, terminal horizon); workers {s.workers} for both codes; seeds "
+        f"{', '.join(map(str, s.seeds))}; each run to its first eval >= {s.stop_at:.0%} or {s.iterations} "
+        "iterations. Eval: 25 mean-action episodes, paper rule (door > 1.4 rad).",
+        f"workers {s.workers} for both: the old code then steps rounds of {s.workers} episode(s) (its policy "
+        f"forward at batch {s.workers}; its earlier records ran 2 workers, batch 2, which rounds differently), "
+        "main one lockstep batch of 100 (25 in evaluation). On this CPU at one thread a row's policy forward is "
+        "bit-identical at every batch >= 4 and differs (~4e-6) at batches 1 and 2 (checked on the forward pass "
+        "alone, not by a run), so main's worker count should not move its numbers here and the old code's does.",
+        "Threads: every run at one torch/OpenMP thread (torch.set_num_threads(1) and the env variables). The old "
+        "code's value fit ran on torch's default two threads in its records; here it runs on one, so that one "
+        "change (two-thread to one-thread value fit) is not part of this comparison; the others are.",
+        f"Done: old {done['old']}, main {done['main']} of {len(s.seeds)} each. Partial (still running or "
+        f"stopped mid-run; they resume): {', '.join(partial) or 'none'}. Not started: {', '.join(missing) or 'none'}."
+        + (" The campaign continues." if partial or missing else " The campaign is complete."),
+        "success_at_N: eval success at iteration N; `(carried)`: the run had stopped at 90% earlier, its last "
+        "value carried forward. median_s_per_iteration: wall time between logged rows (both codes under the "
+        "same sharing; not a speed benchmark).",
+        "Logs: `benchmarks/results/dapg_state_ab/<code>_s<seed>_metrics.csv` (each run's metrics.csv); "
+        "`python benchmarks/dapg_state_ab_campaign.py report` rebuilds this file and the figure from them. "
+        "The earlier 10-iteration, one-seed comparison (AMX Xeon): `dapg_state_ab_10it.md`.",
+    ]
+    md = write_results("dapg_state_ab", rows, "State DAPG door, whole curves: old code vs main (issue 37)", notes)
+    fig = plot(runs, s, RESULTS / "dapg_state_ab_curves.png")
+    md.write_text(
+        md.read_text() + "\n## Statistics so far\n\n" + "\n".join(stats_lines) + f"\n\n![{fig.name}]({fig.name})\n"
+    )
+    return md
+
+
+def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
+    import numpy as np
+
+    lines = []
+    to = {c: [(r.seed, iterations_to(r, s)) for r in runs if r.code == c] for c in CODES}
+    finished = {c: [v for _, v in to[c] if v is not None] for c in CODES}
+    for c in CODES:
+        vals = finished[c]
+        shown = ", ".join(
+            (f"s{sd}: {int(v)}" if v <= s.iterations else f"s{sd}: > {s.iterations}")
+            for sd, v in to[c]
+            if v is not None
+        )
+        med = ""
+        if vals:
+            med = f"; median {np.median(vals):g}" + (
+                " (> means censored)" if any(v > s.iterations for v in vals) else ""
+            )
+        lines.append(f"- iterations to 90%, {c}: {shown or 'no finished run'}{med}")
+    mw = mann_whitney(finished["old"], finished["main"])
+    if mw is None:
+        lines.append("- Mann-Whitney U (old vs main, finished runs): too few finished runs yet.")
+    else:
+        lines.append(
+            f"- Mann-Whitney U (old vs main, finished runs, censored ranked last, two-sided, exact by permutation): "
+            f"U = {mw[0]:g}, p = {mw[1]:.3g} (n = {len(finished['old'])} old, {len(finished['main'])} main)."
+        )
+    for it in CHECKPOINTS:
+        vals = {c: [] for c in CODES}
+        carried = {c: 0 for c in CODES}
+        for r in runs:
+            v, c = r.success_at(it)
+            if v is not None:
+                vals[r.code].append(v)
+                carried[r.code] += c
+        parts = []
+        for c in CODES:
+            v = vals[c]
+            text = _fmt_ci(float(np.mean(v)) if v else 0.0, bootstrap_ci(v), len(v))
+            parts.append(f"{c} {text}" + (f", {carried[c]} carried" if carried[c] else ""))
+        d = ""
+        if vals["old"] and vals["main"]:
+            diff = np.mean(vals["main"]) - np.mean(vals["old"])
+            lo, hi = bootstrap_diff_ci(vals["old"], vals["main"])
+            d = f"; main - old {diff:+.2f}" + (f" [{lo:+.2f}, {hi:+.2f}]" if lo == lo else "")
+        lines.append(f"- eval success at iteration {it} (mean, 95% bootstrap CI): " + "; ".join(parts) + d)
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("command", choices=["run", "report", "one"])
+    ap.add_argument("--runs", type=Path, default=Path("/work/ab37-runs"), help="the run folders (outside the repo)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(Settings.seeds))
+    ap.add_argument("--iterations", type=int, default=Settings.iterations)
+    ap.add_argument("--stop-at", type=float, default=Settings.stop_at)
+    ap.add_argument("--workers", type=int, default=Settings.workers)
+    ap.add_argument("--force", action="store_true", help="run: go on although campaign.json holds other settings")
+    ap.add_argument("--out", type=Path, help="one: the run folder")
+    ap.add_argument("--seed", type=int, help="one: the seed")
+    ap.add_argument("--code", choices=list(CODES), help="one: which code's snapshot is on PYTHONPATH")
+    ap.add_argument("--no-sync", action="store_true", help="report: only the committed logs, not the runs folder")
+    args = ap.parse_args()
+    s = Settings(tuple(args.seeds), args.iterations, args.stop_at, args.workers)
+    if args.command == "one":
+        record_machine(args.out, args.code)
+        run_one(args.out, args.seed, s)
+    elif args.command == "run":
+        campaign(args.runs, s, args.force)
+    else:
+        if not args.no_sync and args.runs.is_dir():
+            sync(args.runs, s)
+        print(report(s))
+
+
+if __name__ == "__main__":
+    main()

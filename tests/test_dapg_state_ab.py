@@ -1,0 +1,80 @@
+"""The issue-37 campaign's bookkeeping and statistics (benchmarks/dapg_state_ab_campaign.py): which
+runs count as finished, censoring, carried-forward values, the order runs go in, and the report
+rebuilt from logs alone. No training here."""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ab():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    return importlib.import_module("dapg_state_ab_campaign")
+
+
+def rows(successes: list[float]) -> list[dict[str, float]]:
+    return [{"iteration": float(i), "eval_success": v, "wall_s": 10.0 * i} for i, v in enumerate(successes)]
+
+
+def test_run_states_and_censoring(ab) -> None:
+    s = ab.Settings(seeds=(0,), iterations=5, stop_at=0.9)
+    reached, censored, going = rows([0, 0.2, 0.92]), rows([0, 0.1, 0.3, 0.5, 0.6, 0.8]), rows([0, 0.5])
+    assert [ab.run_state(r, s) for r in (reached, censored, going, [])] == ["done", "done", "partial", "missing"]
+    runs = [ab.Run("old", 0, r, {"state": ab.run_state(r, s)}) for r in (reached, censored, going)]
+    assert [ab.iterations_to(r, s) for r in runs] == [2.0, 6.0, None]  # censored ranks above every value
+    # a run stopped at 90% carries its last value; a run still going has none past its last row
+    assert runs[0].success_at(4) == (0.92, True) and runs[0].success_at(1) == (0.2, False)
+    assert runs[2].success_at(4) == (None, False)
+
+
+def test_order_interleaves_the_codes(ab) -> None:
+    s = ab.Settings(seeds=(0, 1))
+    assert ab.order(s) == [("old", 0), ("main", 0), ("old", 1), ("main", 1)]
+
+
+def test_statistics(ab) -> None:
+    u, p = ab.mann_whitney([10, 11, 12, 13, 14], [50, 51, 52, 53, 54])
+    assert u == 0 and p < 0.02
+    assert ab.mann_whitney([10, 20, 30], [10, 20, 30])[1] == pytest.approx(1.0)
+    lo, hi = ab.bootstrap_ci([0.0, 1.0, 0.5, 0.5])
+    assert 0.0 <= lo < 0.5 < hi <= 1.0
+    assert all(math.isnan(v) for v in ab.bootstrap_ci([0.3]))
+    lo, hi = ab.bootstrap_diff_ci([0.0, 0.1, 0.0], [1.0, 0.9, 1.0])
+    assert 0.8 < lo <= hi < 1.01
+
+
+def test_report_from_logs_alone(ab, tmp_path, monkeypatch) -> None:
+    import common
+
+    logs = tmp_path / "dapg_state_ab"
+    logs.mkdir()
+    for name, r in {
+        "old_s0": rows([0, 0.3, 0.95]),
+        "main_s0": rows([0, 0.1, 0.4, 0.5]),
+        "old_s1": rows([0, 0.2]),
+    }.items():
+        with open(logs / f"{name}_metrics.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(r[0]))
+            w.writeheader()
+            w.writerows(r)
+        (logs / f"{name}_run.json").write_text(json.dumps({"machine": "test CPU (AVX2), 1 threads", "mujoco": "9.9"}))
+    monkeypatch.setattr(ab, "LOGS", logs)
+    monkeypatch.setattr(ab, "RESULTS", tmp_path)
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    md = ab.report(ab.Settings(seeds=(0, 1), iterations=3, stop_at=0.9)).read_text()
+    assert (tmp_path / "dapg_state_ab_curves.png").stat().st_size > 0
+    assert "| old | c010395 | 0 | reached 90% | 2 | 2 |" in md
+    assert "| main | 506e9fb | 0 | censored at 3 | 3 | > 3 |" in md
+    assert "| old | c010395 | 1 | partial | 1 | > 1 |" in md
+    assert "iterations to 90%, old: s0: 2; median 2" in md and "main: s0: > 3" in md
+    assert "Not started: main s1" in md and "The campaign continues." in md
