@@ -424,8 +424,9 @@ def report(s: Settings) -> Path:
         f"workers {s.workers} for both: the old code then steps rounds of {s.workers} episode(s) (its policy "
         f"forward at batch {s.workers}; its earlier records ran 2 workers, batch 2, which rounds differently), "
         "main one lockstep batch of 100 (25 in evaluation). On this CPU at one thread a row's policy forward is "
-        "bit-identical at every batch >= 4 and differs (~4e-6) at batches 1 and 2 (checked on the forward pass "
-        "alone, not by a run), so main's worker count should not move its numbers here and the old code's does.",
+        "bit-identical at every batch >= 4 and differs (~4e-6) at batches 1 and 2, so main's worker count does not "
+        "move its numbers here (checked: seed 0 with 2 workers logged every value of iterations 0-2 as with 1, "
+        "the 1-worker run stopped after iteration 1 and resumed) and the old code's does.",
         "Threads: every run at one torch/OpenMP thread (torch.set_num_threads(1) and the env variables). The old "
         "code's value fit ran on torch's default two threads in its records; here it runs on one, so that one "
         "change (two-thread to one-thread value fit) is not part of this comparison; the others are.",
