@@ -162,7 +162,18 @@ def sync(runs: Path, s: Settings) -> None:
 
 
 def campaign(runs: Path, s: Settings, force: bool) -> None:
+    import fcntl
+
     runs.mkdir(parents=True, exist_ok=True)
+    with open(runs / "campaign.lock", "w") as lock:  # held while the campaign runs: one at a time
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            sys.exit(f"another campaign is running on {runs} (it holds {runs / 'campaign.lock'})")
+        run_campaign(runs, s, force)
+
+
+def run_campaign(runs: Path, s: Settings, force: bool) -> None:
     record = {"settings": dataclasses.asdict(s), "commits": {c: full_commit(v) for c, v in CODES.items()}}
     stored = runs / "campaign.json"
     if stored.is_file() and not force:
