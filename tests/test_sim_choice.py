@@ -6,7 +6,9 @@ No MuJoCo Warp needed: these are the checks before any world is built (tests/tes
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hindex_repr.errors import ConfigError
@@ -49,8 +51,28 @@ def test_missing_warp_is_named_with_the_install_hint(monkeypatch):
 
 
 def test_the_report_names_the_simulator_of_each_setup():
-    from hindex_rl.bench.report import _sim_label
+    from hindex_rl.bench.report import sim_label
 
-    assert _sim_label({"sim": "warp", "warp": {"device": "cuda:0"}}) == "warp (cuda:0)"
-    assert _sim_label({"verdict": "close"}) == "mujoco"  # runs from before --sim existed
-    assert _sim_label({}) == "not recorded"
+    assert sim_label({"sim": "warp", "warp": {"device": "cuda:0"}}) == "warp (cuda:0)"
+    assert sim_label({"verdict": "close"}) == "mujoco"  # runs from before --sim existed
+    assert sim_label({}) == "not recorded"
+
+
+def test_verify_names_the_simulators_and_a_warp_run_departs_from_the_protocol():
+    from hindex_rl.bench.references import departures
+    from hindex_rl.bench.runs import RunRecord
+    from hindex_rl.cli import simulators_line
+    from hindex_rl.protocols import get_protocol
+
+    empty = np.zeros(0)
+    records = [
+        RunRecord(Path("r"), "door", "state", i, "none", True, empty, empty, empty, simulation=fp)
+        for i, fp in enumerate(({"sim": "warp", "warp": {"device": "cpu"}}, {"verdict": "close"}, {"verdict": "close"}))
+    ]
+    assert simulators_line(records) == (
+        "simulator: mujoco (2 runs), warp (cpu) (1 runs); the sweep mixes simulators: see the report's Simulation table"
+    )
+    # the published numbers were made on MuJoCo C: a --sim warp run is not the protocol's record
+    cfg = get_protocol("hindex").train_config(TrainConfig(), "door", "hindex")
+    warp = TrainConfig.from_json({**cfg.to_json(), "obs": "encoder:hindex", "sim": "warp"}).to_json()
+    assert departures(warp, "hindex")["sim"] == ("warp", "mujoco")

@@ -471,6 +471,19 @@ class VerifyArgs:
     published) lies inside +- this."""
 
 
+def simulators_line(runs: list) -> str:
+    """Which simulators a sweep's runs ran on (``verify`` names them: the published numbers were all
+    made on MuJoCo C, so a ``--sim warp`` run is compared only as the protocol's departure it is)."""
+    from collections import Counter
+
+    from .bench.report import sim_label
+
+    counts = Counter(sim_label(r.simulation) for r in runs)
+    text = ", ".join(f"{sim} ({n} runs)" for sim, n in sorted(counts.items()))
+    mixed = "; the sweep mixes simulators: see the report's Simulation table" if len(counts) > 1 else ""
+    return f"simulator: {text}{mixed}"
+
+
 def cmd_verify(args: VerifyArgs) -> int:
     """Exit 1 when any cell or encoder is ``not reproduced``, 0 otherwise (reproduced or inconclusive),
     2 on bad input."""
@@ -511,6 +524,7 @@ def cmd_verify(args: VerifyArgs) -> int:
         )
     for line in cmp.headline():
         print(line)
+    print(simulators_line(runs))
     print("\n".join(cmp.table()))
     for line in cmp.legend() + cmp.context:
         print(f"  {line}")

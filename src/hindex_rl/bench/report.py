@@ -385,7 +385,7 @@ def simulation_setups(runs: list[RunRecord]) -> list[dict[str, Any]]:
             "render_setup": render or "(state: no frames)",
             "verdict": fp.get("verdict", "not recorded"),
             "versions": versions or "not recorded",
-            "sim": _sim_label(fp),
+            "sim": sim_label(fp),
             "gl": f"{(fp.get('gl') or {}).get('backend')} / {(fp.get('gl') or {}).get('renderer')}" if fp else "",
             "quality": fp.get("quality", "") if render else "",
             "runs": len(members),
@@ -394,7 +394,7 @@ def simulation_setups(runs: list[RunRecord]) -> list[dict[str, Any]]:
     return rows
 
 
-def _sim_label(fp: dict[str, Any]) -> str:
+def sim_label(fp: dict[str, Any]) -> str:
     """The simulator a fingerprint names: ``mujoco``, or ``warp (<device>)`` for MuJoCo Warp runs."""
     if not fp:
         return "not recorded"
