@@ -192,7 +192,9 @@ def test_sweep_dry_run_prints_an_estimate_per_trial_and_in_total(shared_data, ca
     assert rl > 0 and plan[0]["estimate"]["disk_mb"] > 0 and plan[0]["estimate"]["peak_mem_mb"] > 0
     lines = captured.err.strip().splitlines()
     assert lines[0].split() == ["trial", "wall", "peak", "mem", "disk"]
-    assert [ln.split()[0] for ln in lines[1:]] == ["door__state__s0", "door__state__s1", "total"]
+    firsts = [ln.split()[0] for ln in lines]
+    assert firsts[1 : firsts.index("total") + 1] == ["door__state__s0", "door__state__s1", "total"]
+    assert "statistic: last3" in captured.err  # then the protocol, its statistic (and any replaced values)
 
 
 # --- progress inside trials ---------------------------------------------------------------------
