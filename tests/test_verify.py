@@ -115,17 +115,17 @@ def pts(x: float) -> str:
 
 def test_reproduced_cells_match_a_hand_tost_including_0_and_100_without_spread(tmp_path, capsys) -> None:
     # published: door / hindex 96 +- 5 (3), hammer / hindex 100 +- 0 (3), pour / r3m 0 +- 0 (3), sample sds;
-    # the release evaluates 28 episodes on Adroit, 32 on DexMV; the protocol 25
+    # the release evaluates 28 episodes on Adroit, 32 on DexMV, and so does the protocol (its runs' floor)
     cells = {("door", "hindex"): [0.92, 1.0, 0.96], ("hammer", "hindex"): [1.0] * 3, ("pour", "r3m"): [0.0] * 3}
     sweep = fake_sweep(tmp_path / "s", "hindex", cells)
     assert main(["verify", str(sweep)]) == 0
     out = capsys.readouterr().out
-    door = by_hand([0.92, 1.0, 0.96], 0.96, 0.05, 3, 25, 28)
-    hammer = by_hand([1.0] * 3, 1.0, 0.0, 3, 25, 28)
-    pour = by_hand([0.0] * 3, 0.0, 0.0, 3, 25, 32)
+    door = by_hand([0.92, 1.0, 0.96], 0.96, 0.05, 3, 28, 28)
+    hammer = by_hand([1.0] * 3, 1.0, 0.0, 3, 28, 28)
+    pour = by_hand([0.0] * 3, 0.0, 0.0, 3, 32, 32)
     for h in (door, hammer, pour):
         assert h["ci90"][0] > -0.10 and h["ci90"][1] < 0.10 and h["p_tost"] < 0.05  # reproduced, by hand
-    assert hammer["s1"] == jeffreys_sd(1.0, 25) > 0  # 100 +- 0: the floor makes it testable
+    assert hammer["s1"] == jeffreys_sd(1.0, 28) > 0  # 100 +- 0: the floor makes it testable
     for row, h in (("door | hindex | final | 96.0 ± 5.0 (3) | 96.0 ± 4.0 (3)", door),
                    ("hammer | hindex | final | 100.0 ± 0.0 (3) | 100.0 ± 0.0 (3)", hammer),
                    ("pour | r3m | final | 0.0 ± 0.0 (3) | 0.0 ± 0.0 (3)", pour)):  # fmt: skip
