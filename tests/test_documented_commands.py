@@ -127,16 +127,52 @@ def _runnable(verb: str, argv: list[str]) -> str | None:
     return None
 
 
-def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_path, monkeypatch) -> None:
-    """Run, in documentation order, every command that needs no downloaded weights."""
+def _pixel(verb: str, argv: list[str]) -> bool:
+    """Whether a command renders and encodes frames (or trains stage 2): the integration tier's cost."""
+    joined = " ".join(argv)
+    if verb == "sweep":
+        encoders = argv[argv.index("--encoders") + 1].split(",") if "--encoders" in argv else ["state"]
+        return any(e != "state" for e in encoders)
+    return verb == "adapt" or "encoder:" in joined
+
+
+def _needs(verb: str, argv: list[str]) -> str | None:
+    """The folder a command reads that an earlier documented command writes (report, eval)."""
+    _, rest = APPS[argv[0]].find(argv[1:])
+    if verb in ("report", "adapt report", "verify"):
+        return rest[0] if rest else None
+    return rest[rest.index("--ckpt") + 1] if verb == "eval" and "--ckpt" in rest else None
+
+
+def representative(commands: list[tuple[str, list[str]]]) -> list[tuple[str, list[str]]]:
+    """The fast tier's subset: per verb, its first documented command that runs offline here
+    without rendering through an encoder (a state sweep, a state run, each inspection verb) and
+    whose input folder an earlier command of the subset writes."""
+    seen: set[str] = set()
+    outs: set[str] = set()
+    out = []
+    for where, argv in commands:
+        verb, _ = APPS[argv[0]].find(argv[1:])
+        need = _needs(verb.name, argv)
+        if verb.name in seen or _runnable(verb.name, argv) or _pixel(verb.name, argv) or (need and need not in outs):
+            continue
+        seen.add(verb.name)
+        out.append((where, argv))
+        if "--out" in argv:
+            outs.add(argv[argv.index("--out") + 1])
+    return out
+
+
+def run_documented(commands, tmp_path: Path) -> tuple[list, list]:
+    """Run ``commands`` in documentation order in ``tmp_path``, those that need no downloaded
+    weights, each with its verb's tiny overrides; returns (ran, skipped) with the reasons."""
     from PIL import Image
 
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames").mkdir(exist_ok=True)
     for i in range(2):
         Image.fromarray(np.full((40, 40, 3), 60 * i, np.uint8)).save(tmp_path / "frames" / f"{i}.png")
     ran, skipped = [], []
-    for where, argv in COMMANDS:
+    for where, argv in commands:
         app = APPS[argv[0]]
         verb, rest = app.find(argv[1:])
         words = [str(p) for w in rest for p in (sorted(tmp_path.glob(w)) if "*" in w else [w])]
@@ -157,6 +193,25 @@ def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_p
         rc = app.main([*verb.name.split(), *words, *extra])
         assert rc == 0, where
         ran.append((where, round(time.perf_counter() - t0, 1)))
+    return ran, skipped
+
+
+def test_a_representative_subset_of_documented_commands_runs(shared_data, rendering, tmp_path, monkeypatch) -> None:
+    """The fast tier: one documented command per verb, each that runs offline here without an
+    encoder (the integration tier runs them all)."""
+    subset = representative(COMMANDS)
+    verbs = {APPS[a[0]].find(a[1:])[0].name for _, a in subset}
+    assert {"sweep", "train", "tasks", "simcheck", "demos render", "demos generate", "list", "info"} <= verbs, verbs
+    monkeypatch.chdir(tmp_path)
+    ran, skipped = run_documented(subset, tmp_path)
+    assert len(ran) >= 8 and len(ran) + len(skipped) == len(subset), (ran, skipped)
+
+
+@pytest.mark.integration
+def test_documented_commands_run_in_a_tiny_setting(shared_data, rendering, tmp_path, monkeypatch) -> None:
+    """Run, in documentation order, every command that needs no downloaded weights."""
+    monkeypatch.chdir(tmp_path)
+    ran, skipped = run_documented(COMMANDS, tmp_path)
     assert len(ran) >= 8, (ran, skipped)
 
 
