@@ -68,6 +68,7 @@ def test_converted_models_are_cached_by_the_weights_fingerprint(tmp_path) -> Non
         assert _rel(enc(x), other(x)) < 1e-5
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("scope", ["all", "stem"])
 def test_ema_bn_runs_exactly_on_the_backend(scope) -> None:
     """The functional export: fp32 features and statistics equal the torch EMA path after N

@@ -46,6 +46,7 @@ def test_sweep_skips_done_trials_and_resumes_interrupted_ones(shared_data, tmp_p
     assert (out / "door__state__s1" / "DONE.json").is_file()
 
 
+@pytest.mark.integration
 def test_user_encoders_run_and_are_labelled(shared_data, rendering, tmp_path) -> None:
     out = tmp_path / "sweep"
     cfg = SweepConfig(
@@ -77,6 +78,7 @@ def test_an_encoder_without_weights_is_skipped_with_its_reason(shared_data, tmp_
     assert "skipped vc1: no weights found" in build_report(tmp_path / "s").read_text()
 
 
+@pytest.mark.integration
 def test_local_and_ray_sweeps_give_the_same_table(shared_data, tmp_path) -> None:
     pytest.importorskip("ray")
     tables = []
@@ -165,6 +167,7 @@ def test_iqm_and_its_ci_match_a_direct_bootstrap(synthetic) -> None:
         assert got[enc]["iqm_lo"] == pytest.approx(lo, abs=0.03) and got[enc]["iqm_hi"] == pytest.approx(hi, abs=0.03)
 
 
+@pytest.mark.integration
 def test_background_evaluation_in_sweep_and_report(shared_data, rendering, tmp_path) -> None:
     cfg = SweepConfig(encoders=("state",), tasks=("door",), protocol="bc", eval_backgrounds=2, train=TINY)
     run_sweep(cfg, tmp_path / "s", progress=False)

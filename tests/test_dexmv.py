@@ -161,6 +161,7 @@ def test_missing_assets_say_where_to_get_them(tmp_path, monkeypatch) -> None:
     )
 
 
+@pytest.mark.integration
 def test_train_runs_on_a_dexmv_task_from_generated_demos(dexmv, rendering, tmp_path, monkeypatch) -> None:
     import json
 

@@ -102,6 +102,7 @@ def test_mvp_head_count_changes_the_function(upstream_files) -> None:
         assert (enc(x) - six(x)).abs().max() > 1e-3
 
 
+@pytest.mark.integration
 def test_r3m_hub_layout_and_vc1_unwrapped_and_args(tmp_path) -> None:
     sd = write_r3m(tmp_path / "pytorch_model.bin", seed=11, hub_layout=True)
     enc = load_encoder("r3m", weights=tmp_path / "pytorch_model.bin")

@@ -243,6 +243,7 @@ def test_frame_pairs_max_frames_and_distinct_videos() -> None:
             assert s[0, 0, 0] < 8 or s[0, 0, 0] in (100, 101, 102)  # only the first 3 frames of video 0
 
 
+@pytest.mark.integration
 def test_both_presets_run_end_to_end(shared_data, rendering, tmp_path) -> None:
     import json
 

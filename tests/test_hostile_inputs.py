@@ -280,6 +280,7 @@ def _train_argv(out: Path, demos_file: Path, iterations: int = 2) -> list[str]:
     ]  # fmt: skip
 
 
+@pytest.mark.integration
 def test_sigkill_then_restart_is_refused_and_resume_continues(tmp_path, shared_data) -> None:
     demos_file = _good_demos(tmp_path / "d.npz")
     out = tmp_path / "run"

@@ -29,6 +29,7 @@ def _graphs() -> int:
     return int(counters["stats"]["unique_graphs"])
 
 
+@pytest.mark.integration
 @needs_compiler
 @pytest.mark.parametrize(
     "name",

@@ -66,6 +66,7 @@ def test_explicit_flags_win_over_the_protocol() -> None:
     assert (cfg.learner, cfg.protocol, cfg.policy_activation) == ("bc", "cortexbench", "relu")
 
 
+@pytest.mark.integration
 def test_cortexbench_sweep_records_the_protocol_and_reports_best_beside_last3(shared_data, rendering, tmp_path):
     out = tmp_path / "cb"
     train = TrainConfig(num_demos=2, horizon=10, bc_epochs=4, bc_eval_every=2, eval_episodes=1, size=48)

@@ -66,6 +66,7 @@ def test_state_smoke_run_writes_everything(tmp_path, tiny_demos) -> None:
     assert (out / "checkpoint.safetensors").is_file()
 
 
+@pytest.mark.integration
 def test_pixel_smoke_run_with_random_encoder(tmp_path, tiny_demos, rendering) -> None:
     out = tmp_path / "pix"
     cfg = small(
@@ -126,6 +127,7 @@ def _episodes(obs: str, workers: int, groups: int) -> list:
         sampler.close()
 
 
+@pytest.mark.integration
 def test_pipelined_sampler_samples_what_the_unpipelined_one_does(rendering) -> None:
     """Two pipelined groups of 2 workers encode the same batches as one group of 2 does, so
     they sample the same trajectories bit for bit; noise is per episode, so 1 worker (other
@@ -350,7 +352,9 @@ def test_run_folder_refuses_reuse_and_changed_resume(tmp_path, tiny_demos) -> No
 RESUME_TASKS = ["door", "hammer", "pen", "relocate", "relocate_mug"]
 
 
-@pytest.mark.parametrize("task", RESUME_TASKS)
+@pytest.mark.parametrize(
+    "task", [t if t == "door" else pytest.param(t, marks=pytest.mark.integration) for t in RESUME_TASKS]
+)  # door in the fast tier, every task in the integration tier
 def test_resume_is_exact_on_every_task(task, tmp_path, shared_data, monkeypatch) -> None:
     """Killed after iteration 1 and resumed, a run logs exactly what the uninterrupted run logs.
 

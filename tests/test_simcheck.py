@@ -227,6 +227,7 @@ def test_a_step_without_news_still_gets_a_line() -> None:
     assert len(lines) >= 3 and "no news for" in lines[-1] and "loading the encoder" in lines[-1]
 
 
+@pytest.mark.integration
 def test_a_pixel_trial_reports_every_phase(shared_data, rendering, tmp_path) -> None:
     from hindex_rl.trainer import train
 

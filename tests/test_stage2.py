@@ -124,6 +124,7 @@ def test_only_bn_affine_of_the_trunk_changes(tmp_path) -> None:
     assert all(not m.training for m in enc.trunk.modules() if isinstance(m, nn.BatchNorm2d))
 
 
+@pytest.mark.integration
 def test_keypoints_learn_a_moving_blob(tmp_path) -> None:
     frames, centres = blob_video()
     write_video(tmp_path / "blob.npz", frames)

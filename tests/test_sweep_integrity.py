@@ -191,6 +191,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("kind", ["dead-address", "auto-without-cluster"])
 def test_an_unreachable_ray_cluster_is_one_line_within_seconds(kind, tmp_path) -> None:
     pytest.importorskip("ray")
@@ -211,6 +212,7 @@ def test_an_unreachable_ray_cluster_is_one_line_within_seconds(kind, tmp_path) -
     assert time.monotonic() - t0 < 100  # bounded, not the 5-minute GCS retry loop
 
 
+@pytest.mark.integration
 def test_sigterm_ends_a_parallel_sweep_and_its_workers(shared_data, tmp_path) -> None:
     psutil = pytest.importorskip("psutil")
     out = tmp_path / "s"
