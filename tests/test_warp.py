@@ -95,6 +95,32 @@ def test_frames_are_device_tensors_like_the_opengl_frames():
         cpu.close()
 
 
+@pytest.mark.parametrize("task", ["door", "hammer", "pen", "relocate"])
+def test_every_task_runs_from_pixels_with_its_cameras(task):
+    """Each task's paper cameras, every world, like the OpenGL frame of the same reset; the
+    observations and rewards those worlds give are the CPU envs' (reset exactly, then 2 steps)."""
+    venv = make_vector(task, 2, "pixels", sim="warp", width=32, height=32, reward="v0", max_episode_steps=5)
+    cpu = make(task, "pixels", width=32, height=32, reward="v0", quality="fast", max_episode_steps=5)
+    try:
+        obs, _ = venv.reset(seed=[2, 3])
+        gl, _ = cpu.reset(seed=2)
+        keys = [k for k in gl if k.startswith("pixels")]
+        assert sorted(k for k in obs if k.startswith("pixels")) == sorted(keys)
+        for k in keys:
+            assert tuple(obs[k].shape) == (2, 32, 32, 3)
+            ssim = structural_similarity(gl[k], obs[k][0].cpu().numpy(), channel_axis=2, data_range=255)
+            assert ssim >= parity.FRAME_SSIM_CLOSE - 0.1, (k, ssim)  # 32x32: a coarser window than the 128x128 table
+        a = np.zeros((2, venv.single_action_space.shape[0]))
+        for _ in range(2):
+            obs, rew, *_ = venv.step(a)
+            o, r, *_ = cpu.step(a[0])
+        np.testing.assert_allclose(obs["state"][0], o["state"], atol=1e-4)  # no contact in 2 steps at rest
+        np.testing.assert_allclose(rew[0], r, atol=1e-4)
+    finally:
+        venv.close()
+        cpu.close()
+
+
 def test_relocate_target_site_is_drawn_green():
     env = make("relocate", "pixels", width=64, height=64, quality="fast")
     try:

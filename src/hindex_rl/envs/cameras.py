@@ -48,6 +48,17 @@ def model_with_cameras(
 ) -> mujoco.MjModel:
     """Compile ``xml_path`` with extra cameras (given ``visuals``, another published look of the
     scene, ``TaskSpec.visuals``; given ``background``, an unseen scene)."""
+    return scene_spec(xml_path, cameras, background=background, visuals=visuals).compile()
+
+
+def scene_spec(
+    xml_path: str,
+    cameras: tuple[CameraSpec, ...],
+    *,
+    background: int | None = None,
+    visuals: Callable[[mujoco.MjSpec], None] | None = None,
+) -> mujoco.MjSpec:
+    """``model_with_cameras``' scene before compiling (MuJoCo Warp's model adds its site geoms to it)."""
     spec = mujoco.MjSpec.from_file(xml_path)
     add_cameras(spec, cameras)
     if visuals is not None:
@@ -56,4 +67,4 @@ def model_with_cameras(
         from .backgrounds import apply_background
 
         apply_background(spec, background)
-    return spec.compile()
+    return spec

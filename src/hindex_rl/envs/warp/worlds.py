@@ -1,9 +1,10 @@
 """``WarpWorlds``: one Adroit task's MuJoCo model on a Warp device, ``nworld`` worlds at once.
 
 The model is the CPU env's own (``hindex_rl.envs.adroit.AdroitEnv``: gymnasium-robotics' XML,
-the paper's cameras, an unseen background, and whatever gymnasium-robotics changed on the
-compiled model in its constructor, e.g. the actuator gains), so the two simulators step the same
-physics. Two things are added, neither of which moves the physics:
+the paper's cameras, an unseen background or a protocol's visuals, and whatever gymnasium-robotics
+changed on the compiled model in its constructor, e.g. the actuator gains), so the two simulators
+step the same physics. Two things are added and one hidden, none of which moves the physics (fully
+transparent geoms, which OpenGL skips, are put in a group the ray tracer does not draw):
 
 - **visual geoms mirroring the visible sites.** MuJoCo's OpenGL scene draws sites (relocate's
   green target, ...); MuJoCo Warp's ray tracer draws geoms only. Each site MuJoCo would draw
@@ -32,7 +33,7 @@ from hindex_repr.errors import ConfigError
 
 from ...tasks.adroit import AdroitFrame
 from ..adroit import FrameReader
-from ..cameras import add_cameras
+from ..cameras import scene_spec
 
 RESET_FIELDS = ("body_pos", "body_quat", "site_pos")
 """Model fields an Adroit reset writes (gymnasium-robotics' ``reset_model``), one row per world."""
@@ -51,6 +52,8 @@ _SITE_GEOM = {
     mujoco.mjtGeom.mjGEOM_CYLINDER: mujoco.mjtGeom.mjGEOM_CYLINDER,
     mujoco.mjtGeom.mjGEOM_BOX: mujoco.mjtGeom.mjGEOM_BOX,
 }
+HIDDEN_GROUP = 5
+"""Geom group the ray tracer does not draw (it draws groups 0-2): fully transparent geoms go there."""
 MIRROR_PREFIX = "hindex_site_"
 """Name prefix of the geoms that draw sites for the ray tracer."""
 
@@ -86,19 +89,18 @@ def warp_model(env: Any) -> tuple[mujoco.MjModel, list[tuple[int, int]]]:
     The env's compiled model may differ from its XML (gymnasium-robotics sets actuator gains in
     its constructor): every such difference is carried over, so both simulators step the same
     model. One the mirrors would shift (a geom field) is refused rather than copied wrongly."""
-    from ..backgrounds import apply_background
+    sim = env.sim
 
-    def spec_of() -> mujoco.MjSpec:
-        spec = mujoco.MjSpec.from_file(env.sim.fullpath)
-        add_cameras(spec, env.task_spec.extra_cameras)
-        if env.background is not None:
-            apply_background(spec, env.background)
-        return spec
+    def spec_of() -> mujoco.MjSpec:  # the scene the CPU env compiled: its cameras, background and visuals
+        return scene_spec(sim.fullpath, sim._extra_cameras, background=sim._background, visuals=sim._visuals)
 
     base = env.model
     plain = spec_of().compile()
     sites = visible_sites(base)
     spec = spec_of()
+    for geom in spec.geoms:  # OpenGL skips a fully transparent geom; the ray tracer would draw it opaque
+        if geom.rgba[3] == 0 and not geom.material:
+            geom.group = HIDDEN_GROUP
     for i in sites:
         site = base.site(i)
         body = spec.body(base.body(int(base.site_bodyid[i])).name)
