@@ -144,6 +144,7 @@ def main() -> None:
     ap.add_argument("--cpu-path-worlds", type=int, default=4, help="largest worlds for the MuJoCo C pixel rows")
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--stem", default="warp_throughput")
+    ap.add_argument("--note", default="", help="a line about the run's conditions, kept in the results")
     args = ap.parse_args()
     dev = device_name()
     rows: list[dict] = []
@@ -179,6 +180,7 @@ def main() -> None:
         f"{args.pixel_steps}-step episodes, after a warm-up round; *_encoder_bound: the encoder alone on the "
         "same frames.",
         "On Warp's CPU device these rows test the path; speed belongs to a GPU (benchmarks/gpu_check.sh).",
+        *([args.note] if args.note else []),
     ]
     print(write_results(args.stem, rows, f"MuJoCo Warp throughput ({args.task})", notes))
 
