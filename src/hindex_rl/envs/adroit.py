@@ -113,6 +113,16 @@ class FrameReader:
                 sensor[i] = d.sensordata[self.sensors]
             if r.constants:
                 const[i] = [getattr(sim, c) for c in r.constants]
+        return self.assemble(qpos, qvel, site, body, quat, sensor, const)
+
+    def assemble(
+        self, qpos: np.ndarray, qvel: np.ndarray, site: np.ndarray, body: np.ndarray, quat: np.ndarray,
+        sensor: np.ndarray, const: np.ndarray,
+    ) -> AdroitFrame:  # fmt: skip
+        """An ``AdroitFrame`` of ``n`` envs' arrays, already indexed by this reader's ids (rows: envs;
+        ``site``/``body``/``quat``/``sensor``/``const`` columns in ``reads`` order): what ``read`` and
+        MuJoCo Warp's worlds (``envs.warp.WarpWorlds.frame``) both hand the task's functions."""
+        r = self.reads
         return AdroitFrame(
             qpos=qpos,
             qvel=qvel,

@@ -299,16 +299,7 @@ class WarpWorlds:
         quat = host(self.d.xquat)[:, r.quats]
         sensor = host(self.d.sensordata)[:, r.sensors]
         const = np.array([[getattr(self.env.sim, c) for c in reads.constants]] * self.nworld, np.float64)
-        return AdroitFrame(
-            qpos=qpos,
-            qvel=qvel,
-            site={k: site[:, j] for j, k in enumerate(reads.sites)},
-            body={k: body[:, j] for j, k in enumerate(reads.bodies)},
-            quat={k: quat[:, j] for j, k in enumerate(reads.quats)},
-            joint={k: qpos[:, a] for k, a in zip(reads.joints, r.joints, strict=True)},
-            sensor={k: sensor[:, j] for j, k in enumerate(reads.sensors)},
-            const={k: const[:, j] for j, k in enumerate(reads.constants)},
-        )
+        return r.assemble(qpos, qvel, site, body, quat, sensor, const.reshape(self.nworld, len(reads.constants)))
 
     def proprio(self) -> np.ndarray:
         """(nworld, 24) hand joint positions, float32, as the CPU env's ``proprio``."""
