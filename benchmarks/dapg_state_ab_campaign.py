@@ -329,8 +329,9 @@ def mann_whitney(a: list[float], b: list[float]) -> tuple[float, float] | None:
 
 
 def curves(runs: list[Run], s: Settings):
-    """Per code: iterations and (mean, low, high, n) of eval success over the runs that have a value
-    there (a run stopped at 90% carries its last value forward)."""
+    """Per code: iterations, (mean, low, high) of eval success over the runs that have a value
+    there, and how many of those values are carried forward (a run stopped at 90% carries its last
+    value; a run still going has none past its last row)."""
     import numpy as np
 
     out = {}
@@ -339,17 +340,19 @@ def curves(runs: list[Run], s: Settings):
         if not mine:
             continue
         top = max((s.iterations if r.info["state"] == "done" else r.last) for r in mine)
-        its, mean, lo, hi = [], [], [], []
+        its, mean, lo, hi, carried = [], [], [], [], []
         for it in range(top + 1):
-            vals = [v for r in mine if (v := r.success_at(it)[0]) is not None]
-            if not vals:
+            got = [v for r in mine if (v := r.success_at(it))[0] is not None]
+            if not got:
                 continue
+            vals = [v for v, _ in got]
             its.append(it)
             mean.append(float(np.mean(vals)))
             a, b = bootstrap_ci(vals, n=2000)
             lo.append(a if a == a else mean[-1])
             hi.append(b if b == b else mean[-1])
-        out[code] = (its, mean, lo, hi)
+            carried.append(sum(c for _, c in got))
+        out[code] = (its, mean, lo, hi, carried)
     return out
 
 
@@ -361,9 +364,16 @@ def plot(runs: list[Run], s: Settings, path: Path) -> Path:
     for r in runs:
         ax.plot([x["iteration"] for x in r.rows], [100 * x["eval_success"] for x in r.rows], color=colours[r.code],
                 lw=0.7, alpha=0.35)  # fmt: skip
-    for code, (its, mean, lo, hi) in curves(runs, s).items():
-        n = len([r for r in runs if r.code == code])
-        ax.plot(its, [100 * m for m in mean], color=colours[code], lw=2, label=f"{code} ({CODES[code]}), mean of {n}")
+    for code, (its, mean, lo, hi, carried) in curves(runs, s).items():
+        mine = [r for r in runs if r.code == code]
+        done = sum(r.info["state"] == "done" for r in mine)
+        # solid while every value is a logged one; dotted once a stopped run's last value is carried
+        cut = next((i for i, c in enumerate(carried) if c), len(its))
+        label = f"{code} ({CODES[code]}): mean of {len(mine)} runs ({done} finished)"
+        ax.plot(its[:cut], [100 * m for m in mean[:cut]], color=colours[code], lw=2, label=label)
+        if cut < len(its):
+            ax.plot(its[max(cut - 1, 0):], [100 * m for m in mean[max(cut - 1, 0):]], color=colours[code], lw=1.5,
+                    ls=":", label=f"{code}: mean with stopped runs' last value carried")  # fmt: skip
         ax.fill_between(its, [100 * v for v in lo], [100 * v for v in hi], color=colours[code], alpha=0.18,
                         label=f"{code}: 95% bootstrap CI of the mean")  # fmt: skip
     ax.axhline(100 * s.stop_at, color="grey", lw=0.8, ls=":")
@@ -478,6 +488,14 @@ def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
                 " (> means censored)" if any(v > s.iterations for v in vals) else ""
             )
         lines.append(f"- iterations to 90%, {c}: {shown or 'no finished run'}{med}")
+    n_done = {c: len(finished[c]) for c in CODES}
+    if min(n_done.values()) < len(s.seeds):
+        lines.append(
+            f"- Verdict: none yet. {n_done['old']} old and {n_done['main']} main runs have finished of "
+            f"{len(s.seeds)} each; one seed's iterations to 90% move with the machine, simulator and float rounding (seed 0 of the old code: "
+            "59 on the earlier machine with 2 workers, the value in this table here), so only the distribution "
+            "over seeds compares the codes."
+        )
     mw = mann_whitney(finished["old"], finished["main"])
     if mw is None:
         lines.append("- Mann-Whitney U (old vs main, finished runs): too few finished runs yet.")
