@@ -492,7 +492,8 @@ def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
     if min(n_done.values()) < len(s.seeds):
         lines.append(
             f"- Verdict: none yet. {n_done['old']} old and {n_done['main']} main runs have finished of "
-            f"{len(s.seeds)} each; one seed's iterations to 90% move with the machine, simulator and float rounding (seed 0 of the old code: "
+            f"{len(s.seeds)} each; one seed's iterations to 90% move with the machine, simulator and float "
+            "rounding (seed 0 of the old code: "
             "59 on the earlier machine with 2 workers, the value in this table here), so only the distribution "
             "over seeds compares the codes."
         )
