@@ -234,12 +234,6 @@ class WarpWorlds:
         with self.on_device():
             self.mjw.forward(self.m, self.d)
 
-    def kinematics(self) -> None:
-        """Only what rendering reads: body, geom and camera poses (``mj_kinematics`` + camlight)."""
-        with self.on_device():
-            self.mjw.kinematics(self.m, self.d)
-            self.mjw.camlight(self.m, self.d)
-
     # --- stepping ------------------------------------------------------------------------------
 
     def controls(self, actions: np.ndarray) -> np.ndarray:
@@ -304,7 +298,3 @@ class WarpWorlds:
     def proprio(self) -> np.ndarray:
         """(nworld, 24) hand joint positions, float32, as the CPU env's ``proprio``."""
         return self.qpos[:, self.env.task_spec.sim.proprio].detach().cpu().numpy().astype(np.float32)
-
-    def physics_state(self) -> np.ndarray:
-        """(nworld, nq + nv) qpos and qvel, float64 (parity checks)."""
-        return np.concatenate([self.qpos.cpu().numpy(), self.qvel.cpu().numpy()], 1).astype(np.float64)
