@@ -14,6 +14,39 @@ RESULTS = Path(os.environ.get("HINDEX_BENCH_RESULTS") or Path(__file__).resolve(
 """Where results go: ``benchmarks/results/`` (``run_all.py --quick`` redirects to ``results/quick/``)."""
 
 
+def stop_at_success_trainer(level: float):
+    """A ``hindex_rl.trainer.Trainer`` subclass that ends the run after the checkpoint of its first
+    DAPG iteration with eval success >= ``level`` (the "iterations to 90%" benchmarks: nothing after
+    that iteration is needed). The loop runs while ``iteration < cfg.iterations``, so the run then
+    finishes, DONE.json and all, as a run of that many iterations; resuming such a run finds its
+    last logged iteration at the level and has nothing left to do. Built from whichever
+    ``hindex_rl`` is on the path (the A/B campaign imports an old code's snapshot)."""
+    import dataclasses
+
+    from hindex_rl.trainer import Trainer
+
+    class StopAtSuccess(Trainer):
+        def restore(self):
+            super().restore()
+            with open(self.out / "metrics.csv", newline="") as f:  # a row past the checkpoint is redone
+                mine = [r for r in csv.DictReader(f) if int(float(r["iteration"])) == self.iteration]
+            if self.iteration >= 1 and mine and float(mine[-1]["eval_success"]) >= level:
+                self.cfg = dataclasses.replace(self.cfg, iterations=self.iteration)
+
+        def rl_iteration(self):
+            row = super().rl_iteration()
+            self._reached = row["eval_success"] >= level
+            return row
+
+        def save(self):
+            path = super().save()
+            if getattr(self, "_reached", False):
+                self.cfg = dataclasses.replace(self.cfg, iterations=self.iteration)
+            return path
+
+    return StopAtSuccess
+
+
 def time_call(fn: Callable[[], object], *, min_time: float = 1.0, min_reps: int = 2, warmup: int = 1) -> float:
     """Median-free simple timing: mean seconds per call over at least ``min_reps`` calls."""
     for _ in range(warmup):

@@ -9,6 +9,7 @@ committed); its ``metrics.csv`` and learning curve are copied beside the table.
 
     python benchmarks/dapg_state.py --tasks door --seeds 0 1 --iterations 100 --workers 2
     python benchmarks/dapg_state.py --tasks door --seeds 1 --resume   # continue an interrupted run
+    python benchmarks/dapg_state.py --tasks door --seeds 0 1 --iterations 150 --stop-at 0.9  # time to 90%
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from importlib import metadata
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, write_results
+from common import RESULTS, stop_at_success_trainer, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
@@ -49,6 +50,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument(
+        "--stop-at",
+        type=float,
+        default=None,
+        help="end each run after its first eval success >= this (e.g. 0.9: time to 90%%); default: all iterations",
+    )
     ap.add_argument("--report-only", action="store_true", help="rebuild the table and figure from finished runs")
     ap.add_argument(
         "--reward",
@@ -71,7 +78,11 @@ def main() -> None:
             reward=args.reward,
         )
         if not args.report_only:
-            train(cfg, out, mode="resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new")
+            mode = "resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new"
+            if args.stop_at is None:
+                train(cfg, out, mode=mode)
+            else:
+                stop_at_success_trainer(args.stop_at)(cfg, out, mode=mode).run()
         rows.append(summarise(task, cfg.demos, args.reward, seed, read_metrics(out / "metrics.csv")))
         stem = f"dapg_state_{task}_{args.reward}_s{seed}"
         shutil.copy(out / "metrics.csv", RESULTS / f"{stem}_metrics.csv")

@@ -41,7 +41,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
-from common import RESULTS, write_results  # noqa: E402
+from common import RESULTS, stop_at_success_trainer, write_results  # noqa: E402
 
 LOGS = RESULTS / "dapg_state_ab"
 """The committed per-run logs (``<code>_s<seed>_metrics.csv`` and ``<code>_s<seed>_run.json``);
@@ -77,30 +77,14 @@ def run_one(out: Path, seed: int, s: Settings) -> None:
     import torch
 
     from hindex_rl.config import TrainConfig
-    from hindex_rl.trainer import Trainer
 
     torch.set_num_threads(1)
-
-    class StopAtSuccess(Trainer):
-        """Ends the loop after the checkpoint of the first iteration at >= stop_at (the loop runs
-        while ``iteration < cfg.iterations``): the run then finishes as one of that many iterations."""
-
-        def rl_iteration(self):
-            row = super().rl_iteration()
-            self._reached = row["eval_success"] >= s.stop_at
-            return row
-
-        def save(self):
-            path = super().save()
-            if getattr(self, "_reached", False):
-                self.cfg = dataclasses.replace(self.cfg, iterations=self.iteration)
-            return path
 
     cfg = TrainConfig(
         task=s.task, obs="state", seed=seed, demos=s.demos, workers=s.workers, iterations=s.iterations, reward=s.reward
     )
     mode = "resume" if (out / "checkpoint.safetensors").is_file() else ("overwrite" if out.exists() else "new")
-    trainer = StopAtSuccess(cfg, out, mode=mode, progress=False)
+    trainer = stop_at_success_trainer(s.stop_at)(cfg, out, mode=mode, progress=False)
     trainer.run()
 
 
@@ -161,7 +145,7 @@ def sync(runs: Path, s: Settings) -> None:
             (LOGS / f"{code}_s{seed}_run.json").write_text(json.dumps(info, indent=1) + "\n")
 
 
-def campaign(runs: Path, s: Settings, force: bool) -> None:
+def campaign(runs: Path, s: Settings, force: bool, jobs: int = 1) -> None:
     import fcntl
 
     runs.mkdir(parents=True, exist_ok=True)
@@ -170,10 +154,13 @@ def campaign(runs: Path, s: Settings, force: bool) -> None:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             sys.exit(f"another campaign is running on {runs} (it holds {runs / 'campaign.lock'})")
-        run_campaign(runs, s, force)
+        run_campaign(runs, s, force, jobs)
 
 
-def run_campaign(runs: Path, s: Settings, force: bool) -> None:
+def run_campaign(runs: Path, s: Settings, force: bool, jobs: int = 1) -> None:
+    """Run every run not done, ``jobs`` at a time in campaign order. A run's curve does not depend on
+    what shares the cores (one thread, deterministic given its seed), only its wall time does; the
+    number at a time is recorded in each run's ``ab_run.json``."""
     record = {"settings": dataclasses.asdict(s), "commits": {c: full_commit(v) for c, v in CODES.items()}}
     stored = runs / "campaign.json"
     if stored.is_file() and not force:
@@ -183,6 +170,7 @@ def run_campaign(runs: Path, s: Settings, force: bool) -> None:
     stored.write_text(json.dumps(record, indent=1) + "\n")
     (LOGS).mkdir(parents=True, exist_ok=True)
     (LOGS / "campaign.json").write_text(json.dumps(record, indent=1) + "\n")
+    queue = []
     for code, seed in order(s):
         folder = runs / f"{code}_s{seed}"
         state = run_state(read_rows(folder / "metrics.csv"), s)
@@ -192,27 +180,43 @@ def run_campaign(runs: Path, s: Settings, force: bool) -> None:
                 state = "done"  # finished on an earlier machine: its committed log is the record
         if state == "done":
             print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: done, skipped", flush=True)
-            continue
-        src = snapshot(runs, record["commits"][code])
-        env = {**os.environ, **SINGLE_THREAD, "PYTHONPATH": str(src)}
-        env.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
-        env["HINDEX_HOME"] = str(runs / "home" / code)  # each code its own caches
-        print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: {state}, running ({src})", flush=True)
-        t0 = time.time()
-        cmd = [sys.executable, str(Path(__file__).resolve()), "one", "--out", str(folder), "--seed", str(seed)]
-        cmd += ["--code", code]
-        cmd += settings_args(s)
-        rc = subprocess.run(cmd, env=env).returncode
-        rows = read_rows(folder / "metrics.csv")
-        print(
-            f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: rc {rc}, {run_state(rows, s)}, last iteration "
-            f"{int(rows[-1]['iteration']) if rows else None}, {(time.time() - t0) / 60:.1f} min",
-            flush=True,
-        )
-        sync(runs, s)
-        report(s)
-        if rc != 0:
-            sys.exit(f"{code} s{seed} failed (rc {rc}): fix it and run the campaign again (it resumes)")
+        else:
+            queue.append((code, seed, state))
+    running: dict[tuple[str, int], tuple[subprocess.Popen, float]] = {}
+    failed = []
+    while queue or running:
+        while queue and len(running) < jobs:  # fill the free slots in campaign order
+            code, seed, state = queue.pop(0)
+            folder = runs / f"{code}_s{seed}"
+            src = snapshot(runs, record["commits"][code])
+            env = {**os.environ, **SINGLE_THREAD, "PYTHONPATH": str(src), "HINDEX_AB_JOBS": str(jobs)}
+            env.setdefault("HINDEX_DATA_DIR", str(REPO.parent / "shared" / "data"))
+            env["HINDEX_HOME"] = str(runs / "home" / code)  # each code its own caches
+            print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: {state}, running ({src}; {jobs} at a time)",
+                  flush=True)  # fmt: skip
+            cmd = [sys.executable, str(Path(__file__).resolve()), "one", "--out", str(folder), "--seed", str(seed)]
+            cmd += ["--code", code]
+            cmd += settings_args(s)
+            running[(code, seed)] = (subprocess.Popen(cmd, env=env), time.time())
+        time.sleep(5)
+        for (code, seed), (proc, t0) in list(running.items()):
+            rc = proc.poll()
+            if rc is None:
+                continue
+            del running[(code, seed)]
+            rows = read_rows(runs / f"{code}_s{seed}" / "metrics.csv")
+            print(
+                f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: rc {rc}, {run_state(rows, s)}, last iteration "
+                f"{int(rows[-1]['iteration']) if rows else None}, {(time.time() - t0) / 60:.1f} min",
+                flush=True,
+            )
+            sync(runs, s)
+            report(s)
+            if rc != 0:
+                failed.append(f"{code} s{seed} (rc {rc})")
+                queue.clear()  # let the running ones finish, start nothing new
+    if failed:
+        sys.exit(f"{', '.join(failed)} failed: fix it and run the campaign again (it resumes)")
     print(f"[{time.strftime('%H:%M:%S')}] campaign complete", flush=True)
 
 
@@ -241,6 +245,7 @@ def record_machine(out: Path, code: str) -> None:
         "mujoco": metadata.version("mujoco"),
         "torch": torch.__version__,
         "env": {k: os.environ.get(k) for k in SINGLE_THREAD},
+        "runs_at_a_time": int(os.environ.get("HINDEX_AB_JOBS", "1")),
     }
     (out / "ab_run.json").write_text(json.dumps(info, indent=1) + "\n")
 
@@ -322,7 +327,7 @@ def mann_whitney(a: list[float], b: list[float]) -> tuple[float, float] | None:
     samples need it, else scipy's default)."""
     from scipy import stats
 
-    if len(a) < 1 or len(b) < 1 or len(a) + len(b) < 3:
+    if len(a) < 2 or len(b) < 2:  # a permutation test needs two values a side; with fewer it says nothing
         return None
     res = stats.mannwhitneyu(a, b, alternative="two-sided", method=stats.PermutationMethod(n_resamples=20_000))
     return float(res.statistic), float(res.pvalue)
@@ -426,6 +431,8 @@ def report(s: Settings) -> Path:
     stats_lines = statistics_lines(runs, s)
     machines = sorted({r.info.get("machine", "not recorded") for r in runs})
     mujocos = sorted({r.info.get("mujoco", "not recorded") for r in runs})
+    at_a_time = [f"{r.code} s{r.seed} {r.info.get('runs_at_a_time', 1)}" for r in runs]
+    sharing = ", ".join(at_a_time) or "none yet"
     done = {c: sum(r.code == c and r.info["state"] == "done" for r in runs) for c in CODES}
     partial = [f"{r.code} s{r.seed} (at iteration {r.last})" for r in runs if r.info["state"] == "partial"]
     missing = [f"{c} s{sd}" for c, sd in order(s) if not any(r.code == c and r.seed == sd for r in runs)]
@@ -435,9 +442,10 @@ def report(s: Settings) -> Path:
         "state rollout workers, batched Adroit step, closed-form Fisher product, one-thread value fit, flushed "
         "denormals, evaluation beside the value fit). Each runs from a `git archive` of its `src/` (PYTHONPATH), "
         "in the same venv.",
-        f"Runs on: {'; '.join(machines) or 'none yet'}; mujoco {', '.join(mujocos) or '—'}. Each run alone on "
-        "the machine's 2 cores at nice 19 (other engineers' jobs shared them, for both codes alike), one process, "
-        "OMP/MKL/torch threads 1.",
+        f"Runs on: {'; '.join(machines) or 'none yet'}; mujoco {', '.join(mujocos) or '—'}. One process per "
+        "run, OMP/MKL/torch threads 1, at nice 19 on the machine's 2 cores (other engineers' jobs shared them, for "
+        f"both codes alike); runs at a time: {sharing}. A run's curve does not depend on what shares the cores "
+        "(one thread, deterministic given its seed and code), only its wall time does.",
         f"Settings: door, 25 hand_dapg human demos, v0 reward, the library's defaults (100 trajectories x 200 "
         f"steps per iteration, CG from 0, terminal horizon); workers {s.workers} for both codes; seeds "
         f"{', '.join(map(str, s.seeds))}; each run to its first eval >= {s.stop_at:.0%} or {s.iterations} "
@@ -535,6 +543,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=Settings.iterations)
     ap.add_argument("--stop-at", type=float, default=Settings.stop_at)
     ap.add_argument("--workers", type=int, default=Settings.workers)
+    ap.add_argument("--jobs", type=int, default=1, help="run: runs at a time (one core each; both codes alike)")
     ap.add_argument("--force", action="store_true", help="run: go on although campaign.json holds other settings")
     ap.add_argument("--out", type=Path, help="one: the run folder")
     ap.add_argument("--seed", type=int, help="one: the seed")
@@ -546,7 +555,7 @@ def main() -> None:
         record_machine(args.out, args.code)
         run_one(args.out, args.seed, s)
     elif args.command == "run":
-        campaign(args.runs, s, args.force)
+        campaign(args.runs, s, args.force, args.jobs)
     else:
         if not args.no_sync and args.runs.is_dir():
             sync(args.runs, s)

@@ -78,3 +78,63 @@ def test_report_from_logs_alone(ab, tmp_path, monkeypatch) -> None:
     assert "| old | c010395 | 1 | partial | 1 | > 1 |" in md
     assert "iterations to 90%, old: s0: 2; median 2" in md and "main: s0: > 3" in md
     assert "Not started: main s1" in md and "The campaign continues." in md
+
+
+def test_report_with_one_finished_run_on_a_side(ab, tmp_path, monkeypatch) -> None:
+    """Two old runs finished against one main: no U yet (a permutation test needs two values a side),
+    and the report is still written (it crashed the campaign once at exactly this point)."""
+    import common
+
+    assert ab.mann_whitney([78.0, 55.0], [49.0]) is None
+    logs = tmp_path / "dapg_state_ab"
+    logs.mkdir()
+    for name, r in {"old_s0": rows([0, 0.95]), "main_s0": rows([0, 0.92]), "old_s1": rows([0, 0.3, 0.91])}.items():
+        with open(logs / f"{name}_metrics.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(r[0]))
+            w.writeheader()
+            w.writerows(r)
+    monkeypatch.setattr(ab, "LOGS", logs)
+    monkeypatch.setattr(ab, "RESULTS", tmp_path)
+    monkeypatch.setattr(common, "RESULTS", tmp_path)
+    md = ab.report(ab.Settings(seeds=(0, 1), iterations=3, stop_at=0.9)).read_text()
+    assert "too few finished runs yet" in md and "iterations to 90%, old: s0: 1, s1: 2; median 1.5" in md
+
+
+def test_mann_whitney_matches_the_exact_null_by_enumeration(ab) -> None:
+    """The p-value against a brute-force enumeration of every split of the pooled values (ties and a
+    censored value included), computed here without scipy: two-sided as twice the smaller tail."""
+    import itertools
+
+    a, b = [78.0, 55.0, 151.0, 90.0], [49.0, 60.0, 151.0]
+    pooled = a + b
+
+    def u(x, y):
+        return sum((xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y)
+
+    u_obs = u(a, b)
+    splits = list(itertools.combinations(range(len(pooled)), len(a)))
+    null = [u([pooled[i] for i in idx], [pooled[i] for i in range(len(pooled)) if i not in idx]) for idx in splits]
+    low, high = (sum(v <= u_obs + 1e-12 for v in null) / len(null), sum(v >= u_obs - 1e-12 for v in null) / len(null))
+    got_u, got_p = ab.mann_whitney(a, b)
+    assert got_u == u_obs
+    assert got_p == pytest.approx(min(1.0, 2 * min(low, high)), abs=1e-9)
+
+
+def test_stop_at_success_ends_the_run_as_a_finished_one(tmp_path, shared_data) -> None:
+    """The benchmarks' stop-at-success trainer: a level every eval reaches (0) ends the run after its
+    first DAPG iteration, with DONE.json written and a resume having nothing left to do."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import common
+
+    from hindex_rl.config import TrainConfig
+
+    cfg = TrainConfig(task="door", obs="state", demos="expert", num_demos=1, iterations=3, trajectories=2,
+                      eval_episodes=1, horizon=10, bc_epochs=1)  # fmt: skip
+    out = tmp_path / "run"
+    common.stop_at_success_trainer(0.0)(cfg, out, progress=False).run()
+    with open(out / "metrics.csv", newline="") as f:
+        assert [int(float(r["iteration"])) for r in csv.DictReader(f)] == [0, 1]
+    assert json.loads((out / "DONE.json").read_text())["iteration"] == 1
+    common.stop_at_success_trainer(0.0)(cfg, out, mode="resume", progress=False).run()
+    with open(out / "metrics.csv", newline="") as f:
+        assert [int(float(r["iteration"])) for r in csv.DictReader(f)] == [0, 1]
