@@ -84,7 +84,10 @@ def write_results(stem: str, rows: Sequence[dict], title: str, notes: Sequence[s
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         w.writerows(rows)
-    lines = [f"# {title}", "", f"Machine: {machine()}", ""]
+    where = f"Machine: {machine()}"
+    if "machine" in cols and len({str(r["machine"]) for r in rows}) > 1:  # rows kept from other machines
+        where = f"Machine: each row's `machine` column (rows from several machines; this file written on {machine()})"
+    lines = [f"# {title}", "", where, ""]
     lines += [f"- {n}" for n in notes]
     lines += ["", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:

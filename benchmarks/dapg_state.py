@@ -56,7 +56,9 @@ def main() -> None:
         default=None,
         help="end each run after its first eval success >= this (e.g. 0.9: time to 90%%); default: all iterations",
     )
-    ap.add_argument("--report-only", action="store_true", help="rebuild the table and figure from finished runs")
+    ap.add_argument(
+        "--report-only", action="store_true", help="rebuild the table and figures from the committed rows and logs"
+    )
     ap.add_argument(
         "--reward",
         default="v0",
@@ -65,7 +67,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     rows = []
-    for task, seed in [(t, s) for t in args.tasks for s in args.seeds]:
+    for task, seed in [(t, s) for t in args.tasks for s in args.seeds] if not args.report_only else []:
         out = RESULTS / "runs" / f"dapg_state_{task}_{args.reward}_s{seed}"
         cfg = TrainConfig(
             task=task,
@@ -77,14 +79,13 @@ def main() -> None:
             trajectories=args.trajectories,
             reward=args.reward,
         )
-        if not args.report_only:
-            mode = "resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new"
-            if args.stop_at is None:
-                train(cfg, out, mode=mode)
-            else:
-                stop_at_success_trainer(args.stop_at)(cfg, out, mode=mode).run()
+        mode = "resume" if args.resume or (out / "checkpoint.safetensors").is_file() else "new"
+        if args.stop_at is None:
+            train(cfg, out, mode=mode)
+        else:
+            stop_at_success_trainer(args.stop_at)(cfg, out, mode=mode).run()
         rows.append(summarise(task, cfg.demos, args.reward, seed, read_metrics(out / "metrics.csv")))
-        stem = f"dapg_state_{task}_{args.reward}_s{seed}"
+        stem = f"dapg_state_{task}_{args.reward}_s{seed}_{machine_tag()}"
         shutil.copy(out / "metrics.csv", RESULTS / f"{stem}_metrics.csv")
         print(rows[-1], flush=True)
     rows = merge_rows(RESULTS / "dapg_state.csv", rows)
@@ -135,12 +136,68 @@ def main() -> None:
         ],
     )
     figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
+    figures.append("dapg_state_ab_curves.png")
     figures += [
         f"dapg_state_{t}_v0.png"
         for t in ("hammer", "pen", "relocate")
         if (RESULTS / f"dapg_state_{t}_v0.png").is_file()
     ]
-    md.write_text(md.read_text() + "\n" + "\n".join(f"![{f}]({f})" for f in figures) + "\n")
+    spread = seed_spread_lines()
+    head = "\n## Seed-to-seed spread of iterations to 90% (door, v0 reward)\n\n"
+    md.write_text(
+        md.read_text()
+        + (head + "\n".join(spread) + "\n" if spread else "")
+        + "\n"
+        + "\n".join(f"![{f}]({f})" for f in figures)
+        + "\n"
+    )
+
+
+def machine_tag() -> str:
+    """``<cpu>_mujoco-<version>`` as a file-name part (``amd-epyc_mujoco-4.2.0``): a run on another
+    machine or mujoco is another curve, never a replacement of this one's."""
+    import re
+
+    from hindex_repr.hardware import cpu_name
+
+    cpu = re.sub(r"\(r\)|\(tm\)|processor|cpu", "", cpu_name().lower())
+    cpu = re.sub(r"[^a-z0-9.]+", "-", cpu).strip("-")
+    return f"{cpu}_mujoco-{metadata.version('mujoco')}"
+
+
+def seed_spread_lines() -> list[str]:
+    """What a user should expect across seeds: iterations to 90% per seed for each code of the issue-37
+    A/B campaign (``dapg_state_ab/``), its median and range, and the machine they ran on."""
+    import statistics
+
+    import dapg_state_ab_campaign as ab
+
+    s = ab.Settings()
+    runs = ab.load_runs(s)
+    lines = []
+    for code in ab.CODES:
+        mine = [(r.seed, ab.iterations_to(r, s)) for r in runs if r.code == code]
+        done = [(sd, v) for sd, v in mine if v is not None]
+        if not done:
+            continue
+        vals = [v for _, v in done]
+        shown = ", ".join(f"s{sd} {int(v)}" if v <= s.iterations else f"s{sd} > {s.iterations}" for sd, v in done)
+        machines = sorted({r.info.get("machine", "?") + ", mujoco " + r.info.get("mujoco", "?")
+                           for r in runs if r.code == code})  # fmt: skip
+        censored = sum(v > s.iterations for v in vals)
+        lines.append(
+            f"- {code} code ({ab.CODES[code]}), {len(vals)} seeds: {shown}; median {statistics.median(vals):g}, "
+            f"range {int(min(vals))}-{int(max(vals)) if max(vals) <= s.iterations else f'> {s.iterations}'}"
+            + (f" ({censored} censored at {s.iterations})" if censored else "")
+            + f" ({'; '.join(machines)}; 1 worker, 1 thread)."
+        )
+    if lines:
+        lines.append(
+            "- From the A/B campaign (`dapg_state_ab.md`, its verdict and statistics there). One seed's number also "
+            "moves with the machine and mujoco version (the rows above: seed 0 took 124 iterations on the AMX Xeon "
+            "under mujoco 4.1.0), so read a single run against this spread, not against one other run."
+        )
+    return lines
 
 
 SAMPLER = "state rollout workers, batched Adroit step, evaluation beside the value fit"
@@ -195,6 +252,8 @@ def _number(v: str):
 
 def plot_seeds(task: str, reward: str) -> Path | None:
     """Every seed's eval success under both door rules against env steps, one figure."""
+    import re
+
     from hindex_repr.figures import atomic_savefig, new_figure
 
     files = sorted(RESULTS.glob(f"dapg_state_{task}_{reward}_s*_metrics.csv"))
@@ -203,14 +262,15 @@ def plot_seeds(task: str, reward: str) -> Path | None:
     fig, ax = new_figure(1, 1, figsize=(10, 4))
     for i, f in enumerate(files):
         m = read_metrics(f)
-        seed = f.stem.split("_s")[-1].removesuffix("_metrics")
+        seed, tag = re.fullmatch(r".*_s(\d+)(?:_(.+))?_metrics", f.stem).groups()
+        # files without a machine part are the AMX Xeon / mujoco 4.1.0 rows (written before the part existed)
+        where = (tag or "intel-xeon-amx_mujoco-4.1.0").replace("_", ", ")
         steps = [r["env_steps"] / 1e6 for r in m]
-        ax.plot(
-            steps, [100 * r["eval_success"] for r in m], color=f"C{i}", label=f"seed {seed}: paper rule (> 1.4 rad)"
-        )
+        ax.plot(steps, [100 * r["eval_success"] for r in m], color=f"C{i}",
+                label=f"seed {seed} ({where}): paper rule (> 1.4 rad)")  # fmt: skip
         if "eval_success_mj_envs" in m[0]:
             ax.plot(steps, [100 * r["eval_success_mj_envs"] for r in m], color=f"C{i}", ls="--", alpha=0.7,
-                    label=f"seed {seed}: mj_envs rule (>= 1.35 rad)")  # fmt: skip
+                    label=f"seed {seed} ({where}): mj_envs rule (>= 1.35 rad)")  # fmt: skip
     for f in sorted(RESULTS.glob(f"dapg_state_{task}_{reward}_perstep_s*_metrics.csv")):
         m = read_metrics(f)
         seed = f.stem.split("_s")[-1].removesuffix("_metrics")
@@ -227,7 +287,7 @@ def plot_seeds(task: str, reward: str) -> Path | None:
 
 def merge_rows(path: Path, new: list[dict]) -> list[dict]:
     """The rows already in ``path`` (other task/reward/seed/defaults) followed by ``new``."""
-    key = ("task", "reward", "seed", "defaults", "sampler")
+    key = ("task", "reward", "seed", "defaults", "sampler", "machine", "mujoco")
     old = []
     if path.is_file():
         with open(path, newline="") as f:
@@ -239,7 +299,7 @@ def merge_rows(path: Path, new: list[dict]) -> list[dict]:
                 for r in csv.DictReader(f)
             ]  # fmt: skip
     fresh = {tuple(str(r[k]) for k in key) for r in new}
-    cols = list(new[0])
+    cols = list(new[0]) if new else list(old[0]) if old else []
     kept = [{c: _number(r.get(c, "")) for c in cols} for r in old if tuple(str(r.get(k, "")) for k in key) not in fresh]
     return sorted(kept + new, key=lambda r: (r["task"], r["defaults"], r["sampler"], int(r["seed"])))
 
