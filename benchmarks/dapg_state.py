@@ -185,8 +185,9 @@ def seed_spread_lines() -> list[str]:
         machines = sorted({r.info.get("machine", "?") + ", mujoco " + r.info.get("mujoco", "?")
                            for r in runs if r.code == code})  # fmt: skip
         censored = sum(v > s.iterations for v in vals)
+        seeds = f"{len(vals)} seed" + ("s" if len(vals) != 1 else "")
         lines.append(
-            f"- {code} code ({ab.CODES[code]}), {len(vals)} seeds: {shown}; median {statistics.median(vals):g}, "
+            f"- {code} code ({ab.CODES[code]}), {seeds}: {shown}; median {statistics.median(vals):g}, "
             f"range {int(min(vals))}-{int(max(vals)) if max(vals) <= s.iterations else f'> {s.iterations}'}"
             + (f" ({censored} censored at {s.iterations})" if censored else "")
             + f" ({'; '.join(machines)}; 1 worker, 1 thread)."

@@ -477,6 +477,62 @@ def report(s: Settings) -> Path:
     return md
 
 
+def checkpoint_diffs(runs: list[Run]) -> dict[int, tuple[float, float, float]]:
+    """Eval success main - old at each of CHECKPOINTS: (difference of means, CI low, CI high), over
+    the runs that got there (a run stopped at 90% earlier carries its last value)."""
+    import numpy as np
+
+    out = {}
+    for it in CHECKPOINTS:
+        vals = {c: [] for c in CODES}
+        for r in runs:
+            v, _ = r.success_at(it)
+            if v is not None:
+                vals[r.code].append(v)
+        if len(vals["old"]) >= 2 and len(vals["main"]) >= 2:
+            lo, hi = bootstrap_diff_ci(vals["old"], vals["main"])
+            out[it] = (float(np.mean(vals["main"]) - np.mean(vals["old"])), lo, hi)
+    return out
+
+
+def verdict(runs: list[Run], s: Settings, finished: dict[str, list[float]], p: float) -> str:
+    """The issue's rule, applied once every run has finished: main is slower (or faster) where the
+    Mann-Whitney p < 0.05 with its median iterations to 90% above (below) the old code's, or where
+    the 95% bootstrap CI of main - old eval success at an iteration of CHECKPOINTS lies wholly below
+    (above) 0; else no difference is found at this sample size, and the CI of the difference in
+    mean iterations to 90% says how large a difference the campaign cannot rule out."""
+    import numpy as np
+
+    med = {c: float(np.median(finished[c])) for c in CODES}
+    diffs = checkpoint_diffs(runs)
+    slower = [f"eval success at {it}: main - old {d:+.2f} [{lo:+.2f}, {hi:+.2f}]" for it, (d, lo, hi) in diffs.items()
+              if hi < 0]  # fmt: skip
+    faster = [f"eval success at {it}: main - old {d:+.2f} [{lo:+.2f}, {hi:+.2f}]" for it, (d, lo, hi) in diffs.items()
+              if lo > 0]  # fmt: skip
+    if p < 0.05:
+        (slower if med["main"] > med["old"] else faster).insert(0, f"Mann-Whitney p = {p:.3g}")
+    n_old, n_main = len(finished["old"]), len(finished["main"])
+    if slower and not faster:
+        return f"Verdict: main is slower ({'; '.join(slower)}; n = {n_old} old, {n_main} main): bisect it."
+    if faster and not slower:
+        return f"Verdict: main is faster ({'; '.join(faster)}; n = {n_old} old, {n_main} main)."
+    if slower and faster:
+        return f"Verdict: mixed (slower: {'; '.join(slower)}; faster: {'; '.join(faster)})."
+    a, b = finished["old"], finished["main"]
+    censored = any(v > s.iterations for v in a + b)
+    lo, hi = bootstrap_diff_ci(a, b)
+    size = (
+        f"mean iterations to 90% main - old {np.mean(b) - np.mean(a):+.1f} [{lo:+.1f}, {hi:+.1f}] (95% bootstrap CI"
+        + (f"; censored runs counted as {s.iterations + 1}, so a lower bound on their side)" if censored else ")")
+    )
+    return (
+        f"Verdict: the same. No difference at this sample size (n = {n_old} old, {n_main} main): Mann-Whitney "
+        f"p = {p:.3g} (>= 0.05), medians {med['old']:g} (old) and {med['main']:g} (main), and every CI of main - "
+        f"old eval success at {', '.join(map(str, diffs))} holds 0; {size}: a difference inside that interval is "
+        "not ruled out."
+    )
+
+
 def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
     import numpy as np
 
@@ -506,6 +562,8 @@ def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
             "over seeds compares the codes."
         )
     mw = mann_whitney(finished["old"], finished["main"])
+    if min(n_done.values()) == len(s.seeds) and mw is not None:
+        lines.append("- " + verdict(runs, s, finished, mw[1]))
     if mw is None:
         lines.append("- Mann-Whitney U (old vs main, finished runs): too few finished runs yet.")
     else:

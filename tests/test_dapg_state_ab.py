@@ -138,3 +138,36 @@ def test_stop_at_success_ends_the_run_as_a_finished_one(tmp_path, shared_data) -
     common.stop_at_success_trainer(0.0)(cfg, out, mode="resume", progress=False).run()
     with open(out / "metrics.csv", newline="") as f:
         assert [int(float(r["iteration"])) for r in csv.DictReader(f)] == [0, 1]
+
+
+def _campaign(ab, reach: dict[str, list[int]], s) -> tuple[list, dict[str, list[float]]]:
+    """Runs that sit at 0 and reach 0.95 at the given iteration, and their iterations to 90%."""
+    runs = []
+    for code, its in reach.items():
+        for seed, k in enumerate(its):
+            r = rows([0.0] * k + [0.95])
+            runs.append(ab.Run(code, seed, r, {"state": ab.run_state(r, s)}))
+    finished = {c: [ab.iterations_to(r, s) for r in runs if r.code == c] for c in ab.CODES}
+    return runs, finished
+
+
+def test_verdict_names_a_slower_main_and_says_same_for_interleaved_seeds(ab) -> None:
+    """The issue's rule: every main run later than every old run (exact two-sided p = 2/C(10,5) =
+    2/252) is a slowdown to bisect; interleaved iterations to 90% are "the same", with the CI of the
+    mean difference; a main slower only at iteration 40's eval is caught by the CI rule alone."""
+    s = ab.Settings()
+    runs, fin = _campaign(ab, {"old": [50, 52, 54, 56, 58], "main": [90, 92, 94, 96, 98]}, s)
+    p = ab.mann_whitney(fin["old"], fin["main"])[1]
+    assert p == pytest.approx(2 / math.comb(10, 5), abs=1e-9)
+    assert ab.verdict(runs, s, fin, p).startswith("Verdict: main is slower (Mann-Whitney p = 0.00794")
+    runs, fin = _campaign(ab, {"old": [10, 30, 50, 70, 90], "main": [20, 40, 60, 80, 100]}, s)
+    p = ab.mann_whitney(fin["old"], fin["main"])[1]
+    text = ab.verdict(runs, s, fin, p)
+    # independent: the mean difference of the two lists by hand, (300 - 250) / 5 = +10
+    assert text.startswith("Verdict: the same.") and "main - old +10.0 [" in text
+    runs, fin = _campaign(ab, {"old": [30, 31, 32, 33, 34], "main": [41, 42, 43, 44, 20]}, s)
+    p = ab.mann_whitney(fin["old"], fin["main"])[1]
+    # U = 5 (every old run after main's 20 only): 19 of the 252 splits have U <= 5, so p = 38/252
+    assert p == pytest.approx(38 / 252, abs=1e-9)
+    text = ab.verdict(runs, s, fin, p)  # at iteration 40 old 0.95 each, main 0.95 once: -0.76
+    assert text.startswith("Verdict: main is slower (eval success at 40: main - old -0.76 [")
