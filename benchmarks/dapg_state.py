@@ -136,7 +136,8 @@ def main() -> None:
         ],
     )
     figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
-    figures.append("dapg_state_ab_curves.png")
+    if (RESULTS / "dapg_state_ab_curves.png").is_file():
+        figures.append("dapg_state_ab_curves.png")
     figures += [
         f"dapg_state_{t}_v0.png"
         for t in ("hammer", "pen", "relocate")
@@ -263,7 +264,11 @@ def plot_seeds(task: str, reward: str) -> Path | None:
     fig, ax = new_figure(1, 1, figsize=(10, 4))
     for i, f in enumerate(files):
         m = read_metrics(f)
-        seed, tag = re.fullmatch(r".*_s(\d+)(?:_(.+))?_metrics", f.stem).groups()
+        name = re.fullmatch(r".*_s(\d+)(?:_(.+))?_metrics", f.stem)
+        if name is None:  # not one of ours (dapg_state_{task}_{reward}_s{seed}[_{machine}]_metrics.csv)
+            print(f"plot: skipped {f.name}: not dapg_state_<task>_<reward>_s<seed>[_<machine>]_metrics.csv")
+            continue
+        seed, tag = name.groups()
         # files without a machine part are the AMX Xeon / mujoco 4.1.0 rows (written before the part existed)
         where = (tag or "intel-xeon-amx_mujoco-4.1.0").replace("_", ", ")
         steps = [r["env_steps"] / 1e6 for r in m]

@@ -2,21 +2,29 @@
 
 Issue 37's controlled A/B. Two pinned code snapshots (``git archive`` of ``src/`` at each commit,
 unpacked under the runs folder, so the campaign does not move when a branch does) run the same
-training on the same machine, one run at a time, interleaved ``old s0, main s0, old s1, ...``
-so that a campaign stopped anywhere is still a balanced comparison. Each run: door from the 25
-hand_dapg human demos, the v0 reward, the library's defaults (``dapg_state.py``'s settings),
-``--workers`` rollout workers (1: one process, no worker pool), one torch/OpenMP thread, until
-the first evaluation at >= ``--stop-at`` (90%) or ``--iterations`` (150). Run folders live outside
-the repository (``--runs``); a run that is partial resumes from its checkpoint, a finished one is
-skipped. After each run its ``metrics.csv`` is copied to ``benchmarks/results/dapg_state_ab/``
+training on the same machine, ``--jobs`` runs at a time (both codes under the same sharing),
+started in the order ``old s0, main s0, old s1, ...`` so that a campaign stopped anywhere is still
+a balanced comparison. Each run: door from the 25 hand_dapg human demos, the v0 reward, the
+library's defaults (``dapg_state.py``'s settings), ``--workers`` rollout workers (1: one process,
+no worker pool), one torch/OpenMP thread, until the first evaluation at >= ``--stop-at`` (90%) or
+``--iterations`` (150). Run folders live outside the repository (``--runs``); a run that is
+partial resumes from its checkpoint, a finished one is skipped (also one finished on an earlier
+machine whose folder is gone: its committed log is the record). A partial run whose folder is
+gone starts again from iteration 0 and, deterministic given its seed, logs the same rows again
+(old s3's first 12 did, on a fresh machine of the same kind). This file and ``common.py`` are the
+harness, imported from the working tree (the pinned snapshots are only ``src/``): keep
+``run_one`` and the stop-at trainer unchanged while a campaign runs. After each run its
+``metrics.csv`` is copied to ``benchmarks/results/dapg_state_ab/``
 (committed: the report is rebuilt from those files alone) and the report is rewritten:
 
 - iterations to 90% per run (a run that ended at ``--iterations`` without it is censored, "> N"),
   and Mann-Whitney U between the codes over the finished runs (censored ones ranked above every
   observed value, tied with each other; runs still going are listed, not tested);
-- eval success at iterations 40 / 80 / 120 per code, mean with a 95% bootstrap CI, and the
-  difference main - old with its CI. A run stopped at 90% before such an iteration carries its
-  last value forward (it is counted and said);
+- eval success at iterations 40 / 80 / 120 per code, capped at the stop level (90%: above it a
+  stopped run has no observation, so 0.92 against 0.96 at stopping says nothing), mean with a 95%
+  bootstrap CI, and the difference main - old with its CI. A run stopped at 90% before such an
+  iteration carries its (capped) value forward (it is counted and said);
+- the verdict, once every run has finished (``verdict``);
 - ``dapg_state_ab_curves.png``: each code's mean eval success with its 95% bootstrap band, and
   every run's curve.
 
@@ -122,7 +130,9 @@ def run_state(rows: list[dict[str, float]], s: Settings) -> str:
     """``done`` (reached stop_at, or ran all iterations), ``partial`` or ``missing``."""
     if not rows:
         return "missing"
-    if any(r["eval_success"] >= s.stop_at for r in rows) or rows[-1]["iteration"] >= s.iterations:
+    # the BC row (iteration 0) does not count: the trainer stops at an RL iteration's eval only
+    reached = any(r["eval_success"] >= s.stop_at and r["iteration"] >= 1 for r in rows)
+    if reached or rows[-1]["iteration"] >= s.iterations:
         return "done"
     return "partial"
 
@@ -133,12 +143,16 @@ def order(s: Settings) -> list[tuple[str, int]]:
 
 
 def sync(runs: Path, s: Settings) -> None:
-    """Copy every run's metrics.csv (finished or not) and its machine record into LOGS."""
+    """Copy every run's metrics.csv (finished or not) and its machine record into LOGS, except where
+    the committed log is longer (a run restarted from iteration 0 after its folder was lost: the
+    committed rows stay until the new run has caught up; deterministic, it logs the same rows)."""
     LOGS.mkdir(parents=True, exist_ok=True)
     for code, seed in order(s):
         folder = runs / f"{code}_s{seed}"
         if (folder / "metrics.csv").is_file():
             rows = read_rows(folder / "metrics.csv")
+            if len(rows) < len(read_rows(LOGS / f"{code}_s{seed}_metrics.csv")):
+                continue
             shutil.copy(folder / "metrics.csv", LOGS / f"{code}_s{seed}_metrics.csv")
             info = json.loads((folder / "ab_run.json").read_text()) if (folder / "ab_run.json").is_file() else {}
             info |= {"state": run_state(rows, s), "last_iteration": int(rows[-1]["iteration"]) if rows else None}
@@ -176,7 +190,7 @@ def run_campaign(runs: Path, s: Settings, force: bool, jobs: int = 1) -> None:
         state = run_state(read_rows(folder / "metrics.csv"), s)
         if state != "done":
             committed = read_rows(LOGS / f"{code}_s{seed}_metrics.csv")
-            if not folder.exists() and run_state(committed, s) == "done":
+            if not read_rows(folder / "metrics.csv") and run_state(committed, s) == "done":
                 state = "done"  # finished on an earlier machine: its committed log is the record
         if state == "done":
             print(f"[{time.strftime('%H:%M:%S')}] {code} s{seed}: done, skipped", flush=True)
@@ -210,8 +224,11 @@ def run_campaign(runs: Path, s: Settings, force: bool, jobs: int = 1) -> None:
                 f"{int(rows[-1]['iteration']) if rows else None}, {(time.time() - t0) / 60:.1f} min",
                 flush=True,
             )
-            sync(runs, s)
-            report(s)
+            try:  # a report that fails must not orphan the runs still going
+                sync(runs, s)
+                report(s)
+            except Exception as e:  # logged; the next finished run writes the report again
+                print(f"[{time.strftime('%H:%M:%S')}] report failed: {type(e).__name__}: {e}", flush=True)
             if rc != 0:
                 failed.append(f"{code} s{seed} (rc {rc})")
                 queue.clear()  # let the running ones finish, start nothing new
@@ -265,7 +282,9 @@ class Run:
         return int(self.rows[-1]["iteration"])
 
     def first_at(self, level: float) -> int | None:
-        return next((int(r["iteration"]) for r in self.rows if r["eval_success"] >= level), None)
+        """The first RL iteration (>= 1; the BC row does not stop a run) whose eval is >= level."""
+        return next((int(r["iteration"]) for r in self.rows if r["eval_success"] >= level and r["iteration"] >= 1),
+                    None)  # fmt: skip
 
     def success_at(self, it: int) -> tuple[float | None, bool]:
         """Eval success at iteration ``it`` (``None`` where the run has not got there) and whether
@@ -323,13 +342,14 @@ def iterations_to(run: Run, s: Settings) -> float | None:
 
 
 def mann_whitney(a: list[float], b: list[float]) -> tuple[float, float] | None:
-    """U of ``a`` against ``b`` and the two-sided p (exact by permutation where ties or small
-    samples need it, else scipy's default)."""
+    """U of ``a`` against ``b`` (pairs with a > b, ties counting a half) and the two-sided p by
+    permutation: exact, every split enumerated, up to 20,000 splits (5 against 5 has 252), else
+    Monte Carlo over 20,000 with a fixed seed (reproducible)."""
     from scipy import stats
 
     if len(a) < 2 or len(b) < 2:  # a permutation test needs two values a side; with fewer it says nothing
         return None
-    res = stats.mannwhitneyu(a, b, alternative="two-sided", method=stats.PermutationMethod(n_resamples=20_000))
+    res = stats.mannwhitneyu(a, b, alternative="two-sided", method=stats.PermutationMethod(n_resamples=20_000, rng=0))
     return float(res.statistic), float(res.pvalue)
 
 
@@ -477,41 +497,78 @@ def report(s: Settings) -> Path:
     return md
 
 
-def checkpoint_diffs(runs: list[Run]) -> dict[int, tuple[float, float, float]]:
-    """Eval success main - old at each of CHECKPOINTS: (difference of means, CI low, CI high), over
-    the runs that got there (a run stopped at 90% earlier carries its last value)."""
-    import numpy as np
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """Eval success at one iteration of CHECKPOINTS, capped at the stop level, per code: the values,
+    how many were carried forward, each code's mean and 95% bootstrap CI, and main - old with its CI."""
 
-    out = {}
+    iteration: int
+    values: dict[str, list[float]]
+    carried: dict[str, int]
+
+    def mean(self, code: str) -> float:
+        return sum(self.values[code]) / len(self.values[code]) if self.values[code] else float("nan")
+
+    def ci(self, code: str) -> tuple[float, float]:
+        return bootstrap_ci(self.values[code])
+
+    def diff(self) -> tuple[float, float, float]:
+        lo, hi = bootstrap_diff_ci(self.values["old"], self.values["main"])
+        return self.mean("main") - self.mean("old"), lo, hi
+
+    def gap(self) -> str | None:
+        """``slower`` / ``faster`` where the two codes' 95% CIs do not overlap (main's wholly below /
+        above old's: the issue's "clear gap in the CIs"), else ``None``."""
+        (ol, oh), (ml, mh) = self.ci("old"), self.ci("main")
+        if ol != ol or ml != ml:
+            return None
+        return "slower" if mh < ol else "faster" if ml > oh else None
+
+
+def checkpoints(runs: list[Run], s: Settings) -> list[Checkpoint]:
+    """Eval success at each of CHECKPOINTS, capped at ``stop_at``: a run stops at its first eval at
+    or above it, so what it scored above the level (0.92, 0.96, 1.0 with 25 episodes) is one draw of
+    eval noise, not a better curve, and a run still going there may dip below again. Without the cap
+    five carried values of 0.92 against five of 0.96 would make a tight, meaningless "gap"."""
+    out = []
     for it in CHECKPOINTS:
-        vals = {c: [] for c in CODES}
+        values = {c: [] for c in CODES}
+        carried = {c: 0 for c in CODES}
         for r in runs:
-            v, _ = r.success_at(it)
+            v, c = r.success_at(it)
             if v is not None:
-                vals[r.code].append(v)
-        if len(vals["old"]) >= 2 and len(vals["main"]) >= 2:
-            lo, hi = bootstrap_diff_ci(vals["old"], vals["main"])
-            out[it] = (float(np.mean(vals["main"]) - np.mean(vals["old"])), lo, hi)
+                values[r.code].append(min(v, s.stop_at))
+                carried[r.code] += c
+        out.append(Checkpoint(it, values, carried))
     return out
 
 
-def verdict(runs: list[Run], s: Settings, finished: dict[str, list[float]], p: float) -> str:
-    """The issue's rule, applied once every run has finished: main is slower (or faster) where the
-    Mann-Whitney p < 0.05 with its median iterations to 90% above (below) the old code's, or where
-    the 95% bootstrap CI of main - old eval success at an iteration of CHECKPOINTS lies wholly below
-    (above) 0; else no difference is found at this sample size, and the CI of the difference in
-    mean iterations to 90% says how large a difference the campaign cannot rule out."""
+def verdict(runs: list[Run], s: Settings, finished: dict[str, list[float]], u: float, p: float) -> str:
+    """The issue's rule, applied once every run has finished, on one machine and one mujoco: main is
+    slower (faster) where the Mann-Whitney p < 0.05 with U, the count of (old, main) pairs where the
+    old run took longer, below (above) half the pairs, or where at an iteration of CHECKPOINTS the
+    two codes' 95% CIs of capped eval success do not overlap (a stricter test than a difference CI
+    excluding 0, which keeps the four looks from adding up to far more than 5% false alarms); else
+    no difference is found at this sample size, and the CI of the difference in mean iterations to
+    90% says how large a difference the campaign cannot rule out."""
     import numpy as np
 
-    med = {c: float(np.median(finished[c])) for c in CODES}
-    diffs = checkpoint_diffs(runs)
-    slower = [f"eval success at {it}: main - old {d:+.2f} [{lo:+.2f}, {hi:+.2f}]" for it, (d, lo, hi) in diffs.items()
-              if hi < 0]  # fmt: skip
-    faster = [f"eval success at {it}: main - old {d:+.2f} [{lo:+.2f}, {hi:+.2f}]" for it, (d, lo, hi) in diffs.items()
-              if lo > 0]  # fmt: skip
-    if p < 0.05:
-        (slower if med["main"] > med["old"] else faster).insert(0, f"Mann-Whitney p = {p:.3g}")
+    where = sorted({(r.info.get("machine", "not recorded"), r.info.get("mujoco", "not recorded")) for r in runs})
+    if len(where) > 1:
+        shown = "; ".join(f"{m}, mujoco {j}" for m, j in where)
+        return f"Verdict: none: the runs come from several machines or mujoco versions ({shown}); rerun on one."
     n_old, n_main = len(finished["old"]), len(finished["main"])
+    slower, faster = [], []
+    if p < 0.05:
+        (faster if u > n_old * n_main / 2 else slower).append(f"Mann-Whitney U = {u:g}, p = {p:.3g}")
+    for cp in checkpoints(runs, s):
+        side = cp.gap()
+        if side:
+            (ol, oh), (ml, mh) = cp.ci("old"), cp.ci("main")
+            (slower if side == "slower" else faster).append(
+                f"capped eval success at {cp.iteration}: old {cp.mean('old'):.2f} [{ol:.2f}, {oh:.2f}], "
+                f"main {cp.mean('main'):.2f} [{ml:.2f}, {mh:.2f}]"
+            )
     if slower and not faster:
         return f"Verdict: main is slower ({'; '.join(slower)}; n = {n_old} old, {n_main} main): bisect it."
     if faster and not slower:
@@ -523,19 +580,24 @@ def verdict(runs: list[Run], s: Settings, finished: dict[str, list[float]], p: f
     lo, hi = bootstrap_diff_ci(a, b)
     size = (
         f"mean iterations to 90% main - old {np.mean(b) - np.mean(a):+.1f} [{lo:+.1f}, {hi:+.1f}] (95% bootstrap CI"
-        + (f"; censored runs counted as {s.iterations + 1}, so a lower bound on their side)" if censored else ")")
+        + (f"; censored runs counted as {s.iterations + 1}, so a bound, not an estimate)" if censored else ")")
     )
     return (
         f"Verdict: the same. No difference at this sample size (n = {n_old} old, {n_main} main): Mann-Whitney "
-        f"p = {p:.3g} (>= 0.05), medians {med['old']:g} (old) and {med['main']:g} (main), and every CI of main - "
-        f"old eval success at {', '.join(map(str, diffs))} holds 0; {size}: a difference inside that interval is "
-        "not ruled out."
+        f"U = {u:g}, p = {p:.3g} (>= 0.05), median iterations to 90% {_median(a, s)} (old) and {_median(b, s)} "
+        f"(main), and the two codes' CIs of capped eval success overlap at iterations "
+        f"{', '.join(map(str, CHECKPOINTS))}; {size}: a difference inside that interval is not ruled out."
     )
 
 
-def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
+def _median(vals: list[float], s: Settings) -> str:
     import numpy as np
 
+    m = float(np.median(vals))
+    return f"> {s.iterations}" if m > s.iterations else f"{m:g}"
+
+
+def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
     lines = []
     to = {c: [(r.seed, iterations_to(r, s)) for r in runs if r.code == c] for c in CODES}
     finished = {c: [v for _, v in to[c] if v is not None] for c in CODES}
@@ -546,11 +608,7 @@ def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
             for sd, v in to[c]
             if v is not None
         )
-        med = ""
-        if vals:
-            med = f"; median {np.median(vals):g}" + (
-                " (> means censored)" if any(v > s.iterations for v in vals) else ""
-            )
+        med = f"; median {_median(vals, s)}" if vals else ""
         lines.append(f"- iterations to 90%, {c}: {shown or 'no finished run'}{med}")
     n_done = {c: len(finished[c]) for c in CODES}
     if min(n_done.values()) < len(s.seeds):
@@ -563,33 +621,29 @@ def statistics_lines(runs: list[Run], s: Settings) -> list[str]:
         )
     mw = mann_whitney(finished["old"], finished["main"])
     if min(n_done.values()) == len(s.seeds) and mw is not None:
-        lines.append("- " + verdict(runs, s, finished, mw[1]))
+        lines.append("- " + verdict(runs, s, finished, *mw))
     if mw is None:
         lines.append("- Mann-Whitney U (old vs main, finished runs): too few finished runs yet.")
     else:
         lines.append(
-            f"- Mann-Whitney U (old vs main, finished runs, censored ranked last, two-sided, exact by permutation): "
-            f"U = {mw[0]:g}, p = {mw[1]:.3g} (n = {len(finished['old'])} old, {len(finished['main'])} main)."
+            "- Mann-Whitney U (old vs main, finished runs, censored ranked last, two-sided, exact by permutation; "
+            f"U counts the (old, main) pairs where old took longer): U = {mw[0]:g}, p = {mw[1]:.3g} "
+            f"(n = {len(finished['old'])} old, {len(finished['main'])} main)."
         )
-    for it in CHECKPOINTS:
-        vals = {c: [] for c in CODES}
-        carried = {c: 0 for c in CODES}
-        for r in runs:
-            v, c = r.success_at(it)
-            if v is not None:
-                vals[r.code].append(v)
-                carried[r.code] += c
+    for cp in checkpoints(runs, s):
         parts = []
         for c in CODES:
-            v = vals[c]
-            text = _fmt_ci(float(np.mean(v)) if v else 0.0, bootstrap_ci(v), len(v))
-            parts.append(f"{c} {text}" + (f", {carried[c]} carried" if carried[c] else ""))
+            text = _fmt_ci(cp.mean(c) if cp.values[c] else 0.0, cp.ci(c), len(cp.values[c]))
+            parts.append(f"{c} {text}" + (f", {cp.carried[c]} carried" if cp.carried[c] else ""))
         d = ""
-        if vals["old"] and vals["main"]:
-            diff = np.mean(vals["main"]) - np.mean(vals["old"])
-            lo, hi = bootstrap_diff_ci(vals["old"], vals["main"])
+        if cp.values["old"] and cp.values["main"]:
+            diff, lo, hi = cp.diff()
             d = f"; main - old {diff:+.2f}" + (f" [{lo:+.2f}, {hi:+.2f}]" if lo == lo else "")
-        lines.append(f"- eval success at iteration {it} (mean, 95% bootstrap CI): " + "; ".join(parts) + d)
+        lines.append(
+            f"- eval success at iteration {cp.iteration}, capped at {s.stop_at:.0%} (mean, 95% bootstrap CI): "
+            + "; ".join(parts)
+            + d
+        )
     return lines
 
 

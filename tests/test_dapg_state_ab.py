@@ -140,13 +140,14 @@ def test_stop_at_success_ends_the_run_as_a_finished_one(tmp_path, shared_data) -
         assert [int(float(r["iteration"])) for r in csv.DictReader(f)] == [0, 1]
 
 
-def _campaign(ab, reach: dict[str, list[int]], s) -> tuple[list, dict[str, list[float]]]:
-    """Runs that sit at 0 and reach 0.95 at the given iteration, and their iterations to 90%."""
+def _campaign(ab, reach: dict[str, list[int]], s, top: dict[str, float] | None = None, machine: dict | None = None):
+    """Runs that sit at 0 and reach ``top`` (0.95) at the given iteration, and their iterations to 90%."""
     runs = []
     for code, its in reach.items():
         for seed, k in enumerate(its):
-            r = rows([0.0] * k + [0.95])
-            runs.append(ab.Run(code, seed, r, {"state": ab.run_state(r, s)}))
+            r = rows([0.0] * k + [(top or {}).get(code, 0.95)])
+            info = {"state": ab.run_state(r, s), "machine": (machine or {}).get(code, "cpu"), "mujoco": "9.9"}
+            runs.append(ab.Run(code, seed, r, info))
     finished = {c: [ab.iterations_to(r, s) for r in runs if r.code == c] for c in ab.CODES}
     return runs, finished
 
@@ -157,17 +158,77 @@ def test_verdict_names_a_slower_main_and_says_same_for_interleaved_seeds(ab) -> 
     mean difference; a main slower only at iteration 40's eval is caught by the CI rule alone."""
     s = ab.Settings()
     runs, fin = _campaign(ab, {"old": [50, 52, 54, 56, 58], "main": [90, 92, 94, 96, 98]}, s)
-    p = ab.mann_whitney(fin["old"], fin["main"])[1]
+    u, p = ab.mann_whitney(fin["old"], fin["main"])
     assert p == pytest.approx(2 / math.comb(10, 5), abs=1e-9)
-    assert ab.verdict(runs, s, fin, p).startswith("Verdict: main is slower (Mann-Whitney p = 0.00794")
+    assert ab.verdict(runs, s, fin, u, p).startswith("Verdict: main is slower (Mann-Whitney U = 0, p = 0.00794")
+    runs, fin = _campaign(ab, {"old": [90, 92, 94, 96, 98], "main": [50, 52, 54, 56, 58]}, s)
+    assert ab.verdict(runs, s, fin, *ab.mann_whitney(fin["old"], fin["main"])).startswith(
+        "Verdict: main is faster (Mann-Whitney U = 25, p = 0.00794"
+    )
     runs, fin = _campaign(ab, {"old": [10, 30, 50, 70, 90], "main": [20, 40, 60, 80, 100]}, s)
-    p = ab.mann_whitney(fin["old"], fin["main"])[1]
-    text = ab.verdict(runs, s, fin, p)
+    text = ab.verdict(runs, s, fin, *ab.mann_whitney(fin["old"], fin["main"]))
     # independent: the mean difference of the two lists by hand, (300 - 250) / 5 = +10
     assert text.startswith("Verdict: the same.") and "main - old +10.0 [" in text
     runs, fin = _campaign(ab, {"old": [30, 31, 32, 33, 34], "main": [41, 42, 43, 44, 20]}, s)
-    p = ab.mann_whitney(fin["old"], fin["main"])[1]
+    u, p = ab.mann_whitney(fin["old"], fin["main"])
     # U = 5 (every old run after main's 20 only): 19 of the 252 splits have U <= 5, so p = 38/252
     assert p == pytest.approx(38 / 252, abs=1e-9)
-    text = ab.verdict(runs, s, fin, p)  # at iteration 40 old 0.95 each, main 0.95 once: -0.76
-    assert text.startswith("Verdict: main is slower (eval success at 40: main - old -0.76 [")
+    text = ab.verdict(runs, s, fin, u, p)  # at iteration 40 old 0.9 (capped) each, main once: mean 0.18
+    assert text.startswith("Verdict: main is slower (capped eval success at 40: old 0.90 [0.90, 0.90], main 0.18 [")
+
+
+def test_verdict_ignores_what_stopped_runs_scored_above_the_stop_level(ab) -> None:
+    """Every run reaching 90% at the same iteration, old's at 0.92 and main's at 0.96: carried forward
+    uncapped, the checkpoint CIs would be [0.92, 0.92] and [0.96, 0.96], a "gap" from eval noise."""
+    s = ab.Settings()
+    runs, fin = _campaign(ab, {"old": [30] * 5, "main": [30] * 5}, s, top={"old": 0.92, "main": 0.96})
+    assert ab.verdict(runs, s, fin, *ab.mann_whitney(fin["old"], fin["main"])).startswith("Verdict: the same.")
+
+
+def test_no_verdict_across_machines(ab) -> None:
+    s = ab.Settings()
+    runs, fin = _campaign(ab, {"old": [50] * 5, "main": [90] * 5}, s, machine={"old": "cpu A", "main": "cpu B"})
+    assert ab.verdict(runs, s, fin, *ab.mann_whitney(fin["old"], fin["main"])).startswith("Verdict: none: the runs")
+
+
+def test_the_bc_row_does_not_finish_a_run(ab) -> None:
+    """The trainer stops at an RL iteration's eval only: a BC eval at 95% leaves the run going."""
+    s = ab.Settings(iterations=5)
+    r = rows([0.95, 0.2])
+    assert ab.run_state(r, s) == "partial"
+    assert ab.Run("old", 0, r, {"state": "partial"}).first_at(0.9) is None
+
+
+def test_bootstrap_ci_agrees_with_scipy(ab) -> None:
+    """The percentile CI of the mean against scipy.stats.bootstrap's (its own resampling)."""
+    from scipy import stats
+
+    v = [0.0, 0.04, 0.12, 0.48, 0.92, 0.2, 0.4]
+    ref = stats.bootstrap((v,), lambda x: sum(x) / len(x), vectorized=False, method="percentile",
+                          n_resamples=10_000, rng=1).confidence_interval  # fmt: skip
+    lo, hi = ab.bootstrap_ci(v)
+    assert lo == pytest.approx(ref.low, abs=0.02) and hi == pytest.approx(ref.high, abs=0.02)
+
+
+def test_sync_keeps_a_longer_committed_log(ab, tmp_path, monkeypatch) -> None:
+    """A run restarted from 0 after its folder was lost does not shorten the committed log."""
+    logs, runs = tmp_path / "logs", tmp_path / "runs"
+    (runs / "old_s0").mkdir(parents=True)
+    logs.mkdir()
+    monkeypatch.setattr(ab, "LOGS", logs)
+
+    def write(path, r):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(r[0]))
+            w.writeheader()
+            w.writerows(r)
+
+    write(logs / "old_s0_metrics.csv", rows([0, 0.1, 0.2, 0.3]))
+    write(runs / "old_s0" / "metrics.csv", rows([0, 0.1]))
+    s = ab.Settings(seeds=(0,), iterations=10)
+    ab.sync(runs, s)
+    assert len(ab.read_rows(logs / "old_s0_metrics.csv")) == 4
+    write(runs / "old_s0" / "metrics.csv", rows([0, 0.1, 0.2, 0.3, 0.4]))
+    ab.sync(runs, s)
+    assert len(ab.read_rows(logs / "old_s0_metrics.csv")) == 5
+    assert json.loads((logs / "old_s0_run.json").read_text())["last_iteration"] == 4
