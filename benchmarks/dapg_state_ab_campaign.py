@@ -384,7 +384,7 @@ def curves(runs: list[Run], s: Settings):
 def plot(runs: list[Run], s: Settings, path: Path) -> Path:
     from hindex_repr.figures import atomic_savefig, new_figure
 
-    fig, ax = new_figure(1, 1, figsize=(10, 4.5))
+    fig, (ax, ax2) = new_figure(1, 2, figsize=(14, 4.5), width_ratios=(2.2, 1))
     colours = {"old": "C0", "main": "C3"}
     for r in runs:
         ax.plot([x["iteration"] for x in r.rows], [100 * x["eval_success"] for x in r.rows], color=colours[r.code],
@@ -409,6 +409,22 @@ def plot(runs: list[Run], s: Settings, path: Path) -> Path:
            title="State DAPG door (25 human demos, v0 reward): old code vs main, thin lines = runs")  # fmt: skip
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
+    # the primary outcome: the fraction of each code's runs that have reached 90% by each iteration
+    # (runs still going count in the denominator: an empirical CDF, not a survival estimate)
+    for code in CODES:
+        mine = [r for r in runs if r.code == code]
+        firsts = sorted(f for r in mine if (f := r.first_at(s.stop_at)) is not None)
+        if not mine:
+            continue
+        xs = [0] + [x for f in firsts for x in (f, f)] + [s.iterations]
+        ys = [0] + [y for i in range(len(firsts)) for y in (i / len(mine), (i + 1) / len(mine))]
+        ys.append(ys[-1])
+        ax2.plot(xs, [100 * y for y in ys], color=colours[code], lw=2,
+                 label=f"{code}: {len(firsts)} of {len(mine)} runs")  # fmt: skip
+    ax2.set(xlabel="DAPG iteration", ylabel=f"runs with an eval >= {s.stop_at:.0%} so far (%)",
+            xlim=(0, s.iterations), ylim=(-2, 102), title=f"iterations to {s.stop_at:.0%}, per code")  # fmt: skip
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     return atomic_savefig(fig, path, dpi=110)
 
@@ -483,7 +499,12 @@ def report(s: Settings) -> Path:
         f"stopped mid-run; they resume): {', '.join(partial) or 'none'}. Not started: {', '.join(missing) or 'none'}."
         + (" The campaign continues." if partial or missing else " The campaign is complete."),
         "success_at_N: eval success at iteration N; `(carried)`: the run had stopped at 90% earlier, its last "
-        "value carried forward. median_s_per_iteration: wall time between logged rows (both codes under the "
+        "value carried forward. The statistics compare these capped at the stop level (90%): what a run scored "
+        "above it at stopping (0.92, 0.96, 1.0) is one draw of 25-episode eval noise. The figure's right panel is "
+        "the primary outcome: the share of each code's runs that have reached 90% by each iteration. "
+        "Determinism across machines of one kind: old s3 was cut off at iteration 12 when its machine was shut "
+        "down and ran again from iteration 0 on a fresh AMD EPYC machine; its first 12 rows equal the earlier "
+        "ones in every logged value. median_s_per_iteration: wall time between logged rows (both codes under the "
         "same sharing; not a speed benchmark).",
         "Logs: `benchmarks/results/dapg_state_ab/<code>_s<seed>_metrics.csv` (each run's metrics.csv); "
         "`python benchmarks/dapg_state_ab_campaign.py report` rebuilds this file and the figure from them. "
@@ -491,9 +512,8 @@ def report(s: Settings) -> Path:
     ]
     md = write_results("dapg_state_ab", rows, "State DAPG door, whole curves: old code vs main (issue 37)", notes)
     fig = plot(runs, s, RESULTS / "dapg_state_ab_curves.png")
-    md.write_text(
-        md.read_text() + "\n## Statistics so far\n\n" + "\n".join(stats_lines) + f"\n\n![{fig.name}]({fig.name})\n"
-    )
+    heading = "Statistics" if not (partial or missing) else "Statistics so far"
+    md.write_text(md.read_text() + f"\n## {heading}\n\n" + "\n".join(stats_lines) + f"\n\n![{fig.name}]({fig.name})\n")
     return md
 
 

@@ -221,3 +221,69 @@ def test_the_docs_task_table_is_the_registry(capsys) -> None:
     assert documented, "docs/envs.md lost its task table"
     assert RL_APP.main(["tasks"]) == 0
     assert documented.group(1) == capsys.readouterr().out
+
+
+def documented_benchmark_commands() -> list[tuple[str, Path, list[str]]]:
+    """(where, script, argv) for every ``python benchmarks/<script>.py ...`` line in a bash block of
+    README.md and docs/ (a shell redirection, ``&`` or pipe ends the arguments)."""
+    out = []
+    for md in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        for block in re.findall(r"```bash\n(.*?)```", md.read_text(), flags=re.S):
+            for line in re.sub(r"\s*\\\n\s*", " ", block).splitlines():
+                words = shlex.split(line.split(" #")[0], comments=False)
+                at = next((i for i, w in enumerate(words[:-1]) if w.endswith("python")
+                           and words[i + 1].startswith("benchmarks/")), None)  # fmt: skip
+                if at is None:
+                    continue
+                args = []
+                for w in words[at + 2 :]:
+                    if w in ("&", "|", "&&", ";") or w.startswith((">", "2>", "<")):
+                        break
+                    args.append(w)
+                out.append((f"{md.name}: {line.strip()}", REPO / words[at + 1], args))
+    return out
+
+
+BENCH_COMMANDS = documented_benchmark_commands()
+
+
+class _Parsed(Exception):
+    """Raised by the patched parse_args once a script's arguments parsed: the job itself never runs."""
+
+
+@pytest.mark.parametrize(("where", "script", "args"), BENCH_COMMANDS, ids=[w for w, _, _ in BENCH_COMMANDS])
+def test_documented_benchmark_command_parses(where, script, args, monkeypatch) -> None:
+    """A benchmark command the docs show names a script that exists and flags its parser accepts
+    (argparse exits 2 on an unknown flag or a bad value); the run stops right after parsing."""
+    import argparse
+    import runpy
+    import sys
+
+    assert script.is_file(), f"{where}: {script.relative_to(REPO)} does not exist"
+    original = argparse.ArgumentParser.parse_args
+
+    def parse_then_stop(self, *a, **k):
+        raise _Parsed(original(self, *a, **k))
+
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parse_then_stop)
+    monkeypatch.setattr(sys, "argv", [str(script), *args])
+    monkeypatch.syspath_prepend(str(script.parent))
+    with pytest.raises(_Parsed):
+        runpy.run_path(str(script), run_name="__main__")
+
+
+def test_benchmark_commands_are_found_and_a_bad_flag_fails(monkeypatch) -> None:
+    """The finder sees the campaign's two commands, and the check above fails on a flag that is not
+    the script's (so a renamed flag in a doc cannot pass)."""
+    import runpy
+    import sys
+
+    found = {(s.name, tuple(a)) for _, s, a in BENCH_COMMANDS}
+    assert ("dapg_state_ab_campaign.py", ("report",)) in found
+    assert ("dapg_state_ab_campaign.py", ("run", "--runs", "/work/ab37-runs")) in found
+    script = REPO / "benchmarks" / "dapg_state_ab_campaign.py"
+    monkeypatch.setattr(sys, "argv", [str(script), "report", "--no-such-flag"])
+    monkeypatch.syspath_prepend(str(script.parent))
+    with pytest.raises(SystemExit) as e:
+        runpy.run_path(str(script), run_name="__main__")
+    assert e.value.code == 2
