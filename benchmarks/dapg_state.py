@@ -133,6 +133,12 @@ def main() -> None:
             "0's 127 rows equal the row before's in every logged value; its wall time is longer because this shared "
             "machine ran slower in that session (its rl_throughput reference row: 3.66 env-steps/s against "
             "4.56 the stop before), so only the interleaved A/B compares the two codes' speed.",
+            "The AMD EPYC (AVX2 only) / mujoco 4.2.0 rows: the stage-3 goal (door to >= 90% in under 15 minutes on "
+            "2 cores), `--seeds 0 1 --iterations 150 --stop-at 0.9 --workers 2`, each seed alone on both cores "
+            "(torch's 2 threads), about 5.8 s an iteration: seed 0 at iteration 94 in 9.0 min, seed 1 at 64 in "
+            "6.3 min. The same code in the A/B campaign (1 worker, 1 thread) took 49 and 77: at two threads BC "
+            "rounds differently (iteration 0's eval return differs in the 5th digit), and the curve is another draw "
+            "from the spread below.",
         ],
     )
     figures = sorted(p.name for p in RESULTS.glob("dapg_state_*_seeds.png"))
@@ -197,7 +203,8 @@ def seed_spread_lines() -> list[str]:
         lines.append(
             "- From the A/B campaign (`dapg_state_ab.md`, its verdict and statistics there). One seed's number also "
             "moves with the machine and mujoco version (the rows above: seed 0 took 124 iterations on the AMX Xeon "
-            "under mujoco 4.1.0), so read a single run against this spread, not against one other run."
+            "under mujoco 4.1.0), and with the thread count (the AMD EPYC rows above, at 2 threads: 94 and 64 "
+            "against 49 and 77 at one), so read a single run against this spread, not against one other run."
         )
     return lines
 
