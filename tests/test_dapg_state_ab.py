@@ -26,6 +26,14 @@ def rows(successes: list[float]) -> list[dict[str, float]]:
     return [{"iteration": float(i), "eval_success": v, "wall_s": 10.0 * i} for i, v in enumerate(successes)]
 
 
+def write_log(path: Path, r: list[dict[str, float]]) -> None:
+    """``r`` as a metrics.csv, the layout the trainer writes."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(r[0]))
+        w.writeheader()
+        w.writerows(r)
+
+
 def test_run_states_and_censoring(ab) -> None:
     s = ab.Settings(seeds=(0,), iterations=5, stop_at=0.9)
     reached, censored, going = rows([0, 0.2, 0.92]), rows([0, 0.1, 0.3, 0.5, 0.6, 0.8]), rows([0, 0.5])
@@ -63,10 +71,7 @@ def test_report_from_logs_alone(ab, tmp_path, monkeypatch) -> None:
         "main_s0": rows([0, 0.1, 0.4, 0.5]),
         "old_s1": rows([0, 0.2]),
     }.items():
-        with open(logs / f"{name}_metrics.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(r[0]))
-            w.writeheader()
-            w.writerows(r)
+        write_log(logs / f"{name}_metrics.csv", r)
         (logs / f"{name}_run.json").write_text(json.dumps({"machine": "test CPU (AVX2), 1 threads", "mujoco": "9.9"}))
     monkeypatch.setattr(ab, "LOGS", logs)
     monkeypatch.setattr(ab, "RESULTS", tmp_path)
@@ -89,10 +94,7 @@ def test_report_with_one_finished_run_on_a_side(ab, tmp_path, monkeypatch) -> No
     logs = tmp_path / "dapg_state_ab"
     logs.mkdir()
     for name, r in {"old_s0": rows([0, 0.95]), "main_s0": rows([0, 0.92]), "old_s1": rows([0, 0.3, 0.91])}.items():
-        with open(logs / f"{name}_metrics.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(r[0]))
-            w.writeheader()
-            w.writerows(r)
+        write_log(logs / f"{name}_metrics.csv", r)
     monkeypatch.setattr(ab, "LOGS", logs)
     monkeypatch.setattr(ab, "RESULTS", tmp_path)
     monkeypatch.setattr(common, "RESULTS", tmp_path)
@@ -217,18 +219,12 @@ def test_sync_keeps_a_longer_committed_log(ab, tmp_path, monkeypatch) -> None:
     logs.mkdir()
     monkeypatch.setattr(ab, "LOGS", logs)
 
-    def write(path, r):
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(r[0]))
-            w.writeheader()
-            w.writerows(r)
-
-    write(logs / "old_s0_metrics.csv", rows([0, 0.1, 0.2, 0.3]))
-    write(runs / "old_s0" / "metrics.csv", rows([0, 0.1]))
+    write_log(logs / "old_s0_metrics.csv", rows([0, 0.1, 0.2, 0.3]))
+    write_log(runs / "old_s0" / "metrics.csv", rows([0, 0.1]))
     s = ab.Settings(seeds=(0,), iterations=10)
     ab.sync(runs, s)
     assert len(ab.read_rows(logs / "old_s0_metrics.csv")) == 4
-    write(runs / "old_s0" / "metrics.csv", rows([0, 0.1, 0.2, 0.3, 0.4]))
+    write_log(runs / "old_s0" / "metrics.csv", rows([0, 0.1, 0.2, 0.3, 0.4]))
     ab.sync(runs, s)
     assert len(ab.read_rows(logs / "old_s0_metrics.csv")) == 5
     assert json.loads((logs / "old_s0_run.json").read_text())["last_iteration"] == 4

@@ -26,17 +26,22 @@ def documented_commands() -> list[tuple[str, list[str]]]:
     return out
 
 
+def bash_lines(text: str) -> list[str]:
+    """The command lines of a markdown text's bash blocks; a command continued over lines with a
+    trailing backslash is one line (all its flags are checked)."""
+    blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+    return [line for block in blocks for line in re.sub(r"\s*\\\n\s*", " ", block).splitlines()]
+
+
 def commands_in(text: str, name: str) -> list[tuple[str, list[str]]]:
     """``documented_commands`` for one markdown text called ``name``."""
     out = []
-    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
-        # a command continued over lines with a trailing backslash is one command: all its flags are checked
-        for line in re.sub(r"\s*\\\n\s*", " ", block).splitlines():
-            for part in line.split("&&"):
-                words = shlex.split(part.split(" #")[0], comments=False)
-                words = [w.removeprefix(".venv/bin/") for w in words]
-                if words and words[0] in APPS:
-                    out.append((f"{name}: {part.strip()}", words))
+    for line in bash_lines(text):
+        for part in line.split("&&"):
+            words = shlex.split(part.split(" #")[0], comments=False)
+            words = [w.removeprefix(".venv/bin/") for w in words]
+            if words and words[0] in APPS:
+                out.append((f"{name}: {part.strip()}", words))
     return out
 
 
@@ -228,19 +233,18 @@ def documented_benchmark_commands() -> list[tuple[str, Path, list[str]]]:
     README.md and docs/ (a shell redirection, ``&`` or pipe ends the arguments)."""
     out = []
     for md in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
-        for block in re.findall(r"```bash\n(.*?)```", md.read_text(), flags=re.S):
-            for line in re.sub(r"\s*\\\n\s*", " ", block).splitlines():
-                words = shlex.split(line.split(" #")[0], comments=False)
-                at = next((i for i, w in enumerate(words[:-1]) if w.endswith("python")
-                           and words[i + 1].startswith("benchmarks/")), None)  # fmt: skip
-                if at is None:
-                    continue
-                args = []
-                for w in words[at + 2 :]:
-                    if w in ("&", "|", "&&", ";") or w.startswith((">", "2>", "<")):
-                        break
-                    args.append(w)
-                out.append((f"{md.name}: {line.strip()}", REPO / words[at + 1], args))
+        for line in bash_lines(md.read_text()):
+            words = shlex.split(line.split(" #")[0], comments=False)
+            at = next((i for i, w in enumerate(words[:-1]) if w.endswith("python")
+                       and words[i + 1].startswith("benchmarks/")), None)  # fmt: skip
+            if at is None:
+                continue
+            args = []
+            for w in words[at + 2 :]:
+                if w in ("&", "|", "&&", ";") or w.startswith((">", "2>", "<")):
+                    break
+                args.append(w)
+            out.append((f"{md.name}: {line.strip()}", REPO / words[at + 1], args))
     return out
 
 
