@@ -82,6 +82,17 @@ def run_sweep(name: str, flags: list[str], root: Path) -> tuple[Path, tuple[floa
     return out, (load, os.getloadavg()[0])
 
 
+def phase_pairs(predicted: dict[str, float], actual: dict[str, float]) -> str:
+    """``start 0.2>0.1, demos 1.2>1.3, ...``: each phase's predicted and actual seconds (the trial's
+    ``DONE.json``), the phases where either is at least 0.05 s; where a miss comes from."""
+    pairs = []
+    for k in dict.fromkeys([*predicted, *actual]):
+        p, a = predicted.get(k, 0.0), actual.get(k)
+        if max(p, a or 0.0) >= 0.05:
+            pairs.append(f"{k} {p:.1f}>{'?' if a is None else f'{a:.1f}'}")
+    return ", ".join(pairs)
+
+
 def rows_of(protocol: str, flags: list[str], sweep: Path) -> list[dict]:
     """One row per trial: predicted and actual wall time and peak memory."""
     doc = json.loads((sweep / "sweep.json").read_text())
@@ -102,6 +113,7 @@ def rows_of(protocol: str, flags: list[str], sweep: Path) -> list[dict]:
             "actual_peak_mem_mb": t.get("peak_mem_mb", ""),
             "mem_within_30pct": bool(t.get("peak_mem_mb") and est.get("peak_mem_mb")
                                      and abs(t["peak_mem_mb"] / est["peak_mem_mb"] - 1) <= WITHIN),
+            "phases_predicted_to_actual_s": phase_pairs(est.get("phases") or {}, t.get("phases_s") or {}),
         })  # fmt: skip
     return out
 
@@ -140,6 +152,10 @@ def cost(argv: list[str] | None = None) -> None:
         *(f"{name}: load average {a:.1f} at its start, {b:.1f} at its end (2 cores)" for name, (a, b) in loads.items()),
         "peak memory: predicted (probe resident size + frames + features + an iteration's buffers) against the "
         "trial's own measured peak (this process and its env workers, sampled every 0.5 s)",
+        "phases: each phase's predicted > actual seconds (start, demos, bc, eval, rl, save, finish; the trial's "
+        "DONE.json), where either is at least 0.05 s",
+        "demo-feature cache: as found on disk (the estimate reads it: a trial whose demo features are cached is "
+        "priced at reading its demo file alone)",
         "rrl runs at RANDOM WEIGHTS (the same compute as the official weights); the flags shrink each protocol to "
         "seconds, so these trials are not the protocols' records",
         f"HINDEX_DATA_DIR={os.environ.get('HINDEX_DATA_DIR', 'unset')}",

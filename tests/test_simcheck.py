@@ -568,6 +568,11 @@ def test_peak_memory_is_the_blocks_own_and_a_sweep_records_it(shared_data, tmp_p
     with open(tmp_path / "s" / "report" / "cost.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert float(row["actual_peak_mem_mb"]) == trial["peak_mem_mb"]
+    # where the time went, per phase (the trial's DONE.json), and the phase the prediction missed most
+    from hindex_rl.trainer import PHASES
+
+    assert set(trial["phases_s"]) == set(PHASES) and sum(trial["phases_s"].values()) <= trial["wall_s"]
+    assert row["largest_phase_miss"].split()[0] in PHASES and "s predicted" in row["largest_phase_miss"]
 
 
 def test_budget_checks_name_disk_memory_and_long_sweeps(tmp_path) -> None:

@@ -582,6 +582,7 @@ def cached_features(
     sequential: bool = True,
     on_episode: Callable[[int, int], None] | None = None,
     lengths: Sequence[int] | None = None,
+    alias: str | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Demo (features, actions) per episode, computed once per key, cached as safetensors + JSON.
 
@@ -600,7 +601,9 @@ def cached_features(
     per ``batch_size`` chunk, observations as long as the actions). ``on_episode(done, total)``
     after each episode is encoded. ``lengths``: the
     steps of each demo; an entry whose episodes or rows do not match them (a cache written by an
-    interrupted or buggy run) is rebuilt with a warning, never used short.
+    interrupted or buggy run) is rebuilt with a warning, never used short. ``alias``: a name the
+    entry is also recorded under once read or written (``demo_cache.BY_CONFIG``: its config fields,
+    so the cost estimate knows it is cached before the encoder is loaded).
     """
 
     def encode(observations) -> list[np.ndarray]:
@@ -645,6 +648,7 @@ def cached_features(
             if problem:
                 warnings.warn(f"demo-feature cache entry {path} {problem}; rebuilding it", stacklevel=2)
             else:
+                _record_alias(cache_dir, alias, path)
                 return feats, acts
         except (DataError, KeyError) as exc:
             warnings.warn(f"demo-feature cache entry {path} is corrupt ({exc}); rebuilding it", stacklevel=2)
@@ -656,4 +660,13 @@ def cached_features(
     tensors |= {f"act{i}": torch.from_numpy(a) for i, a in enumerate(acts)}
     save_safetensors_atomic(path, tensors, {"key": json.dumps(full, sort_keys=True, default=str)})
     atomic_write_json(path.with_suffix(".json"), full)
+    _record_alias(cache_dir, alias, path)
     return feats, acts
+
+
+def _record_alias(cache_dir: Path, alias: str | None, entry: Path) -> None:
+    """Name ``entry`` by ``alias`` too (see ``cached_features``)."""
+    if alias is not None:
+        from .demo_cache import BY_CONFIG
+
+        atomic_write_json(cache_dir / BY_CONFIG / f"{alias}.json", {"entry": entry.name})

@@ -57,6 +57,12 @@ class StateRollouts:
         else:
             _init_worker(*args, threads=None)
 
+    @property
+    def in_background(self) -> bool:
+        """Whether ``submit`` returns at once while worker processes roll out (more than one
+        process); with one, the rounds run in this process when submitted."""
+        return self._pool is not None
+
     def env_config(self) -> dict:
         """The env's own description (for config.json), from a worker's env."""
         if self._pool is None:

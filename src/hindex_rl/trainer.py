@@ -30,12 +30,17 @@ from .agent import build_features, build_policy, load_agent_state, policy_state
 from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
 from .allocator import keep_freed_memory
 from .config import TrainConfig, execution_keys
+from .demo_cache import demo_cache_alias
 from .features import cached_features, weights_label
 from .metrics import COLUMNS, RowLog, TensorBoardLog, plot_learning_curve
 from .progress import PhaseLog
 from .protocols import get_protocol
 from .sampler import Sampler, ends_terminal, evaluate_policy_later
 from .tasks.spec import TaskSpec
+
+PHASES = ("start", "demos", "bc", "eval", "rl", "save", "finish")
+"""The phases a run's wall time is split into (``Trainer.phase_s``; ``DONE.json``'s ``phases_s``): the
+cost model's (``hindex_rl.bench.estimate.Estimate.phases``) and ``save``, the checkpoints."""
 
 KIND = "rl"
 """The run kind RL runs record in ``config.json`` and their checkpoint format."""
@@ -72,6 +77,15 @@ def _stored_config(out: Path) -> dict | None:
         return None
 
 
+def bc_evaluations(cfg: TrainConfig) -> list[int]:
+    """The BC epochs after which a run evaluates its policy, in order: every ``bc_eval_every``-th
+    epoch before the last (``learner='bc'`` only) and the last, always once. The trainer reads it
+    to decide, the cost estimate to count what the trainer will do."""
+    every = cfg.eval.bc_eval_every if cfg.learner == "bc" else 0
+    last = cfg.algo.bc_epochs
+    return [*(range(every, last, every) if every else ()), last]
+
+
 def _seeds(cfg: TrainConfig, iteration: int, n: int) -> list[int]:
     return [cfg.seed * 1_000_003 + iteration * 10_007 + i for i in range(n)]
 
@@ -94,6 +108,10 @@ class Trainer:
         self.phases = progress if isinstance(progress, PhaseLog) else None
         """Line progress (a sweep's trials), or None: then ``progress`` says whether bars show."""
         self.progress = progress is True
+        self.phase_s: dict[str, float] = dict.fromkeys(PHASES, 0.0)
+        """Seconds this process spent per phase of the cost model (``hindex_rl.bench.estimate``):
+        recorded in ``DONE.json`` so a prediction can be set beside what each phase took."""
+        t_start = time.perf_counter()
         # a resume may change an execution setting only where neither the stored run nor this one
         # depends on it (EMA-BN sees the worker layout: a packed run resumed exact would mix both)
         same = execution_keys(self.cfg)
@@ -115,6 +133,7 @@ class Trainer:
         except BaseException:
             self.close(discard=True)
             raise
+        self.phase_s["start"] = time.perf_counter() - t_start - self.phase_s["demos"]
 
     def _build(self) -> None:
         cfg = self.cfg
@@ -183,6 +202,14 @@ class Trainer:
     # --- setup -----------------------------------------------------------------------------
 
     def _demo_data(self) -> DemoData:
+        """The demos as the policy sees them (``_load_demo_data``), their seconds in ``phase_s``."""
+        t0 = time.perf_counter()
+        try:
+            return self._load_demo_data()
+        finally:
+            self.phase_s["demos"] += time.perf_counter() - t0
+
+    def _load_demo_data(self) -> DemoData:
         from . import demos as demo_lib
         from .envs import make
         from .envs.gl import backend_in_use
@@ -260,6 +287,7 @@ class Trainer:
             self.features, key, hindex_home() / "features", produce, update_stats=release or legacy,
             sequential=release,
             on_episode=lambda done, _: self._done(done), lengths=[len(d) for d in chosen],
+            alias=demo_cache_alias(cfg),
         )  # fmt: skip
         feats = [self.sampler.history.episode(f) for f in feats]  # per episode: windows never cross demos
         return DemoData(np.concatenate(feats).astype(np.float32), np.concatenate(acts).astype(np.float32))
@@ -334,6 +362,7 @@ class Trainer:
         g = torch.Generator().manual_seed(cfg.seed + 2)
         every = cfg.eval.bc_eval_every if cfg.learner == "bc" else 0
         last_epoch = cfg.algo.bc_epochs
+        midway = set(bc_evaluations(cfg)[:-1])  # the last epoch's evaluation is the final row's
         rows: list[dict] = []
 
         def row(epochs: int, loss: float, t_update: float, *, last: bool = False) -> dict:
@@ -355,7 +384,7 @@ class Trainer:
 
         def on_epoch(epochs: int, loss: float) -> None:
             self._done(epochs, f"loss {loss:.4g}")
-            if every and epochs % every == 0 and epochs < last_epoch:
+            if epochs in midway:
                 self._check_finite("behaviour cloning", loss)
                 r = row(epochs, loss, time.perf_counter() - t0)
                 r["wall_s"] = round(self.wall + time.perf_counter() - t0, 3)
@@ -378,6 +407,9 @@ class Trainer:
         self._check_finite("behaviour cloning", losses[-1] if losses else 0.0)
         final = row(last_epoch, loss, time.perf_counter() - t0 - sum(r["t_eval"] for r in rows), last=True)
         self.wall += time.perf_counter() - t0
+        evals = sum(r["t_eval"] for r in rows) + final["t_eval"]
+        self.phase_s["eval"] += evals
+        self.phase_s["bc"] += time.perf_counter() - t0 - evals
         final["wall_s"] = round(self.wall, 3)
         self.iteration = final["iteration"]
         return final
@@ -414,7 +446,10 @@ class Trainer:
         self._check_finite("the DAPG step", stats.kl, stats.alpha)
         # the evaluation needs only the stepped policy: state rollout workers run it while this
         # process fits the value baseline (t_eval is then what is left to wait for)
+        t_started = time.perf_counter()
         evaluation = self.evaluate_later()
+        # with no worker processes to run it apart, the evaluation ran as it was started: its time is the evaluation's
+        started = time.perf_counter() - t_started
         vf_loss = self.baseline.fit([t.obs for t in trajs], rets, minibatches=self.cfg.algo.minibatches)
         self._check_finite("the value-function fit", vf_loss)
         t2 = time.perf_counter()
@@ -422,6 +457,8 @@ class Trainer:
         t3 = time.perf_counter()
         self.env_steps += times.steps
         self.wall += t3 - t0
+        self.phase_s["rl"] += t2 - t0 - started
+        self.phase_s["eval"] += t3 - t2 + started
         self.iteration = k + 1
         return {
             "iteration": k + 1,
@@ -439,8 +476,8 @@ class Trainer:
             "t_env": times.env,
             "t_features": times.features,
             "t_policy": times.policy,
-            "t_update": t2 - t1,
-            "t_eval": t3 - t2,
+            "t_update": t2 - t1 - started,
+            "t_eval": t3 - t2 + started,
             "env_steps_per_s": times.steps / max(t1 - t0, 1e-9),
         }
 
@@ -465,6 +502,13 @@ class Trainer:
     # --- checkpoints -----------------------------------------------------------------------
 
     def save(self) -> Path:
+        t0 = time.perf_counter()
+        try:
+            return self._save()
+        finally:
+            self.phase_s["save"] += time.perf_counter() - t0
+
+    def _save(self) -> Path:
         tensors = policy_state(self.policy, self.features)
         tensors |= {f"baseline.{k}": v for k, v in self.baseline.net.state_dict().items()}
         opt_t, opt_meta = flatten_optimizer(self.baseline.optimizer, "vf_opt")
@@ -488,6 +532,10 @@ class Trainer:
         torch.set_rng_state(tensors["rng.torch"])
         self.noise.set_state(tensors["rng.noise"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_s"]
+
+    def _phase_seconds(self, finish: float) -> dict[str, float]:
+        """``phase_s`` with the run's end (learning curve) included, rounded for ``DONE.json``."""
+        return {k: round(v, 3) for k, v in (self.phase_s | {"finish": finish}).items()}
 
     # --- the whole run ---------------------------------------------------------------------
 
@@ -544,6 +592,7 @@ class Trainer:
         finally:
             bar.close()
             log.close()
+        t_finish = time.perf_counter()
         metrics = self.out / METRICS
         label = weights_label(self.features.fingerprint())
         title = f"{self.cfg.task}, {self.cfg.obs}, seed {self.cfg.seed}" + (
@@ -559,6 +608,7 @@ class Trainer:
                 "eval_return": last.get("eval_return"),
                 "eval_success": last.get("eval_success"),
                 "bc_only": bc_only,
+                "phases_s": self._phase_seconds(time.perf_counter() - t_finish),
             }
         )
         return metrics

@@ -31,11 +31,21 @@ import torch
 from hindex_repr.names import parse_encoder_name
 
 from ..config import TrainConfig, obs_encoder
+from ..demo_cache import demo_cache_key, demo_features_cached, release_ema
 
-PROBE_EPISODES = 16
-"""The most episodes a state probe samples (its rates do not depend on the budget's trajectories)."""
-PROBE_STEPS = {"pixels": 8, "state": 40}
-"""Steps per probe episode (pixels render every step; state steps are cheap)."""
+__all__ = ["demo_cache_key", "release_ema"]  # re-exported: they were defined here
+
+PROBE_STATE_SAMPLES = 2000
+"""Env steps a state probe samples at most (its rates do not depend on the budget's trajectories)."""
+PROBE_STEPS = {"pixels": 8, "state": 200}
+"""Steps per probe episode at most (the trial's horizon if shorter): pixels render every step; a
+state episode runs long enough that its reset costs what it costs the trial (40-step episodes once
+priced door's env step at 0.6-1.0 ms where its 200-step episodes took 0.45-0.53 ms)."""
+PROBE_MIN_S = 0.25
+"""A rate is timed over repeated calls until they add up to this long (at least 3), and the median
+call is kept: one call of tens of milliseconds once varied 1.6-2.3x between two probes of a quiet VM."""
+PROBE_DEMO_STEPS = 200
+"""Steps of the trial's first demo a state probe replays, where its demo file is on disk."""
 LOG_MB = 0.5
 """metrics.csv, learning_curve.png, config and TensorBoard events of a trial (measured: 0.1-0.4 MB)."""
 
@@ -64,6 +74,12 @@ class Probe:
     """What the probe itself took."""
     finish_s: float = 0.0
     """A trial's end: its learning curve drawn and saved (a second or two of matplotlib)."""
+    demo_load_s: float = 0.0
+    """Reading the trial's demo file (and, for state runs, making the env that replays it): once
+    per trial, whether or not its demo features are cached."""
+    demo_gen_s_per_step: float = 0.0
+    """Generating expert demos, per step of a rollout (the env and the expert policy), where the
+    trial's demo file is not on disk yet (0 where it is, or is not generated): once per machine."""
     vf_s_per_sample: float = 0.0
     """The value fit's share of ``update_s_per_sample``."""
     eval_overlaps: bool = False
@@ -89,15 +105,17 @@ def _rss_mb() -> float:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _warm_seconds(fn: Any, repeats: int = 2) -> float:
-    """Seconds ``fn()`` takes once warm: one untimed call, then the fastest of ``repeats``."""
+def _warm_seconds(fn: Any, *, min_s: float = PROBE_MIN_S, repeats: int = 3, most: int = 50) -> float:
+    """Seconds ``fn()`` takes once warm: one untimed call, then the median of timed calls repeated
+    until there are ``repeats`` and they add up to ``min_s`` (at most ``most``). The median, not the
+    fastest: a trial runs at the machine's usual pace, not at its best moment."""
     fn()
-    best = math.inf
-    for _ in range(repeats):
+    times: list[float] = []
+    while len(times) < most and (len(times) < repeats or sum(times) < min_s):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
 
 
 def probe(cfg: TrainConfig) -> Probe:
@@ -116,7 +134,9 @@ def probe(cfg: TrainConfig) -> Probe:
         # download (a user's factory is built as it will run), and without the column's adapter (its
         # values change no rate, and one pinned to the official weights' digest refuses random ones)
         cfg = cfg.replace(weights="random", adapter=None)
-    kw = cfg.env_kwargs() | {"max_episode_steps": PROBE_STEPS["pixels" if pixels else "state"]}
+    horizon = cfg.env.horizon or spec.horizon
+    length = max(1, min(horizon, PROBE_STEPS["pixels" if pixels else "state"]))
+    kw = cfg.env_kwargs() | {"max_episode_steps": length}
     t0 = time.perf_counter()
     with PeakMemory() as peak:  # this process and its env workers while they are all alive
         features = build_features(cfg, spec)
@@ -125,63 +145,48 @@ def probe(cfg: TrainConfig) -> Probe:
         in_dim = sampler.history.out_dim
         policy = build_policy(cfg, spec, in_dim)  # the trial's own network: width, activation, input norm
         # the probe measures rates, so its size never scales with the budget (--trajectories 1000000
-        # once exhausted memory in a dry run): at most PROBE_EPISODES episodes, never fewer than the workers
+        # once exhausted memory in a dry run): at most PROBE_STATE_SAMPLES steps, never fewer than the workers
         workers = cfg.execution.workers
-        episodes = list(range(workers if pixels else max(min(cfg.algo.trajectories, PROBE_EPISODES), workers)))
+        most = max(1, PROBE_STATE_SAMPLES // length)
+        episodes = list(range(workers if pixels else max(min(cfg.algo.trajectories, most), workers)))
         try:
-            sampler.sample(policy, episodes[:workers], noise=None)  # warm-up: compile, caches
-            start = time.perf_counter() - t0
+            built = time.perf_counter() - t0
             t0 = time.perf_counter()
-            _, times = sampler.sample(policy, episodes, noise=torch.Generator().manual_seed(0))
-            step_s = (time.perf_counter() - t0) / max(times.steps, 1)
-            overlapped = sampler.state is not None  # evaluations run in the state rollout workers' processes
+            _, warm = sampler.sample(policy, episodes[:workers], noise=None)  # warm-up: compile, caches
+            warm_s = time.perf_counter() - t0
+            noise = torch.Generator().manual_seed(0)
+            per_step: list[float] = []
+            while len(per_step) < 2 or (sum(per_step) * len(episodes) * length < PROBE_MIN_S and len(per_step) < 20):
+                t0 = time.perf_counter()
+                _, times = sampler.sample(policy, episodes, noise=noise)
+                per_step.append((time.perf_counter() - t0) / max(times.steps, 1))
+            step_s = float(np.median(per_step))
+            # a trial's start: its sampler built, and what a first sampling call costs beyond its steps
+            start = built + max(0.0, warm_s - warm.steps * step_s)
+            # evaluations run in the state rollout workers' processes, beside the value fit, where
+            # there are worker processes (one worker runs its rounds in this process, when submitted)
+            overlapped = sampler.state is not None and sampler.state.in_background
             peak.sample()
         finally:
             sampler.close()
-    demo_frame_s, frame_bytes = 0.0, 0
-    if not pixels:  # the trainer replays every demo in a state env (demos.replay): one step each
-        from ..envs import make
-
-        env = make(spec, obs="state", max_episode_steps=PROBE_STEPS["state"], **cfg.demo_env_kwargs())
-        try:
-            env.reset(seed=0)
-            zero = np.zeros(spec.act_dim, np.float32)
-            t0 = time.perf_counter()
-            for _ in range(PROBE_STEPS["state"]):
-                env.step(zero)
-            demo_frame_s = (time.perf_counter() - t0) / PROBE_STEPS["state"]
-        finally:
-            env.close()
-    if pixels:
-        from ..envs import make
-
-        env = make(spec, "pixels", **{**cfg.env_kwargs(), **spec.scene_kwargs(cfg.scene("demos"))})
-        try:
-            obs, _ = env.reset(seed=0)
-            t0 = time.perf_counter()
-            for _ in range(3):
-                obs, *_ = env.step(np.zeros(spec.act_dim, np.float32))
-            render = (time.perf_counter() - t0) / 3
-        finally:
-            env.close()
-        frame_bytes = sum(v.nbytes for k, v in obs.items() if k.startswith("pixels"))
-        batch = {k: np.repeat(v[None], 16, 0) for k, v in obs.items() if k != "state"}
-        features.extract(batch)
-        t0 = time.perf_counter()
-        features.extract(batch)
-        demo_frame_s = render + (time.perf_counter() - t0) / 16
+    rates = _demo_rates(cfg, spec, features) if pixels else _state_demo_rates(cfg, spec)
+    demo_load_s, demo_frame_s, frame_bytes, gen_s = rates
     n = 2000
     rng = np.random.default_rng(0)
     x = rng.standard_normal((n, in_dim)).astype(np.float32)
     a = rng.standard_normal((n, spec.act_dim)).astype(np.float32)
+    # the trial's demo term is over all its demo samples (up to the n synthetic rows here)
+    d = max(1, min(n, cfg.demo.num_demos * demo_length(cfg)))
     # each timed once warm: a cold first call (allocator, thread pool, lazy init) once priced every
     # BC epoch at several times its cost (a quick state trial predicted at minutes ran in seconds)
     update = vf = 0.0  # a BC trial makes no DAPG update: three of them once took a quick probe 30 s under load
     if cfg.learner == "dapg":
-        step = _warm_seconds(lambda: dapg_update(policy, x, a, rng.standard_normal(n), demo_obs=x[:200],
-                                                 demo_act=a[:200], iteration=0)) / n  # fmt: skip
-        vf = _warm_seconds(lambda: ValueBaseline(in_dim, cfg.algo.vf_hidden, epochs=cfg.algo.vf_epochs).fit(
-            [x], [rng.standard_normal(n)])) / n  # fmt: skip
+        adv = rng.standard_normal(n)
+        step = _warm_seconds(lambda: dapg_update(policy, x, a, adv, demo_obs=x[:d], demo_act=a[:d], iteration=0,
+                                                 cg_iters=cfg.algo.cg_iters)) / n  # fmt: skip
+        baseline = ValueBaseline(in_dim, cfg.algo.vf_hidden, lr=cfg.algo.vf_lr, weight_decay=cfg.algo.vf_weight_decay,
+                                 batch_size=cfg.algo.vf_batch_size, epochs=cfg.algo.vf_epochs)  # fmt: skip
+        vf = _warm_seconds(lambda: baseline.fit([x], [rng.standard_normal(n)], minibatches=cfg.algo.minibatches)) / n
         update = step + vf
     bc = _warm_seconds(lambda: behaviour_clone(policy, x, a, epochs=1, batch_size=cfg.algo.bc_batch_size,
                                                minibatches=cfg.algo.minibatches)) / n  # fmt: skip
@@ -189,9 +194,90 @@ def probe(cfg: TrainConfig) -> Probe:
     # counts the parent's pages at fork (any subprocess since import: 790 MB once, for in-process
     # workers), so it priced a quick state trial's 1.0 GB at 1.8 GB
     rss = max(peak.peak_mb, _rss_mb())
+    finish = _warm_seconds(_draw_a_learning_curve, repeats=1, min_s=0.0)
     return Probe(start, step_s, demo_frame_s, update, bc, rss, features.features_dim, frame_bytes,
-                 time.perf_counter() - t_all, _warm_seconds(_draw_a_learning_curve, repeats=1), vf,
-                 overlapped)  # fmt: skip
+                 time.perf_counter() - t_all, finish, demo_load_s, gen_s, vf, overlapped)  # fmt: skip
+
+
+def _load_demos(cfg: TrainConfig, spec: Any) -> tuple[Any, float, float]:
+    """(the trial's demo set as the trainer reads it, the seconds that took, 0.0) where its file is
+    on disk already; else (None, 0.0, seconds per step of an expert rollout) where the trainer would
+    generate it (expert demos; 0.0 for any other source): the probe never generates nor downloads."""
+    from .. import demos as demo_lib
+    from ..demos.dataset import demo_file_lengths
+
+    args = {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos}
+    scene = cfg.demo_env_kwargs()
+    if demo_file_lengths(spec, cfg.demo.demos, **args, **scene) is None:
+        return None, 0.0, _expert_step_s(spec, scene) if cfg.demo.demos == "expert" else 0.0
+    t0 = time.perf_counter()
+    ds = demo_lib.load(spec, cfg.demo.demos, download=False, **args, **scene)
+    return ds, time.perf_counter() - t0, 0.0
+
+
+def _expert_step_s(spec: Any, scene: dict) -> float:
+    """Seconds per step of an expert rollout (``demos.experts.generate``: one short episode, kept
+    whatever its outcome, nothing written); 0.0 where the task has no expert at hand."""
+    from ..demos.experts import ExpertPolicy, generate
+    from ..demos.sets import DemosNotFoundError
+
+    try:
+        policy = ExpertPolicy.for_task(spec)
+    except DemosNotFoundError:
+        return 0.0
+    steps = min(PROBE_DEMO_STEPS // 4, spec.horizon)
+    kw = {"policy": policy, "keep_failures": True, "length": steps, "progress": False,
+          "env_kwargs": spec.scene_kwargs(scene.get("scene", "demos"))}  # fmt: skip
+    return _warm_seconds(lambda: generate(spec, 1, **kw), repeats=1, min_s=0.0) / steps
+
+
+def _state_demo_rates(cfg: TrainConfig, spec: Any) -> tuple[float, float, int, float]:
+    """(load, per replayed step, 0, per generated step): the trainer replays every demo in a state
+    env (``demos.replay``), so the probe replays the trial's first demo (up to ``PROBE_DEMO_STEPS``
+    steps) where its file is on disk, else the env stepped with zero actions (which cost less than
+    a demo's contacts: 0.28-0.40 ms against 0.44-0.53 ms on door)."""
+    from .. import demos as demo_lib
+    from ..envs import make
+
+    ds, load_s, gen_s = _load_demos(cfg, spec)
+    t0 = time.perf_counter()
+    env = make(spec, obs="state", max_episode_steps=PROBE_DEMO_STEPS, **cfg.demo_env_kwargs())
+    load_s += time.perf_counter() - t0
+    try:
+        if ds is not None and ds.demos:
+            demo = ds.demos[0].head(PROBE_DEMO_STEPS)
+            ep = demo_lib.replay(spec, demo, render=False, env=env)  # warm
+            t0 = time.perf_counter()
+            ep = demo_lib.replay(spec, demo, render=False, env=env)
+            return load_s, (time.perf_counter() - t0) / max(len(ep.actions), 1), 0, gen_s
+        env.reset(seed=0)
+        zero = np.zeros(spec.act_dim, np.float32)
+        t0 = time.perf_counter()
+        for _ in range(PROBE_DEMO_STEPS):
+            env.step(zero)
+        return load_s, (time.perf_counter() - t0) / PROBE_DEMO_STEPS, 0, gen_s
+    finally:
+        env.close()
+
+
+def _demo_rates(cfg: TrainConfig, spec: Any, features: Any) -> tuple[float, float, int, float]:
+    """(load, per demo step rendered and encoded, bytes of one rendered observation, per generated
+    step) for a pixel trial."""
+    from ..envs import make
+
+    _, load_s, gen_s = _load_demos(cfg, spec)
+    env = make(spec, "pixels", **{**cfg.env_kwargs(), **spec.scene_kwargs(cfg.scene("demos"))})
+    try:
+        obs, _ = env.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(3):
+            obs, *_ = env.step(np.zeros(spec.act_dim, np.float32))
+        render = (time.perf_counter() - t0) / 3
+    finally:
+        env.close()
+    batch = {k: np.repeat(v[None], 16, 0) for k, v in obs.items() if k != "state"}
+    encode = _warm_seconds(lambda: features.extract(batch), repeats=2, min_s=0.0) / 16
+    return load_s, render + encode, sum(v.nbytes for k, v in obs.items() if k.startswith("pixels")), gen_s
 
 
 def _draw_a_learning_curve() -> None:
@@ -278,21 +364,6 @@ class Estimate:
         }
 
 
-def demo_cache_key(cfg: TrainConfig) -> tuple:
-    """What a pixel trial's demo-feature cache entry depends on (``features.cached_features``):
-    trials sharing it render and encode the demos once, the later ones read the cache."""
-    d = cfg.to_json()
-    keys = ("task", "obs", "weights", "adapter", "demos", "num_demos", "demo_steps", "cameras", "size",
-            "render_quality", "demo_construction", "dexmv_scenes", "precision", "bf16", "encoder_backend", "momentum",
-            "ema_scope")  # fmt: skip
-    seed = cfg.seed if cfg.demo.demo_construction == "release" else None
-    if cfg.ema.ema_updates == "release" and (cfg.ema.momentum or 0) > 0 and cfg.obs != "state":
-        # the release's EMA timing converts the demos step by step into the statistics every trial:
-        # never read from the cache, so every trial pays for its own demo pass
-        return (*(str(d.get(k)) for k in keys), "uncached", cfg.seed)
-    return (*(str(d.get(k)) for k in keys), seed)
-
-
 def demo_length(cfg: TrainConfig) -> int:
     """Steps of each demo ``cfg``'s trial trains on, as the trainer will read them, capped by
     ``demo_steps``: the demo file's mean length where it is already on disk (human demos, a
@@ -313,29 +384,53 @@ def demo_length(cfg: TrainConfig) -> int:
     return max(1, round(min(n, cfg.demo.demo_steps or n)))
 
 
-def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False) -> Estimate:
-    """``cfg``'s (resolved) cost from its layout's probe and its budget; ``demos_cached``: an
-    earlier trial (or run) has its demo features in the cache, so none are rendered."""
+def demo_file_key(cfg: TrainConfig) -> tuple:
+    """Trials with the same key read the same demo file (generated once, by the first of them)."""
+    release = cfg.demo.demo_construction == "release"
+    return (cfg.task, str(cfg.demo.demos), cfg.demo.demo_construction, cfg.seed if release else None,
+            cfg.demo.num_demos if release else None, str(cfg.demo_env_kwargs()))  # fmt: skip
+
+
+def generated_steps(cfg: TrainConfig) -> int:
+    """Env steps of generating ``cfg``'s expert demo file: the release's construction keeps its
+    first ``num_demos`` rollouts of the task's demo length; the filtered file keeps the task's
+    default number of successful ones (a floor: failed attempts are rolled out too)."""
     from ..tasks import get_task
+
+    spec = get_task(cfg.task)
+    if cfg.demo.demo_construction == "release":
+        return cfg.demo.num_demos * int(getattr(spec.sim, "demo_length", None) or spec.horizon)
+    return spec.defaults.num_demos * spec.horizon
+
+
+def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_generated: bool = False) -> Estimate:
+    """``cfg``'s (resolved) cost from its layout's probe and its budget; ``demos_cached``: an
+    earlier trial (or run) has its demo features in the cache, so none are rendered;
+    ``demos_generated``: an earlier trial of the sweep generates its demo file (the probe found it
+    missing), so this one reads it."""
+    from ..tasks import get_task
+    from ..trainer import RELEASE_BC_EVAL, bc_evaluations
 
     spec = get_task(cfg.task)
     horizon = cfg.env.horizon or spec.horizon
     demo_samples = cfg.demo.num_demos * demo_length(cfg)
     dapg = cfg.learner == "dapg"
     iterations = cfg.algo.iterations if dapg else 0
-    evals = (
-        1 + iterations if dapg else 1 + (cfg.algo.bc_epochs // cfg.eval.bc_eval_every if cfg.eval.bc_eval_every else 0)
-    )
+    evals = len(bc_evaluations(cfg)) + iterations  # as the trainer decides them
     rl_samples = cfg.algo.trajectories * horizon
     one_eval = cfg.eval.eval_episodes * horizon * p.step_s
+    # under the release's EMA timing a DAPG trial's evaluation after BC is the release's own
+    # (``Trainer.evaluate_after_bc``): RELEASE_BC_EVAL episodes in the main process
+    after_bc = RELEASE_BC_EVAL * horizon * p.step_s if dapg and release_ema(cfg) and cfg.ema.ema_streams else one_eval
     # after each DAPG iteration the evaluation runs beside the value fit where the workers run it
     hidden = min(one_eval, rl_samples * p.vf_s_per_sample) if p.eval_overlaps and dapg else 0.0
     phases = {
         "start": p.start_s,
         # pixel demos' features are cached across trials; state demos are replayed by each trial
-        "demos": 0.0 if demos_cached and cfg.obs != "state" else demo_samples * p.demo_frame_s,
+        "demos": p.demo_load_s + (0.0 if demos_cached and cfg.obs != "state" else demo_samples * p.demo_frame_s)
+        + (0.0 if demos_generated else generated_steps(cfg) * p.demo_gen_s_per_step),
         "bc": cfg.algo.bc_epochs * demo_samples * p.bc_s_per_sample,
-        "eval": evals * one_eval - iterations * hidden,
+        "eval": after_bc + (evals - 1) * one_eval - iterations * hidden,
         "rl": iterations * (rl_samples * p.step_s + rl_samples * p.update_s_per_sample),
         "finish": p.finish_s,
     }
@@ -397,6 +492,7 @@ def estimate_trials(trials: list, *, on_probe=None, out: Any = None, parallel: i
         check_floor(trials, out, parallel)
     probes: dict[tuple, Probe] = {}
     cached: set[tuple] = set()
+    generated: set[tuple] = set()  # demo files the sweep's first trial of each generates
     out: dict[str, Estimate] = {}
     for t in trials:
         cfg = t.config.resolved()
@@ -406,8 +502,11 @@ def estimate_trials(trials: list, *, on_probe=None, out: Any = None, parallel: i
             if on_probe is not None:
                 on_probe(t, probes[key])
         demos = demo_cache_key(cfg)
-        out[t.name] = estimate(cfg, probes[key], demos_cached=demos in cached)
+        # cached by an earlier trial of this sweep, or on disk already (an earlier sweep, a resumed one)
+        out[t.name] = estimate(cfg, probes[key], demos_cached=demos in cached or demo_features_cached(cfg),
+                               demos_generated=demo_file_key(cfg) in generated)  # fmt: skip
         cached.add(demos)
+        generated.add(demo_file_key(cfg))
     return out
 
 

@@ -539,8 +539,20 @@ def cost_table(sweep: dict, sweep_dir: Path) -> list[dict[str, Any]]:
             "actual_peak_mem_mb": t.get("peak_mem_mb", ""),
             "predicted_disk_mb": est["disk_mb"],
             "run_folder_mb": round(disk, 2),
+            "largest_phase_miss": largest_phase_miss(est.get("phases") or {}, t.get("phases_s") or {}),
         })  # fmt: skip
     return rows
+
+
+def largest_phase_miss(predicted: dict[str, float], actual: dict[str, float]) -> str:
+    """The phase whose actual seconds (the trial's ``DONE.json``) differ most from its prediction,
+    as ``eval 2.6 s predicted, 1.4 s taken``; empty where the trial recorded no phases (a run of an
+    earlier version)."""
+    if not actual:
+        return ""
+    phases = dict.fromkeys([*predicted, *actual])
+    name = max(phases, key=lambda k: abs(actual.get(k, 0.0) - predicted.get(k, 0.0)))
+    return f"{name} {predicted.get(name, 0.0):.1f} s predicted, {actual.get(name, 0.0):.1f} s taken"
 
 
 def _write_csv(path: Path, rows: list[dict]) -> Path:
@@ -773,10 +785,10 @@ def build_report(
                f"{np.median(ratios):.2f} (range {ratios.min():.2f}-{ratios.max():.2f}).", "",
                "Predicted disk includes a new demo-feature cache entry (under `$HINDEX_HOME/features`, not the run "
                "folder).", "",
-               "| trial | predicted wall (s) | actual wall (s) | actual / predicted | predicted disk (MB) | "
-               "run folder (MB) |", "|---|---|---|---|---|---|"]  # fmt: skip
+               "| trial | predicted wall (s) | actual wall (s) | actual / predicted | largest phase miss | "
+               "predicted disk (MB) | run folder (MB) |", "|---|---|---|---|---|---|---|"]  # fmt: skip
         md += [f"| {c['trial']} | {c['predicted_wall_s']:.0f} | {c['actual_wall_s']:.0f} | "
-               f"{c['actual_over_predicted']:.2f} | {c['predicted_disk_mb']:.1f} | {c['run_folder_mb']:.1f} |"
-               for c in cost]  # fmt: skip
+               f"{c['actual_over_predicted']:.2f} | {c['largest_phase_miss'] or '–'} | {c['predicted_disk_mb']:.1f} | "
+               f"{c['run_folder_mb']:.1f} |" for c in cost]  # fmt: skip
     report = atomic_write_bytes(out / "REPORT.md", ("\n".join(md) + "\n").encode())
     return report

@@ -519,6 +519,10 @@ def run_trial(trial: dict[str, Any]) -> dict[str, Any]:
     if not skipped:
         result["wall_s"] = time.perf_counter() - t0
         result |= peak
+        # where the time went, phase by phase (what the estimate predicted per phase, beside it)
+        phases = read_json(out / DONE, what="DONE file").get("phases_s")
+        if phases:
+            result["phases_s"] = phases
     return result
 
 
@@ -596,6 +600,10 @@ def _eta(trials: dict, estimates: dict, spent: float, worked: int, left: int, pa
 
         return _dur(sum(scale(n) * estimates[n].wall_s for n in pending) / max(parallel, 1))
     return _dur(spent / max(worked, 1) * left)
+
+
+KEPT_ON_RESTART = ("wall_s", "estimate", "peak_mem_mb", "phases_s")
+"""What a restarted sweep keeps of a trial's earlier record (what it cost, and its prediction)."""
 
 
 def _final(out: Path, row: dict | None = None) -> dict[str, Any]:
@@ -689,7 +697,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
                     "encoder": t.encoder,
                     "seed": t.seed,
                     "status": "pending",
-                    **{k: v for k, v in previous.get(t.name, {}).items() if k in ("wall_s", "estimate", "peak_mem_mb")},
+                    **{k: v for k, v in previous.get(t.name, {}).items() if k in KEPT_ON_RESTART},
                     **({"estimate": estimates[t.name].to_json()} if t.name in estimates else {}),
                 }
                 for t in trials

@@ -1,0 +1,188 @@
+"""The cost model counts what the trainer does and times it the way a trial runs: evaluations as
+the trainer schedules them, rates timed over a fixed span (the median call), state episodes as long
+as the trial's, the trial's own demo replayed, an evaluation overlapped only where worker processes
+run it, demo features the disk cache holds already; and each trial records where its time went."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from hindex_rl.config import TrainConfig
+
+
+def _probe(**kw):
+    from hindex_rl.bench.estimate import Probe
+
+    base = {"start_s": 0.0, "step_s": 0.01, "demo_frame_s": 0.0, "update_s_per_sample": 0.0,
+            "bc_s_per_sample": 0.0, "rss_mb": 100.0, "feature_dim": 39, "frame_bytes": 0, "probe_s": 1.0}  # fmt: skip
+    return Probe(**{**base, **kw})
+
+
+def _rows(path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize(("epochs", "every"), [(5, 5), (4, 2), (5, 2), (3, 0), (1, 1)])
+def test_the_estimate_prices_the_evaluations_a_bc_run_makes(shared_data, tmp_path, epochs, every) -> None:
+    """CortexBench's tiny sweep (5 epochs, an evaluation every 5) was priced at two evaluations and
+    made one: the count is the run's own rows, one per evaluation."""
+    from hindex_rl.bench.estimate import estimate
+    from hindex_rl.trainer import train
+
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", num_demos=1, demo_steps=10,
+                                learner="bc", bc_epochs=epochs, bc_eval_every=every, eval_episodes=1, horizon=5,
+                                workers=1)  # fmt: skip
+    train(cfg, tmp_path / "run", progress=False)
+    evaluations = len(_rows(tmp_path / "run" / "metrics.csv"))
+    # one evaluation: 1 episode x 5 steps x 10 ms
+    assert estimate(cfg.resolved(), _probe()).phases["eval"] == pytest.approx(evaluations * 5 * 0.01)
+
+
+def test_a_release_timed_dapg_trial_is_priced_at_the_releases_evaluation_after_bc() -> None:
+    from hindex_rl.bench.estimate import estimate
+    from hindex_rl.trainer import RELEASE_BC_EVAL
+
+    cfg = TrainConfig.from_flat(task="door", obs="encoder:rrl", learner="dapg", iterations=2, eval_episodes=3,
+                                horizon=10, momentum=0.1, ema_updates="release", ema_streams=2).resolved()  # fmt: skip
+    one = 3 * 10 * 0.01
+    assert estimate(cfg, _probe()).phases["eval"] == pytest.approx(RELEASE_BC_EVAL * 10 * 0.01 + 2 * one)
+    paused = cfg.replace(ema_updates="paused")
+    assert estimate(paused, _probe()).phases["eval"] == pytest.approx(3 * one)
+
+
+def test_a_rate_is_the_median_call_of_a_fixed_span(monkeypatch) -> None:
+    """Calls of 0.1, 0.3 and 0.3 s: the median (0.3), not the fastest; calls go on until they add up
+    to the span (ten of 0.05 s for 0.25 s: six timed calls after the untimed one)."""
+    from hindex_rl.bench import estimate as est
+
+    clock = [0.0]
+    durations = iter([9.0, 0.1, 0.3, 0.3, 0.3])
+    monkeypatch.setattr(est.time, "perf_counter", lambda: clock[0])
+
+    def call() -> None:
+        clock[0] += next(durations)
+
+    assert est._warm_seconds(call, min_s=0.25) == pytest.approx(0.3)
+    calls = []
+
+    def short() -> None:
+        calls.append(1)
+        clock[0] += 0.05
+
+    assert est._warm_seconds(short, min_s=0.25) == pytest.approx(0.05)
+    assert len(calls) == 1 + 5  # 5 x 0.05 s reach the span
+
+
+def test_a_state_probe_samples_episodes_as_long_as_the_trials_and_replays_its_demo(shared_data, monkeypatch) -> None:
+    from hindex_rl import demos as demo_lib
+    from hindex_rl import sampler as sampler_mod
+    from hindex_rl.bench import estimate as est
+
+    lengths, replayed = [], []
+    real_sampler, real_replay = sampler_mod.Sampler, demo_lib.replay
+
+    class Spy(real_sampler):
+        def __init__(self, *a, env_kwargs=None, **k):
+            lengths.append(env_kwargs["max_episode_steps"])
+            super().__init__(*a, env_kwargs=env_kwargs, **k)
+
+    def replay(spec, demo, **k):
+        replayed.append(len(demo.actions))
+        return real_replay(spec, demo, **k)
+
+    monkeypatch.setattr(sampler_mod, "Sampler", Spy)
+    monkeypatch.setattr(demo_lib, "replay", replay)
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="human", num_demos=2, learner="bc", workers=1,
+                                horizon=150)  # fmt: skip
+    p = est.probe(cfg.resolved())
+    # the trial's 150-step episodes (one reset each), not 40-step ones; its human demo's first 200 steps
+    assert lengths == [150] and replayed and set(replayed) == {200}
+    assert p.demo_load_s > 0 and p.demo_frame_s > 0
+    short = est.probe(cfg.replace(horizon=12).resolved())
+    assert lengths[-1] == 12 and short.step_s > 0
+
+
+@pytest.mark.parametrize(("workers", "overlaps"), [(1, False), (2, True)])
+def test_an_evaluation_overlaps_the_value_fit_only_where_worker_processes_run_it(shared_data, workers,
+                                                                                  overlaps) -> None:  # fmt: skip
+    """One worker rolls out in the trainer's process as the evaluation is submitted: nothing runs
+    beside the value fit, so none of the evaluation is hidden."""
+    from hindex_rl.bench import estimate as est
+
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", num_demos=1, learner="dapg", workers=workers,
+                                trajectories=2, horizon=10)  # fmt: skip
+    assert est.probe(cfg.resolved()).eval_overlaps is overlaps
+
+
+def test_a_run_records_where_its_time_went(shared_data, tmp_path) -> None:
+    import time
+
+    from hindex_rl.trainer import PHASES, train
+
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", num_demos=1, demo_steps=10,
+                                learner="dapg", iterations=2, trajectories=2, horizon=5, eval_episodes=1, bc_epochs=2,
+                                workers=1)  # fmt: skip
+    t0 = time.perf_counter()
+    train(cfg, tmp_path / "run", progress=False)
+    wall = time.perf_counter() - t0
+    phases = json.loads((tmp_path / "run" / "DONE.json").read_text())["phases_s"]
+    assert set(phases) == set(PHASES)
+    assert all(v >= 0 for v in phases.values()) and sum(phases.values()) <= wall
+    assert phases["rl"] > 0 and phases["eval"] > 0 and phases["demos"] > 0 and phases["save"] > 0
+    # the evaluations' seconds are the metrics' t_eval, whatever process ran them
+    rows = _rows(tmp_path / "run" / "metrics.csv")
+    assert phases["eval"] == pytest.approx(sum(float(r["t_eval"]) for r in rows), abs=2e-3)
+
+
+def test_the_estimate_knows_demo_features_an_earlier_run_cached(shared_data, rendering, tmp_path,
+                                                                 monkeypatch) -> None:  # fmt: skip
+    """A sweep re-run (other seeds, a resumed one) reads its demo features from the disk cache: it is
+    not priced at rendering and encoding them again, until the entry is deleted."""
+    from hindex_rl.bench import estimate as est
+    from hindex_rl.demo_cache import demo_features_cached
+    from hindex_rl.trainer import train
+
+    cfg = TrainConfig.from_flat(task="door", obs="encoder:rrl", weights="random", demos="expert", num_demos=1,
+                                demo_steps=4, horizon=4, size=48, learner="bc", bc_epochs=1, eval_episodes=1,
+                                workers=1)  # fmt: skip
+    assert not demo_features_cached(cfg.resolved())
+    train(cfg, tmp_path / "run", progress=False)
+    assert demo_features_cached(cfg.resolved())
+    assert demo_features_cached(cfg.replace(seed=7).resolved())  # another seed reads the same entry
+    assert not demo_features_cached(cfg.replace(size=64).resolved())  # other frames: another entry
+
+    class T:  # what estimate_trials reads of a sweep's trial
+        name = "door__rrl__s0"
+        config = cfg
+
+    monkeypatch.setattr(est, "probe", lambda c: _probe(demo_frame_s=1.0, demo_load_s=0.5))
+    assert est.estimate_trials([T()])[T.name].phases["demos"] == pytest.approx(0.5)  # the file read alone
+    cache = tmp_path / "hindex_home" / "features"
+    (record,) = (cache / "by-config").glob("*.json")
+    (cache / json.loads(record.read_text())["entry"]).unlink()
+    assert not demo_features_cached(cfg.resolved())
+    assert est.estimate_trials([T()])[T.name].phases["demos"] == pytest.approx(0.5 + 4 * 1.0)
+
+
+def test_expert_demos_a_sweep_must_generate_are_priced_once(tmp_path, monkeypatch) -> None:
+    """Without a demo file on disk, the first trial of a sweep generates it (25 door rollouts of
+    200 steps, a floor: failed attempts are rolled out too); the trials after it read it."""
+    from hindex_rl.bench import estimate as est
+
+    monkeypatch.setenv("HINDEX_DATA_DIR", str(tmp_path / "no-demos-here"))
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", learner="bc", workers=1, horizon=10)
+    p = est.probe(cfg.resolved())
+    assert p.demo_gen_s_per_step > 0 and p.demo_load_s > 0  # the replay env's making, not a file read
+    assert not (tmp_path / "hindex_home" / "data").exists() or not any((tmp_path / "hindex_home" / "data").iterdir())
+
+    class T:
+        def __init__(self, seed: int) -> None:
+            self.name, self.config = f"door__state__s{seed}", cfg.replace(seed=seed)
+
+    monkeypatch.setattr(est, "probe", lambda c: p)
+    first, later = (est.estimate_trials([T(0), T(1)])[n].phases["demos"] for n in ("door__state__s0", "door__state__s1"))
+    assert first - later == pytest.approx(25 * 200 * p.demo_gen_s_per_step)
