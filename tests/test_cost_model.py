@@ -159,13 +159,17 @@ def test_the_estimate_knows_demo_features_an_earlier_run_cached(shared_data, ren
         name = "door__rrl__s0"
         config = cfg
 
-    monkeypatch.setattr(est, "probe", lambda c: _probe(demo_frame_s=1.0, demo_load_s=0.5))
-    assert est.estimate_trials([T()])[T.name].phases["demos"] == pytest.approx(0.5)  # the file read alone
+    monkeypatch.setattr(est, "probe", lambda c: _probe(demo_frame_s=1.0, demo_load_s=0.5, frame_bytes=2**20))
+    cached = est.estimate_trials([T()])[T.name]
+    assert cached.phases["demos"] == pytest.approx(0.5)  # the file read alone
     cache = tmp_path / "hindex_home" / "features"
     (record,) = (cache / "by-config").glob("*.json")
     (cache / json.loads(record.read_text())["entry"]).unlink()
     assert not demo_features_cached(cfg.resolved())
-    assert est.estimate_trials([T()])[T.name].phases["demos"] == pytest.approx(0.5 + 4 * 1.0)
+    rendered = est.estimate_trials([T()])[T.name]
+    assert rendered.phases["demos"] == pytest.approx(0.5 + 4 * 1.0)
+    # and only a trial that renders holds its 4 demo frames (1 MB each) before encoding them
+    assert rendered.peak_mem_mb - cached.peak_mem_mb == pytest.approx(4.0)
 
 
 def test_expert_demos_a_sweep_must_generate_are_priced_once(tmp_path, monkeypatch) -> None:
@@ -184,5 +188,30 @@ def test_expert_demos_a_sweep_must_generate_are_priced_once(tmp_path, monkeypatc
             self.name, self.config = f"door__state__s{seed}", cfg.replace(seed=seed)
 
     monkeypatch.setattr(est, "probe", lambda c: p)
-    first, later = (est.estimate_trials([T(0), T(1)])[n].phases["demos"] for n in ("door__state__s0", "door__state__s1"))
+    both = est.estimate_trials([T(0), T(1)])
+    first, later = (both[n].phases["demos"] for n in ("door__state__s0", "door__state__s1"))
     assert first - later == pytest.approx(25 * 200 * p.demo_gen_s_per_step)
+
+
+def test_a_finished_run_hands_the_memory_it_kept_back() -> None:
+    """``keep_freed_memory`` keeps freed heap blocks for the next iteration; a run's end returns them,
+    so the next trial of a sequential sweep starts from what it needs. In a fresh interpreter: 400 MB
+    of 4 MB blocks (below the mmap threshold: heap) freed stay resident until released."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, resource, numpy as np\n"
+        "from hindex_rl.allocator import keep_freed_memory, release_freed_memory\n"
+        "rss = lambda: int(open('/proc/self/statm').read().split()[1]) * resource.getpagesize() / 2**20\n"
+        "if not keep_freed_memory(): raise SystemExit(3)\n"
+        "blocks = [np.ones(2**19) for _ in range(100)]\n"
+        "full = rss(); del blocks; gc.collect(); kept = rss()\n"
+        "release_freed_memory(); print(full, kept, rss())\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if run.returncode == 3:
+        pytest.skip("not glibc: no mallopt")
+    full, kept, released = map(float, run.stdout.split())
+    assert kept > full - 50  # kept for reuse: freeing alone returns nothing
+    assert released < kept - 350  # handed back

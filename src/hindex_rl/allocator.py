@@ -37,3 +37,20 @@ def keep_freed_memory() -> bool:
     ok &= mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
     ok &= mallopt(_M_TOP_PAD, TOP_PAD) == 1
     return bool(ok)
+
+
+def release_freed_memory() -> bool:
+    """Hand the heap's freed blocks back to the OS (glibc's ``malloc_trim(0)``): what a run does when
+    it ends, so that the next trial of a sequential sweep (the same process) does not start holding
+    the memory ``keep_freed_memory`` kept for this one (door's second rrl trial once peaked at 1.75 GB
+    against the 1.2 GB it needed on its own). False where the C library is not glibc."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    trim(0)
+    return True

@@ -28,7 +28,7 @@ from hindex_repr.tensors import flatten_optimizer, unflatten_optimizer
 from . import simcheck
 from .agent import build_features, build_policy, load_agent_state, policy_state
 from .algos import ValueBaseline, behaviour_clone, dapg_update, demo_weight, discount_cumsum, gae
-from .allocator import keep_freed_memory
+from .allocator import keep_freed_memory, release_freed_memory
 from .config import TrainConfig, execution_keys
 from .demo_cache import demo_cache_alias
 from .features import cached_features, weights_label
@@ -198,6 +198,7 @@ class Trainer:
             self.sampler.close()
             self.sampler = None
         self.rundir.close(discard=discard)
+        release_freed_memory()
 
     # --- setup -----------------------------------------------------------------------------
 

@@ -435,7 +435,8 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_ge
         "finish": p.finish_s,
     }
     feat_mb = demo_samples * p.feature_dim * 4 / 2**20
-    frames_mb = demo_samples * p.frame_bytes / 2**20  # rendered demos are held until encoded
+    rendered = not (demos_cached and cfg.obs != "state")  # a cached trial renders no demo frame
+    frames_mb = demo_samples * p.frame_bytes / 2**20 if rendered else 0.0  # rendered demos are held until encoded
     buffers_mb = 3 * rl_samples * (p.feature_dim + spec.act_dim) * 4 / 2**20 if dapg else 0.0
     sizes = [p.feature_dim, *cfg.algo.policy_hidden, spec.act_dim]
     policy = sum(a * b + b for a, b in itertools.pairwise(sizes))
