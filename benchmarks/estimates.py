@@ -123,7 +123,9 @@ def cost(argv: list[str] | None = None) -> None:
         prog="estimates.py cost", description=COST_DOC, formatter_class=argparse.RawTextHelpFormatter
     )
     ap.add_argument("--protocols", default=",".join(SWEEPS), help=f"comma-separated subset of {', '.join(SWEEPS)}")
-    ap.add_argument("--root", type=Path, help="where the sweeps go (default: a temporary folder)")
+    ap.add_argument("--root", type=Path, action="append", default=[],
+                    help="where the sweeps go (default: a temporary folder); with --from, one or more runs' roots, "
+                         "each row labelled by its root's name")  # fmt: skip
     ap.add_argument(
         "--from",
         dest="done",
@@ -132,16 +134,20 @@ def cost(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--note", action="append", default=[], help="a line for the results' notes (e.g. the load)")
     args = ap.parse_args(argv)
-    root = args.root or Path(tempfile.mkdtemp(prefix="hindex-estimates-"))
+    if len(args.root) > 1 and not args.done:
+        ap.error("several --root values tabulate earlier runs: pass --from too")
+    roots = args.root or [Path(tempfile.mkdtemp(prefix="hindex-estimates-"))]
     rows: list[dict] = []
     loads: dict[str, tuple[float, float]] = {}  # sweep -> load average at its start and end
-    for protocol in args.protocols.split(","):
-        if args.done:
-            if (root / protocol / "sweep.json").is_file():
-                rows += [r for r in rows_of(protocol, SWEEPS[protocol], root / protocol) if r["status"] == "done"]
-            continue
-        folder, loads[protocol] = run_sweep(protocol, SWEEPS[protocol], root)
-        rows += rows_of(protocol, SWEEPS[protocol], folder)
+    for root in roots:
+        for protocol in args.protocols.split(","):
+            if args.done:
+                if (root / protocol / "sweep.json").is_file():
+                    rows += [{"run": root.name, **r} for r in rows_of(protocol, SWEEPS[protocol], root / protocol)
+                             if r["status"] == "done"]  # fmt: skip
+                continue
+            folder, loads[protocol] = run_sweep(protocol, SWEEPS[protocol], root)
+            rows += [{"run": root.name, **r} for r in rows_of(protocol, SWEEPS[protocol], folder)]
     held = [r for r in rows if r["within_30pct"]]
     timed = [r for r in rows if r["actual_over_predicted"] != ""]
     mem = [r for r in rows if r["mem_within_30pct"]]
@@ -149,6 +155,10 @@ def cost(argv: list[str] | None = None) -> None:
         f"{len(held)} of {len(timed)} trials within {WITHIN:.0%} of their predicted wall time (actual / predicted "
         "per trial; the prediction is the sweep's own probe of this machine, made before the trials ran)",
         f"{len(mem)} of {len(timed)} trials within {WITHIN:.0%} of their predicted peak memory",
+        *(f"run {run}: {sum(r['within_30pct'] for r in rows if r['run'] == run)} of "
+          f"{sum(r['run'] == run for r in timed)} within {WITHIN:.0%} on wall time, "
+          f"{sum(r['mem_within_30pct'] for r in rows if r['run'] == run)} on peak memory"
+          for run in dict.fromkeys(r["run"] for r in rows) if len(roots) > 1),
         *(f"{name}: load average {a:.1f} at its start, {b:.1f} at its end (2 cores)" for name, (a, b) in loads.items()),
         "peak memory: predicted (probe resident size + frames + features + an iteration's buffers) against the "
         "trial's own measured peak (this process and its env workers, sampled every 0.5 s)",

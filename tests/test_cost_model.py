@@ -215,3 +215,16 @@ def test_a_finished_run_hands_the_memory_it_kept_back() -> None:
     full, kept, released = map(float, run.stdout.split())
     assert kept > full - 50  # kept for reuse: freeing alone returns nothing
     assert released < kept - 350  # handed back
+
+
+def test_a_trial_in_the_sweeps_process_is_priced_from_what_that_process_holds() -> None:
+    """A sequential sweep runs its trials in its own process, which after probing every layout
+    holds more than the first probe started from: the trial adds what its probe added (door's state
+    trials held 1.2 GB where their probe, the sweep's first, had started at 0.9 GB)."""
+    from hindex_rl.bench.estimate import estimate
+
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", learner="bc", num_demos=1).resolved()
+    p = _probe(rss_mb=1000.0, base_mb=900.0)
+    alone = estimate(cfg, p).peak_mem_mb
+    assert estimate(cfg, p, launch_mb=1200.0).peak_mem_mb == pytest.approx(alone + 300.0)  # 1200 + 100, not 1000
+    assert estimate(cfg, p, launch_mb=500.0).peak_mem_mb == pytest.approx(alone)  # never below the probe's own peak

@@ -82,6 +82,8 @@ class Probe:
     trial's demo file is not on disk yet (0 where it is, or is not generated): once per machine."""
     vf_s_per_sample: float = 0.0
     """The value fit's share of ``update_s_per_sample``."""
+    base_mb: float = 0.0
+    """The resident size of the probe's process when the probe started (its freed memory returned)."""
     eval_overlaps: bool = False
     """Evaluations run in the state rollout workers' processes: a DAPG iteration's evaluation
     overlaps its value fit (``Trainer.rl_iteration``), costing only what outlasts the fit."""
@@ -126,6 +128,7 @@ def probe(cfg: TrainConfig) -> Probe:
     from ..tasks import get_task
 
     t_all = time.perf_counter()
+    base = resting_mb()  # an earlier probe's freed memory returned first: it is not this layout's
     spec = get_task(cfg.task)
     pixels = cfg.obs != "state"
     name = obs_encoder(cfg.obs)
@@ -196,7 +199,7 @@ def probe(cfg: TrainConfig) -> Probe:
     rss = max(peak.peak_mb, _rss_mb())
     finish = _warm_seconds(_draw_a_learning_curve, repeats=1, min_s=0.0)
     return Probe(start, step_s, demo_frame_s, update, bc, rss, features.features_dim, frame_bytes,
-                 time.perf_counter() - t_all, finish, demo_load_s, gen_s, vf, overlapped)  # fmt: skip
+                 time.perf_counter() - t_all, finish, demo_load_s, gen_s, vf, base, overlapped)  # fmt: skip
 
 
 def _load_demos(cfg: TrainConfig, spec: Any) -> tuple[Any, float, float]:
@@ -296,6 +299,18 @@ def _draw_a_learning_curve() -> None:
             for i in range(3):
                 w.writerow({"iteration": i, "env_steps": 1000 * i, "eval_return": float(i), "eval_success": 0.5})
         plot_learning_curve(path, Path(tmp) / "curve.png", "probe")
+
+
+def resting_mb() -> float:
+    """This process tree's resident size once its garbage is collected and the heap's freed blocks
+    are returned (``allocator.release_freed_memory``): what a trial started now starts from."""
+    import gc
+
+    from ..allocator import release_freed_memory
+
+    gc.collect()
+    release_freed_memory()
+    return rss_tree_mb()
 
 
 def rss_tree_mb() -> float:
@@ -403,11 +418,13 @@ def generated_steps(cfg: TrainConfig) -> int:
     return spec.defaults.num_demos * spec.horizon
 
 
-def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_generated: bool = False) -> Estimate:
+def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_generated: bool = False,
+             launch_mb: float | None = None) -> Estimate:  # fmt: skip
     """``cfg``'s (resolved) cost from its layout's probe and its budget; ``demos_cached``: an
     earlier trial (or run) has its demo features in the cache, so none are rendered;
     ``demos_generated``: an earlier trial of the sweep generates its demo file (the probe found it
-    missing), so this one reads it."""
+    missing), so this one reads it; ``launch_mb``: the resident size of the process the trial will
+    run in, at its start (``resting_mb``), where that is this process."""
     from ..tasks import get_task
     from ..trainer import RELEASE_BC_EVAL, bc_evaluations
 
@@ -434,6 +451,10 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_ge
         "rl": iterations * (rl_samples * p.step_s + rl_samples * p.update_s_per_sample),
         "finish": p.finish_s,
     }
+    # the probe's peak; in a process that already holds more than the probe started from (a sweep's
+    # after its probes), what the trial adds to that (door's state trials held 1.2 GB after the
+    # sweep's rrl probes where their own probe, the first, started at 0.9 GB)
+    resident = p.rss_mb if launch_mb is None else max(p.rss_mb, launch_mb + p.rss_mb - p.base_mb)
     feat_mb = demo_samples * p.feature_dim * 4 / 2**20
     rendered = not (demos_cached and cfg.obs != "state")  # a cached trial renders no demo frame
     frames_mb = demo_samples * p.frame_bytes / 2**20 if rendered else 0.0  # rendered demos are held until encoded
@@ -446,7 +467,7 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_ge
     cache_mb = feat_mb if cfg.obs != "state" and not demos_cached else 0.0  # a new demo-feature cache entry
     return Estimate(
         wall_s=sum(phases.values()),
-        peak_mem_mb=p.rss_mb + frames_mb + feat_mb + buffers_mb,
+        peak_mem_mb=resident + frames_mb + feat_mb + buffers_mb,
         disk_mb=ckpt_mb + cache_mb + LOG_MB,
         phases=phases,
     )
@@ -495,17 +516,21 @@ def estimate_trials(trials: list, *, on_probe=None, out: Any = None, parallel: i
     cached: set[tuple] = set()
     generated: set[tuple] = set()  # demo files the sweep's first trial of each generates
     out: dict[str, Estimate] = {}
+    configs = {t.name: t.config.resolved() for t in trials}
     for t in trials:
-        cfg = t.config.resolved()
-        key = layout_key(cfg)
+        key = layout_key(configs[t.name])
         if key not in probes:
-            probes[key] = probe(cfg)
+            probes[key] = probe(configs[t.name])
             if on_probe is not None:
                 on_probe(t, probes[key])
+    # trials one at a time run in this process, which starts each from what it holds after the probes
+    launch = resting_mb() if parallel == 1 else None
+    for t in trials:
+        cfg = configs[t.name]
         demos = demo_cache_key(cfg)
         # cached by an earlier trial of this sweep, or on disk already (an earlier sweep, a resumed one)
-        out[t.name] = estimate(cfg, probes[key], demos_cached=demos in cached or demo_features_cached(cfg),
-                               demos_generated=demo_file_key(cfg) in generated)  # fmt: skip
+        out[t.name] = estimate(cfg, probes[layout_key(cfg)], demos_cached=demos in cached or demo_features_cached(cfg),
+                               demos_generated=demo_file_key(cfg) in generated, launch_mb=launch)  # fmt: skip
         cached.add(demos)
         generated.add(demo_file_key(cfg))
     return out
