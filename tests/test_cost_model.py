@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from hindex_rl.config import TrainConfig
@@ -47,9 +48,11 @@ def test_a_release_timed_dapg_trial_is_priced_at_the_releases_evaluation_after_b
     from hindex_rl.trainer import RELEASE_BC_EVAL
 
     cfg = TrainConfig.from_flat(task="door", obs="encoder:rrl", learner="dapg", iterations=2, eval_episodes=3,
-                                horizon=10, momentum=0.1, ema_updates="release", ema_streams=2).resolved()  # fmt: skip
+                                horizon=10, momentum=0.1, ema_updates="release", ema_streams=2, workers=4,
+                                env_groups=2).resolved()  # fmt: skip
     one = 3 * 10 * 0.01
-    assert estimate(cfg, _probe()).phases["eval"] == pytest.approx(RELEASE_BC_EVAL * 10 * 0.01 + 2 * one)
+    # each of its episodes is a round of a group's 2 worlds (one real, one padding), at 10 ms per world-step
+    assert estimate(cfg, _probe()).phases["eval"] == pytest.approx(RELEASE_BC_EVAL * 10 * 2 * 0.01 + 2 * one)
     paused = cfg.replace(ema_updates="paused")
     assert estimate(paused, _probe()).phases["eval"] == pytest.approx(3 * one)
 
@@ -94,6 +97,14 @@ def test_a_state_probe_samples_episodes_as_long_as_the_trials_and_replays_its_de
         replayed.append(len(demo.actions))
         return real_replay(spec, demo, **k)
 
+    batches = []
+    real_sample = real_sampler.sample
+
+    def sample(self, policy, seeds, **k):
+        batches.append(len(seeds))
+        return real_sample(self, policy, seeds, **k)
+
+    monkeypatch.setattr(real_sampler, "sample", sample)
     monkeypatch.setattr(sampler_mod, "Sampler", Spy)
     monkeypatch.setattr(demo_lib, "replay", replay)
     cfg = TrainConfig.from_flat(task="door", obs="state", demos="human", num_demos=2, learner="bc", workers=1,
@@ -104,6 +115,14 @@ def test_a_state_probe_samples_episodes_as_long_as_the_trials_and_replays_its_de
     assert p.demo_load_s > 0 and p.demo_frame_s > 0
     short = est.probe(cfg.replace(horizon=12).resolved())
     assert lengths[-1] == 12 and short.step_s > 0
+    # as many episodes as the trial samples at once, in whole rounds per worker: a DAPG trial's 10
+    # trajectories on 3 workers are timed as 12 episodes; a BC trial's 4 evaluation episodes as 6
+    batches.clear()
+    est.probe(cfg.replace(learner="dapg", workers=3, trajectories=10, eval_episodes=4).resolved())
+    assert batches[0] == 3 and set(batches[1:]) == {12}
+    batches.clear()
+    est.probe(cfg.replace(workers=3, trajectories=10, eval_episodes=4).resolved())
+    assert batches[0] == 3 and set(batches[1:]) == {6}
 
 
 @pytest.mark.parametrize(("workers", "overlaps"), [(1, False), (2, True)])
@@ -219,12 +238,66 @@ def test_a_finished_run_hands_the_memory_it_kept_back() -> None:
 
 def test_a_trial_in_the_sweeps_process_is_priced_from_what_that_process_holds() -> None:
     """A sequential sweep runs its trials in its own process, which after probing every layout
-    holds more than the first probe started from: the trial adds what its probe added (door's state
-    trials held 1.2 GB where their probe, the sweep's first, had started at 0.9 GB)."""
+    holds more than the first probe left behind: the trial adds what its probe held beyond that
+    (door's state trials held 1.2 GB where their probe, the sweep's first, had peaked at 0.98 GB)."""
     from hindex_rl.bench.estimate import estimate
 
     cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", learner="bc", num_demos=1).resolved()
-    p = _probe(rss_mb=1000.0, base_mb=900.0)
+    p = _probe(rss_mb=1000.0, rest_mb=900.0)
     alone = estimate(cfg, p).peak_mem_mb
     assert estimate(cfg, p, launch_mb=1200.0).peak_mem_mb == pytest.approx(alone + 300.0)  # 1200 + 100, not 1000
     assert estimate(cfg, p, launch_mb=500.0).peak_mem_mb == pytest.approx(alone)  # never below the probe's own peak
+
+
+def test_a_file_rewritten_at_the_same_path_names_another_cache_entry(tmp_path) -> None:
+    """A stage-2 adapter retrained in place (or a regenerated demo file) changes the demo features:
+    the record naming the old entry must not claim the new config is cached."""
+    import os
+
+    from hindex_rl.demo_cache import demo_cache_alias
+
+    demos = tmp_path / "mine.npz"
+    demos.write_bytes(b"one")
+    cfg = TrainConfig.from_flat(task="door", obs="encoder:rrl", demos=str(demos)).resolved()
+    before = demo_cache_alias(cfg)
+    assert before == demo_cache_alias(cfg) and before is not None
+    demos.write_bytes(b"another")
+    os.utime(demos, ns=(1, 2))
+    assert demo_cache_alias(cfg) != before
+    assert demo_cache_alias(cfg.replace(obs="state")) is None  # a state trial reads no feature cache
+
+
+def test_a_demo_file_that_cannot_be_read_fails_its_trial_not_the_sweeps_estimate(shared_data, tmp_path) -> None:
+    from hindex_rl.bench import estimate as est
+
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, num_demos=np.array(1), act_0=np.zeros((5, 28), np.float32))  # actions, no observations
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos=str(bad), learner="bc", workers=1, horizon=10)
+    p = est.probe(cfg.resolved())
+    assert p.step_s > 0 and p.demo_load_s == 0.0
+
+
+def test_each_seeds_release_demo_file_is_priced_at_generation_only_where_missing(tmp_path, monkeypatch) -> None:
+    """The release's construction has a demo file per seed: a seed whose file is on disk reads it,
+    the others generate theirs (once each)."""
+    from hindex_rl.bench import estimate as est
+    from hindex_rl.demos.experts import release_demos_path
+    from hindex_rl.tasks import get_task
+
+    cfg = TrainConfig.from_flat(task="door", obs="state", demos="expert", demo_construction="release", num_demos=2,
+                                learner="bc", workers=1)  # fmt: skip
+    path = release_demos_path(get_task("door"), 0, 2)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, num_demos=np.array(2), act_0=np.zeros((200, 28)), act_1=np.zeros((200, 28)))
+
+    class T:
+        def __init__(self, seed: int) -> None:
+            self.name, self.config = f"door__state__s{seed}", cfg.replace(seed=seed)
+
+    monkeypatch.setattr(est, "probe", lambda c: _probe(demo_gen_s_per_step=0.001))
+    got = est.estimate_trials([T(0), T(1)])
+    gen = est.generated_steps(cfg.resolved()) * 0.001
+    assert gen > 0
+    base = est.estimate(cfg.resolved(), _probe(), demos_generated=True).phases["demos"]
+    assert got["door__state__s0"].phases["demos"] == pytest.approx(base)  # on disk: read
+    assert got["door__state__s1"].phases["demos"] == pytest.approx(base + gen)  # missing: generated

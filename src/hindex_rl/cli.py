@@ -414,7 +414,8 @@ def cmd_sweep(args: SweepArgs) -> int:
             from .bench.sweep import budget_refusals
 
             runnable = [t for t in trials if t.encoder not in weights.skipped]
-            estimates = estimate_trials(runnable, out=args.out, parallel=config.parallel)
+            estimates = estimate_trials(runnable, out=args.out, parallel=config.parallel,
+                                        in_process=config.backend == "local" and config.parallel == 1)  # fmt: skip
             print("\n".join(format_table(runnable, estimates, config.parallel)), file=sys.stderr)
             refuse, warn = budget_refusals(estimates, args.out, config.parallel, config.force)
             for line in [*(f"warning: {w}" for w in warn), *(f"error: {r}; a sweep would refuse it" for r in refuse)]:

@@ -50,9 +50,26 @@ def demo_cache_alias(cfg: TrainConfig) -> str | None:
     key = demo_cache_key(cfg)
     if cfg.obs == "state" or UNCACHED in key:
         return None
-    # the simulator and its looks change the frames too (--sim warp, --visuals)
-    named = [*key, cfg.sim_kwargs(), cfg.render_kwargs()]
+    from .envs.gl import backend_in_use
+
+    # the simulator, its looks and the GL backend change the frames too (--sim warp, --visuals); a
+    # weights, adapter or demo file rewritten at the same path changes the entry (its size and time)
+    d = cfg.to_json()
+    stamps = {k: _stamp(d.get(k)) for k in ("weights", "adapter", "demos")}
+    named = [*key, cfg.sim_kwargs(), cfg.render_kwargs(), backend_in_use(), stamps]
     return hashlib.sha256(json.dumps(named, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def _stamp(value: object) -> list[int] | None:
+    """(size, modification time in ns) of ``value`` where it names a file, else None."""
+    if not isinstance(value, str) or not value:
+        return None
+    path = Path(value).expanduser()
+    try:
+        st = path.stat() if path.is_file() else None
+    except OSError:
+        return None
+    return None if st is None else [st.st_size, st.st_mtime_ns]
 
 
 def demo_features_cached(cfg: TrainConfig, cache_dir: Path | None = None) -> bool:

@@ -669,4 +669,5 @@ def _record_alias(cache_dir: Path, alias: str | None, entry: Path) -> None:
     if alias is not None:
         from .demo_cache import BY_CONFIG
 
-        atomic_write_json(cache_dir / BY_CONFIG / f"{alias}.json", {"entry": entry.name})
+        with contextlib.suppress(OSError):  # only the cost estimate reads it: a read-only shared cache still trains
+            atomic_write_json(cache_dir / BY_CONFIG / f"{alias}.json", {"entry": entry.name})

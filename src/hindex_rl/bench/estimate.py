@@ -82,8 +82,9 @@ class Probe:
     trial's demo file is not on disk yet (0 where it is, or is not generated): once per machine."""
     vf_s_per_sample: float = 0.0
     """The value fit's share of ``update_s_per_sample``."""
-    base_mb: float = 0.0
-    """The resident size of the probe's process when the probe started (its freed memory returned)."""
+    rest_mb: float = 0.0
+    """The resident size of the probe's process once the probe ended and its objects went (garbage
+    collected, freed memory returned): what persists (imports, code, caches), not the layout's own."""
     eval_overlaps: bool = False
     """Evaluations run in the state rollout workers' processes: a DAPG iteration's evaluation
     overlaps its value fit (``Trainer.rl_iteration``), costing only what outlasts the fit."""
@@ -128,7 +129,7 @@ def probe(cfg: TrainConfig) -> Probe:
     from ..tasks import get_task
 
     t_all = time.perf_counter()
-    base = resting_mb()  # an earlier probe's freed memory returned first: it is not this layout's
+    resting_mb()  # an earlier probe's freed memory returned first: it is not this layout's
     spec = get_task(cfg.task)
     pixels = cfg.obs != "state"
     name = obs_encoder(cfg.obs)
@@ -151,7 +152,12 @@ def probe(cfg: TrainConfig) -> Probe:
         # once exhausted memory in a dry run): at most PROBE_STATE_SAMPLES steps, never fewer than the workers
         workers = cfg.execution.workers
         most = max(1, PROBE_STATE_SAMPLES // length)
-        episodes = list(range(workers if pixels else max(min(cfg.algo.trajectories, most), workers)))
+        # a whole number of rounds per worker: 10 episodes on 8 workers left 3 of them idle
+        # as many episodes as the trial samples at once (each in its own env: a BC trial's 1-episode
+        # evaluation priced at a DAPG sampling call's 200 envs was once 1.6 GB for 0.9 GB)
+        want = max(cfg.algo.trajectories, cfg.eval.eval_episodes) if cfg.learner == "dapg" else cfg.eval.eval_episodes
+        n = workers if pixels else max(workers, -(-min(want, most) // workers) * workers)
+        episodes = list(range(n))
         try:
             built = time.perf_counter() - t0
             t0 = time.perf_counter()
@@ -172,7 +178,15 @@ def probe(cfg: TrainConfig) -> Probe:
             peak.sample()
         finally:
             sampler.close()
-    rates = _demo_rates(cfg, spec, features) if pixels else _state_demo_rates(cfg, spec)
+    from hindex_repr.errors import HindexError
+
+    try:
+        rates = _demo_rates(cfg, spec, features) if pixels else _state_demo_rates(cfg, spec)
+    except (HindexError, OSError, KeyError, ValueError) as exc:  # the trial fails on it; the rest are priced
+        import logging
+
+        logging.getLogger(__name__).info("probe: %s's demos could not be read (%s); priced without them", cfg.task, exc)
+        rates = (0.0, 0.0, 0, 0.0)
     demo_load_s, demo_frame_s, frame_bytes, gen_s = rates
     n = 2000
     rng = np.random.default_rng(0)
@@ -182,6 +196,7 @@ def probe(cfg: TrainConfig) -> Probe:
     d = max(1, min(n, cfg.demo.num_demos * demo_length(cfg)))
     # each timed once warm: a cold first call (allocator, thread pool, lazy init) once priced every
     # BC epoch at several times its cost (a quick state trial predicted at minutes ran in seconds)
+    baseline = None
     update = vf = 0.0  # a BC trial makes no DAPG update: three of them once took a quick probe 30 s under load
     if cfg.learner == "dapg":
         adv = rng.standard_normal(n)
@@ -198,24 +213,39 @@ def probe(cfg: TrainConfig) -> Probe:
     # workers), so it priced a quick state trial's 1.0 GB at 1.8 GB
     rss = max(peak.peak_mb, _rss_mb())
     finish = _warm_seconds(_draw_a_learning_curve, repeats=1, min_s=0.0)
-    return Probe(start, step_s, demo_frame_s, update, bc, rss, features.features_dim, frame_bytes,
-                 time.perf_counter() - t_all, finish, demo_load_s, gen_s, vf, base, overlapped)  # fmt: skip
+    dim = features.features_dim
+    # what stays once the probe's own objects are gone: the imports, the encoder's code, caches;
+    # what a trial adds to a process that holds them already is the rest of the peak
+    features = sampler = policy = baseline = x = a = None  # released before measuring what stays
+    rest = resting_mb()
+    return Probe(start, step_s, demo_frame_s, update, bc, rss, dim, frame_bytes,
+                 time.perf_counter() - t_all, finish, demo_load_s, gen_s, vf, rest, overlapped)  # fmt: skip
 
 
 def _load_demos(cfg: TrainConfig, spec: Any) -> tuple[Any, float, float]:
-    """(the trial's demo set as the trainer reads it, the seconds that took, 0.0) where its file is
-    on disk already; else (None, 0.0, seconds per step of an expert rollout) where the trainer would
-    generate it (expert demos; 0.0 for any other source): the probe never generates nor downloads."""
+    """(the trial's demo set as the trainer reads it where its file is on disk already, else None;
+    the seconds reading it took; seconds per step of an expert rollout for expert demos, 0.0 for any
+    other source, which ``estimate_trials`` charges to the trials whose file is missing): the probe
+    never generates nor downloads."""
     from .. import demos as demo_lib
     from ..demos.dataset import demo_file_lengths
 
     args = {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos}
     scene = cfg.demo_env_kwargs()
+    gen_s = _expert_step_s(spec, scene) if cfg.demo.demos == "expert" else 0.0  # for the trials that generate
     if demo_file_lengths(spec, cfg.demo.demos, **args, **scene) is None:
-        return None, 0.0, _expert_step_s(spec, scene) if cfg.demo.demos == "expert" else 0.0
+        return None, 0.0, gen_s
     t0 = time.perf_counter()
     ds = demo_lib.load(spec, cfg.demo.demos, download=False, **args, **scene)
-    return ds, time.perf_counter() - t0, 0.0
+    return ds, time.perf_counter() - t0, gen_s
+
+
+def _demo_file_on_disk(cfg: TrainConfig) -> bool:
+    """Whether the demo file ``cfg``'s trial reads exists already (nothing to generate)."""
+    from ..demos.dataset import demo_file_lengths
+
+    args = {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos}
+    return demo_file_lengths(cfg.task, cfg.demo.demos, **args, **cfg.demo_env_kwargs()) is not None
 
 
 def _expert_step_s(spec: Any, scene: dict) -> float:
@@ -228,10 +258,16 @@ def _expert_step_s(spec: Any, scene: dict) -> float:
         policy = ExpertPolicy.for_task(spec)
     except DemosNotFoundError:
         return 0.0
-    steps = min(PROBE_DEMO_STEPS // 4, spec.horizon)
-    kw = {"policy": policy, "keep_failures": True, "length": steps, "progress": False,
+    kw = {"policy": policy, "keep_failures": True, "progress": False,
           "env_kwargs": spec.scene_kwargs(scene.get("scene", "demos"))}  # fmt: skip
-    return _warm_seconds(lambda: generate(spec, 1, **kw), repeats=1, min_s=0.0) / steps
+    short, long = min(10, spec.horizon), min(PROBE_DEMO_STEPS // 4, spec.horizon)
+    if long <= short:
+        return _warm_seconds(lambda: generate(spec, 1, length=long, **kw), repeats=1, min_s=0.0) / long
+    # each call makes its env (46 ms on door, against 16 ms for 50 steps): the difference of two
+    # lengths is the steps' own cost
+    t_short = _warm_seconds(lambda: generate(spec, 1, length=short, **kw), repeats=2, min_s=0.0)
+    t_long = _warm_seconds(lambda: generate(spec, 1, length=long, **kw), repeats=2, min_s=0.0)
+    return max(t_long - t_short, 0.0) / (long - short)
 
 
 def _state_demo_rates(cfg: TrainConfig, spec: Any) -> tuple[float, float, int, float]:
@@ -438,7 +474,10 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_ge
     one_eval = cfg.eval.eval_episodes * horizon * p.step_s
     # under the release's EMA timing a DAPG trial's evaluation after BC is the release's own
     # (``Trainer.evaluate_after_bc``): RELEASE_BC_EVAL episodes in the main process
-    after_bc = RELEASE_BC_EVAL * horizon * p.step_s if dapg and release_ema(cfg) and cfg.ema.ema_streams else one_eval
+    # (``Sampler.sample_main_process``: each episode a round of a group's worlds, the others padding)
+    per_group = max(1, cfg.execution.workers // max(cfg.execution.env_groups, 1))
+    release_bc = dapg and release_ema(cfg) and cfg.ema.ema_streams
+    after_bc = RELEASE_BC_EVAL * horizon * per_group * p.step_s if release_bc else one_eval
     # after each DAPG iteration the evaluation runs beside the value fit where the workers run it
     hidden = min(one_eval, rl_samples * p.vf_s_per_sample) if p.eval_overlaps and dapg else 0.0
     phases = {
@@ -451,10 +490,10 @@ def estimate(cfg: TrainConfig, p: Probe, *, demos_cached: bool = False, demos_ge
         "rl": iterations * (rl_samples * p.step_s + rl_samples * p.update_s_per_sample),
         "finish": p.finish_s,
     }
-    # the probe's peak; in a process that already holds more than the probe started from (a sweep's
-    # after its probes), what the trial adds to that (door's state trials held 1.2 GB after the
-    # sweep's rrl probes where their own probe, the first, started at 0.9 GB)
-    resident = p.rss_mb if launch_mb is None else max(p.rss_mb, launch_mb + p.rss_mb - p.base_mb)
+    # the probe's peak; in a process that holds more than the probe left behind (a sweep's, after
+    # its other probes), that plus what the trial adds (door's state trials held 1.2 GB after the
+    # sweep's rrl probes where their own probe, the first, had peaked at 0.98 GB)
+    resident = p.rss_mb if launch_mb is None else max(p.rss_mb, launch_mb + p.rss_mb - p.rest_mb)
     feat_mb = demo_samples * p.feature_dim * 4 / 2**20
     rendered = not (demos_cached and cfg.obs != "state")  # a cached trial renders no demo frame
     frames_mb = demo_samples * p.frame_bytes / 2**20 if rendered else 0.0  # rendered demos are held until encoded
@@ -507,9 +546,13 @@ def check_floor(trials: list, out: Any, parallel: int = 1) -> None:
         raise ConfigError("; ".join(refuse) + " (its floor, from the settings alone; nothing ran)")
 
 
-def estimate_trials(trials: list, *, on_probe=None, out: Any = None, parallel: int = 1) -> dict[str, Estimate]:
+def estimate_trials(
+    trials: list, *, on_probe=None, out: Any = None, parallel: int = 1, in_process: bool | None = None
+) -> dict[str, Estimate]:
     """Each trial's estimate (``Trial`` objects from ``enumerate_trials``), one probe per layout.
-    ``out`` (the sweep folder): first refuse trials whose floor cannot fit (``check_floor``)."""
+    ``out`` (the sweep folder): first refuse trials whose floor cannot fit (``check_floor``).
+    ``in_process``: the trials run in this process, one after another (the local backend without
+    ``--parallel``; default ``parallel == 1``): each is priced from what this process holds."""
     if out is not None:
         check_floor(trials, out, parallel)
     probes: dict[tuple, Probe] = {}
@@ -524,13 +567,16 @@ def estimate_trials(trials: list, *, on_probe=None, out: Any = None, parallel: i
             if on_probe is not None:
                 on_probe(t, probes[key])
     # trials one at a time run in this process, which starts each from what it holds after the probes
-    launch = resting_mb() if parallel == 1 else None
+    launch = resting_mb() if (parallel == 1 if in_process is None else in_process) else None
     for t in trials:
         cfg = configs[t.name]
         demos = demo_cache_key(cfg)
         # cached by an earlier trial of this sweep, or on disk already (an earlier sweep, a resumed one)
+        # each trial's own demo file (the release's construction has one per seed): on disk already, or
+        # generated by an earlier trial of this sweep, it is read, not generated
+        read = _demo_file_on_disk(cfg) or demo_file_key(cfg) in generated
         out[t.name] = estimate(cfg, probes[layout_key(cfg)], demos_cached=demos in cached or demo_features_cached(cfg),
-                               demos_generated=demo_file_key(cfg) in generated, launch_mb=launch)  # fmt: skip
+                               demos_generated=read, launch_mb=launch)  # fmt: skip
         cached.add(demos)
         generated.add(demo_file_key(cfg))
     return out

@@ -659,7 +659,8 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, progress: bool = True) -> Pa
         if cfg.estimate and to_run:
             from .estimate import estimate_trials, format_table
 
-            estimates = estimate_trials(to_run, on_probe=_log_probe, out=out, parallel=cfg.parallel)
+            estimates = estimate_trials(to_run, on_probe=_log_probe, out=out, parallel=cfg.parallel,
+                                        in_process=cfg.backend == "local" and cfg.parallel == 1)  # fmt: skip
             for line in format_table(to_run, estimates, cfg.parallel):
                 log.info("%s", line)
             enforce_budget(estimates, out, cfg.parallel, cfg.force)
