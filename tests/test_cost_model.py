@@ -179,13 +179,13 @@ def test_the_estimate_knows_demo_features_an_earlier_run_cached(shared_data, ren
         config = cfg
 
     monkeypatch.setattr(est, "probe", lambda c: _probe(demo_frame_s=1.0, demo_load_s=0.5, frame_bytes=2**20))
-    cached = est.estimate_trials([T()])[T.name]
+    cached = est.estimate_trials([T()], in_process=False)[T.name]  # priced apart from this process's size
     assert cached.phases["demos"] == pytest.approx(0.5)  # the file read alone
     cache = tmp_path / "hindex_home" / "features"
     (record,) = (cache / "by-config").glob("*.json")
     (cache / json.loads(record.read_text())["entry"]).unlink()
     assert not demo_features_cached(cfg.resolved())
-    rendered = est.estimate_trials([T()])[T.name]
+    rendered = est.estimate_trials([T()], in_process=False)[T.name]
     assert rendered.phases["demos"] == pytest.approx(0.5 + 4 * 1.0)
     # and only a trial that renders holds its 4 demo frames (1 MB each) before encoding them
     assert rendered.peak_mem_mb - cached.peak_mem_mb == pytest.approx(4.0)
