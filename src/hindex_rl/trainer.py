@@ -8,10 +8,11 @@ A run writes a run folder of the house contract (``hindex_repr.rundir``): ``conf
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,11 +205,17 @@ class Trainer:
 
     def _demo_data(self) -> DemoData:
         """The demos as the policy sees them (``_load_demo_data``), their seconds in ``phase_s``."""
+        with self._timed("demos"):
+            return self._load_demo_data()
+
+    @contextlib.contextmanager
+    def _timed(self, phase: str) -> Iterator[None]:
+        """Add the block's seconds to ``phase_s[phase]``, however it ends."""
         t0 = time.perf_counter()
         try:
-            return self._load_demo_data()
+            yield
         finally:
-            self.phase_s["demos"] += time.perf_counter() - t0
+            self.phase_s[phase] += time.perf_counter() - t0
 
     def _load_demo_data(self) -> DemoData:
         from . import demos as demo_lib
@@ -503,11 +510,8 @@ class Trainer:
     # --- checkpoints -----------------------------------------------------------------------
 
     def save(self) -> Path:
-        t0 = time.perf_counter()
-        try:
+        with self._timed("save"):
             return self._save()
-        finally:
-            self.phase_s["save"] += time.perf_counter() - t0
 
     def _save(self) -> Path:
         tensors = policy_state(self.policy, self.features)

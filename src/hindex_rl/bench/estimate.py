@@ -230,22 +230,26 @@ def _load_demos(cfg: TrainConfig, spec: Any) -> tuple[Any, float, float]:
     from .. import demos as demo_lib
     from ..demos.dataset import demo_file_lengths
 
-    args = {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos}
-    scene = cfg.demo_env_kwargs()
-    gen_s = _expert_step_s(spec, scene) if cfg.demo.demos == "expert" else 0.0  # for the trials that generate
-    if demo_file_lengths(spec, cfg.demo.demos, **args, **scene) is None:
+    args = _demo_args(cfg)
+    gen_s = _expert_step_s(spec, cfg.demo_env_kwargs()) if cfg.demo.demos == "expert" else 0.0
+    if demo_file_lengths(spec, cfg.demo.demos, **args) is None:
         return None, 0.0, gen_s
     t0 = time.perf_counter()
-    ds = demo_lib.load(spec, cfg.demo.demos, download=False, **args, **scene)
+    ds = demo_lib.load(spec, cfg.demo.demos, download=False, **args)
     return ds, time.perf_counter() - t0, gen_s
+
+
+def _demo_args(cfg: TrainConfig) -> dict[str, Any]:
+    """How ``cfg``'s trial reads its demos (``demos.load`` / ``demo_file_lengths`` keywords)."""
+    return {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos,
+            **cfg.demo_env_kwargs()}  # fmt: skip
 
 
 def _demo_file_on_disk(cfg: TrainConfig) -> bool:
     """Whether the demo file ``cfg``'s trial reads exists already (nothing to generate)."""
     from ..demos.dataset import demo_file_lengths
 
-    args = {"construction": cfg.demo.demo_construction, "seed": cfg.seed, "count": cfg.demo.num_demos}
-    return demo_file_lengths(cfg.task, cfg.demo.demos, **args, **cfg.demo_env_kwargs()) is not None
+    return demo_file_lengths(cfg.task, cfg.demo.demos, **_demo_args(cfg)) is not None
 
 
 def _expert_step_s(spec: Any, scene: dict) -> float:
